@@ -1,0 +1,17 @@
+"""tracer: a Whitted ray tracer with a C core, the 1989 paper's acceleration schemes
+(quadrants, octree) and modern ones (grid, BVH), validated against Embree and Mitsuba 3.
+
+    import tracer as tr
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0, material=tr.Diffuse((0.8, 0.2, 0.2)))
+    scene.add_point_light((2, 3, 4), intensity=(20, 20, 20))
+    image = tr.render(scene, tr.Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 40), 320, 240)
+"""
+from .camera import Camera
+from .materials import Diffuse, Glass, Mirror
+from .render import render
+from .scene import Hits, Scene, accelerator_params, accelerators
+
+__all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
+           "accelerators", "accelerator_params"]
+__version__ = "0.1.0"

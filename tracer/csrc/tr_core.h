@@ -1,0 +1,142 @@
+/* tr_core.h -- the precision-independent interface of the C core.
+ *
+ * The kernels (scene, primitives, accelerators, queries, renderer) are written once in terms
+ * of a `real` type and compiled twice: tr_float.c (real = float, names end in _f32) and
+ * tr_double.c (real = double, names end in _f64). This header declares what both share and
+ * what the one binding file (binding.c) calls. Nothing here touches the CPython API.
+ */
+#ifndef TR_CORE_H
+#define TR_CORE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* ---- status codes (the binding maps them to Python exceptions) ------------------------- */
+typedef enum {
+    TR_OK = 0,
+    TR_ERR_VALUE = 1,     /* bad argument: ValueError */
+    TR_ERR_NOMEM = 2,     /* allocation failed: MemoryError */
+    TR_ERR_INTERNAL = 3   /* a bug: RuntimeError */
+} tr_status;
+
+#define TR_ERRLEN 512
+
+/* ---- geometry kinds and materials (same codes as tracer/scene.py, tracer/materials.py) -- */
+enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1, TR_GEOM_KINDS };
+enum { TR_MAT_DIFFUSE = 0, TR_MAT_MIRROR = 1, TR_MAT_GLASS = 2 };
+
+#define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */
+
+/* One geometry as the binding hands it over (float64, owned by Python). */
+typedef struct {
+    int kind;                 /* TR_GEOM_* */
+    int smooth;               /* meshes: interpolate vnormals */
+    int64_t nverts, nfaces;
+    const double *verts;      /* (nverts, 3) */
+    const int32_t *faces;     /* (nfaces, 3), indices checked by the caller */
+    const double *vnormals;   /* (nverts, 3) or NULL */
+    int nparams;
+    double params[TR_GEOM_PARAMS]; /* sphere: cx, cy, cz, r */
+} tr_geom_desc;
+
+typedef struct {
+    int ngeoms;
+    const tr_geom_desc *geoms;
+} tr_scene_desc;
+
+/* ---- accelerator parameters -------------------------------------------------------------- */
+typedef enum { TR_PARAM_INT, TR_PARAM_REAL, TR_PARAM_CHOICE } tr_param_type;
+
+typedef struct {
+    const char *name;
+    tr_param_type type;
+    double def;             /* default (for CHOICE: index into choices) */
+    double lo, hi;          /* valid range, inclusive (INT, REAL) */
+    const char *choices;    /* CHOICE: "a|b|c" */
+    const char *doc;
+} tr_param_def;
+
+#define TR_MAX_PARAMS 16
+typedef struct { double v[TR_MAX_PARAMS]; } tr_params;   /* in definition order */
+
+/* What every accelerator tells about itself; the first member of its per-precision table. */
+typedef struct {
+    const char *name;
+    const char *doc;
+    const tr_param_def *params;
+    int nparams;
+} tr_accel_info;
+
+/* Build statistics: named values, filled by the accelerator's build. */
+#define TR_MAX_STATS 16
+typedef struct {
+    int n;
+    const char *name[TR_MAX_STATS];
+    double value[TR_MAX_STATS];
+} tr_build_stats;
+void tr_stat(tr_build_stats *st, const char *name, double value);
+
+/* Registry (tr_registry.c): NULL-terminated, the same for both precisions. */
+extern const tr_accel_info *const tr_accels_f32[];
+extern const tr_accel_info *const tr_accels_f64[];
+int tr_accel_index(const char *name);               /* -1 if unknown */
+/* Defaults of an accelerator's parameters into `p`. */
+void tr_params_default(const tr_accel_info *info, tr_params *p);
+/* Checks one value for parameter `name`; a string for CHOICE, a number otherwise.
+ * On error fills err with a message that lists what is valid. */
+tr_status tr_param_set(const tr_accel_info *info, tr_params *p, const char *name,
+                       const char *svalue, double dvalue, int is_string, char *err);
+
+/* ---- ray batches ---------------------------------------------------------------------------- */
+typedef struct {
+    int64_t n;
+    const double *o, *d;          /* (n, 3) */
+    const double *tnear, *tfar;   /* (n,) */
+} tr_rays_in;
+
+typedef struct {
+    double *t; int32_t *geom_id, *prim_id; double *u, *v, *ng;   /* ng (n, 3) */
+    int64_t *nodes, *cells, *prims;   /* per-ray counters, or NULL */
+} tr_hits_out;
+
+/* ---- rendering -------------------------------------------------------------------------------- */
+typedef struct {
+    double origin[3], forward[3], right[3], up[3];
+    double tan_half_fov;
+    int width, height, spp_side, max_depth;
+    int row0, row1;                    /* render rows [row0, row1) */
+    int nmaterials; const double *materials;   /* per geometry: code, r, g, b, ior */
+    int nlights; const double *lights;         /* px, py, pz, Ir, Ig, Ib */
+} tr_render_desc;
+
+typedef struct {
+    int64_t primary, shadow, reflected, refracted;
+    int64_t nodes, cells, prims;
+} tr_render_stats;
+
+/* ---- the per-precision entry points ------------------------------------------------------- */
+#define TR_DECLARE_API(S)                                                                     \
+    tr_status tr_scene_new_##S(const tr_scene_desc *desc, void **out, char *err);            \
+    void tr_scene_free_##S(void *scene);                                                     \
+    void tr_scene_bounds_##S(const void *scene, double lo[3], double hi[3]);                 \
+    int64_t tr_scene_nprims_##S(const void *scene);                                           \
+    tr_status tr_accel_build_##S(const void *scene, int index, const tr_params *p,           \
+                                 void **out, tr_build_stats *st, char *err);                  \
+    void tr_accel_free_##S(void *accel);                                                      \
+    tr_status tr_intersect_##S(const void *scene, const void *accel, const tr_rays_in *in,  \
+                               tr_hits_out *out, int nthreads);                              \
+    tr_status tr_occluded_##S(const void *scene, const void *accel, const tr_rays_in *in,   \
+                              uint8_t *blocked, int nthreads);                               \
+    tr_status tr_render_##S(const void *scene, const void *accel, const tr_render_desc *rd, \
+                            float *image, tr_render_stats *st, int nthreads, char *err);
+TR_DECLARE_API(f32)
+TR_DECLARE_API(f64)
+
+/* ---- thread pool (tr_threads.c) ------------------------------------------------------------
+ * Runs fn over [0, n) in chunks of `grain` items on `nthreads` threads. Chunks are handed out
+ * dynamically, but every item's result depends only on the item, so the output never depends
+ * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters). */
+typedef void (*tr_range_fn)(void *ctx, int64_t begin, int64_t end, int tid);
+void tr_parallel_for(int64_t n, int64_t grain, int nthreads, tr_range_fn fn, void *ctx);
+
+#endif

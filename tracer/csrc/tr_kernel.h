@@ -1,0 +1,138 @@
+/* tr_kernel.h -- types and helpers of one precision. Included by tr_kernels.inc, which
+ * tr_float.c and tr_double.c include with TR_PRECISION set to 32 or 64.
+ *
+ * Geometry and rays are stored in `real`; radiance is always accumulated in double.
+ * Rays are normalised on entry (their length kept aside), so every kernel sees unit
+ * directions and t in units of length; the query layer scales t back.
+ */
+#ifndef TR_KERNEL_H
+#define TR_KERNEL_H
+
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <tgmath.h>
+
+#include "tr_core.h"
+
+#if TR_PRECISION == 32
+typedef float real;
+#define TR_SUF(name) name##_f32
+#define REAL_EPS ((real)(FLT_EPSILON * 0.5f))   /* unit roundoff */
+#define REAL_MAX FLT_MAX
+#elif TR_PRECISION == 64
+typedef double real;
+#define TR_SUF(name) name##_f64
+#define REAL_EPS ((real)(DBL_EPSILON * 0.5))
+#define REAL_MAX DBL_MAX
+#else
+#error "TR_PRECISION must be 32 or 64"
+#endif
+
+/* Bound on the relative error of n floating-point operations (pbrt's gamma(n)). */
+#define GAMMA(n) (((n) * REAL_EPS) / (1 - (n) * REAL_EPS))
+/* Stand-in for 1/0 in the slab test: huge but finite, so (lo - o) * inv is never NaN. */
+#define INV_HUGE ((real)1e30)
+
+typedef struct { real lo[3], hi[3]; } tr_box;
+
+/* A ray as every kernel sees it (direction of unit length). */
+typedef struct {
+    real o[3], d[3];
+    real inv[3];            /* 1/d, zero components replaced by +-INV_HUGE */
+    real tnear, tfar;
+    int kx, ky, kz;         /* watertight triangle test: axis permutation ... */
+    real Sx, Sy, Sz;        /* ... and shear (Woop, Benthin, Wald 2013) */
+} tr_ray;
+
+/* The cheap hit record kept during traversal; shading data is built after. */
+typedef struct {
+    real t, u, v;
+    int32_t prim;           /* scene-wide primitive index, -1 = none */
+} tr_hit;
+
+typedef struct { int64_t nodes, cells, prims; } tr_counters;
+
+typedef struct {
+    int kind, smooth;
+    int32_t prim0, nprims;     /* its primitives are prim0 .. prim0 + nprims - 1 */
+    int32_t nverts;
+    int32_t *faces;            /* meshes: (nprims, 3) copy */
+    real *vnormals;            /* smooth meshes: (nverts, 3) */
+} tr_geom;
+
+typedef struct tr_scene {
+    int32_t nprims, ngeoms;
+    uint8_t *kind;             /* per primitive: TR_GEOM_* */
+    int32_t *geom;             /* per primitive: geometry id */
+    int64_t *off;              /* per primitive: offset into data */
+    real *data;                /* triangles: v0 v1 v2 (9 reals); spheres: c, r (4) */
+    tr_box *bounds;            /* per primitive */
+    tr_box world;
+    tr_geom *geoms;
+} tr_scene;
+
+/* The per-precision accelerator table. `info` must stay the first member. */
+typedef struct {
+    tr_accel_info info;
+    tr_status (*build)(const tr_scene *s, const tr_params *p, void **state,
+                       tr_build_stats *st, char *err);
+    /* Closest hit of each ray; hits[i] arrives with t = rays[i].tfar, prim = -1. */
+    void (*intersect)(const void *state, const tr_scene *s, const tr_ray *rays, int n,
+                      tr_hit *hits, tr_counters *c);
+    /* Any hit in [tnear, tfar]: blocked[i] = 1. */
+    void (*occluded)(const void *state, const tr_scene *s, const tr_ray *rays, int n,
+                     uint8_t *blocked, tr_counters *c);
+    void (*free)(void *state);
+} tr_accel;
+
+/* ---- small vector helpers ------------------------------------------------------------------ */
+static inline real dot3(const real a[3], const real b[3]) { return a[0]*b[0] + a[1]*b[1] + a[2]*b[2]; }
+static inline void sub3(real r[3], const real a[3], const real b[3]) {
+    r[0] = a[0] - b[0]; r[1] = a[1] - b[1]; r[2] = a[2] - b[2];
+}
+static inline void cross3(real r[3], const real a[3], const real b[3]) {
+    r[0] = a[1]*b[2] - a[2]*b[1]; r[1] = a[2]*b[0] - a[0]*b[2]; r[2] = a[0]*b[1] - a[1]*b[0];
+}
+static inline real rmin(real a, real b) { return a < b ? a : b; }
+static inline real rmax(real a, real b) { return a > b ? a : b; }
+
+static inline void box_empty(tr_box *b) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = REAL_MAX; b->hi[k] = -REAL_MAX; }
+}
+static inline void box_grow(tr_box *b, const tr_box *o) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = rmin(b->lo[k], o->lo[k]); b->hi[k] = rmax(b->hi[k], o->hi[k]); }
+}
+static inline void box_grow_point(tr_box *b, const real p[3]) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = rmin(b->lo[k], p[k]); b->hi[k] = rmax(b->hi[k], p[k]); }
+}
+static inline real box_area(const tr_box *b) {
+    real e0 = b->hi[0] - b->lo[0], e1 = b->hi[1] - b->lo[1], e2 = b->hi[2] - b->lo[2];
+    if (e0 < 0 || e1 < 0 || e2 < 0) return 0;
+    return 2 * (e0*e1 + e1*e2 + e2*e0);
+}
+
+/* Slab test (Kay & Kajiya; the reciprocal trick of Williams et al. 2005). Returns 1 and the
+ * entry distance if the ray's [tnear, tfar] overlaps the box. The far distance is scaled by
+ * 1 + 2 gamma(3) so that rounding never culls a box the ray touches (pbrt-v3). */
+static inline int box_hit(const tr_box *b, const tr_ray *r, real tfar, real *tentry) {
+    real t0 = r->tnear, t1 = tfar;
+    for (int k = 0; k < 3; k++) {
+        real a = (b->lo[k] - r->o[k]) * r->inv[k];
+        real c = (b->hi[k] - r->o[k]) * r->inv[k];
+        real lo = rmin(a, c), hi = rmax(a, c) * (1 + 2 * GAMMA(3));
+        t0 = rmax(t0, lo);
+        t1 = rmin(t1, hi);
+    }
+    *tentry = t0;
+    return t0 <= t1;
+}
+
+/* Accept a candidate distance into a hit record: inside [tnear, current t], and strictly
+ * nearer than a hit already found (so ties keep the first primitive tested). */
+static inline int hit_accept(const tr_hit *h, const tr_ray *r, real t) {
+    return t >= r->tnear && (t < h->t || (t == h->t && h->prim < 0));
+}
+
+#endif

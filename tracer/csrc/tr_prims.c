@@ -1,0 +1,71 @@
+/* tr_prims.c -- the one primitive dispatch. Accelerators see only bounds and
+ * prim_intersect(scene, i, ray, hit); shading asks prim_surface for the rest. */
+
+static inline int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
+    const real *p = s->data + s->off[i];
+    switch (s->kind[i]) {
+    case TR_GEOM_MESH: return triangle_intersect(p, r, h, i);
+    case TR_GEOM_SPHERE: return sphere_intersect(p, r, h, i);
+    default: return 0;
+    }
+}
+
+static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {
+    const real *p = s->data + s->off[i];
+    switch (s->kind[i]) {
+    case TR_GEOM_MESH: triangle_bounds(p, b); break;
+    case TR_GEOM_SPHERE: sphere_bounds(p, b); break;
+    default: box_empty(b);
+    }
+}
+
+/* What shading needs of an accepted hit. */
+typedef struct {
+    real P[3];        /* hit point */
+    real err[3];      /* bound on P's rounding error, per axis */
+    real ng[3];       /* geometric normal, unit length (triangles: cross(e1, e2) normalised) */
+    real ns[3];       /* shading normal, unit length (smooth meshes: interpolated) */
+} tr_surface;
+
+static inline void normalize3(real v[3]) {
+    real len = sqrt(dot3(v, v));
+    if (len > 0) { v[0] /= len; v[1] /= len; v[2] /= len; }
+}
+
+/* The API's ng: triangles exactly cross(v1 - v0, v2 - v0) (Embree), analytic shapes the
+ * outward unit normal. */
+static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h, real ng[3]) {
+    const real *p = s->data + s->off[h->prim];
+    if (s->kind[h->prim] == TR_GEOM_MESH) { triangle_normal(p, ng); return; }
+    real P[3], err[3];
+    sphere_point(p, r, h, P, err, ng);
+}
+
+static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr_surface *sf) {
+    const int32_t i = h->prim;
+    const real *p = s->data + s->off[i];
+    switch (s->kind[i]) {
+    case TR_GEOM_MESH: {
+        triangle_point(p, h, sf->P, sf->err);
+        triangle_normal(p, sf->ng);
+        normalize3(sf->ng);
+        const tr_geom *g = &s->geoms[s->geom[i]];
+        if (g->smooth && g->vnormals) {
+            const int32_t *f = g->faces + 3 * (int64_t)(i - g->prim0);
+            const real b0 = 1 - h->u - h->v;
+            for (int k = 0; k < 3; k++)
+                sf->ns[k] = b0 * g->vnormals[3 * f[0] + k] + h->u * g->vnormals[3 * f[1] + k]
+                          + h->v * g->vnormals[3 * f[2] + k];
+            normalize3(sf->ns);
+            if (dot3(sf->ns, sf->ns) == 0) memcpy(sf->ns, sf->ng, sizeof sf->ng);
+        } else {
+            memcpy(sf->ns, sf->ng, sizeof sf->ng);
+        }
+        break;
+    }
+    case TR_GEOM_SPHERE:
+        sphere_point(p, r, h, sf->P, sf->err, sf->ng);
+        memcpy(sf->ns, sf->ng, sizeof sf->ng);
+        break;
+    }
+}

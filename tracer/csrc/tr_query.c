@@ -1,0 +1,143 @@
+/* tr_query.c -- batches of closest-hit and any-hit queries over the thread pool.
+ *
+ * Rays arrive in float64 with any length; each is normalised here (its length kept), rounded
+ * to `real`, and handed to the accelerator in small batches. Non-finite or zero rays are
+ * misses. t goes back in units of the caller's direction length. */
+
+#define RAY_BATCH 64
+
+/* Unit-length ray from float64 input; 0 if the ray is not valid (NaN/inf, zero direction). */
+static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnear, double tfar,
+                    double *len) {
+    double m = 0;
+    for (int k = 0; k < 3; k++) {
+        if (!isfinite(o[k]) || !isfinite(d[k])) return 0;
+        m = fmax(m, fabs(d[k]));
+    }
+    if (m == 0 || isnan(tnear) || isnan(tfar)) return 0;
+    /* Length without overflow or underflow: scale by the largest component first. */
+    const double s0 = d[0] / m, s1 = d[1] / m, s2 = d[2] / m;
+    const double l = m * sqrt(s0 * s0 + s1 * s1 + s2 * s2);
+    const double dn[3] = { s0 / (l / m), s1 / (l / m), s2 / (l / m) };
+    for (int k = 0; k < 3; k++) {
+        r->o[k] = (real)o[k];
+        r->d[k] = (real)dn[k];
+        if (!isfinite(r->o[k])) return 0;
+        real a = fabs(r->d[k]);
+        r->inv[k] = a < 1 / INV_HUGE ? copysign(INV_HUGE, r->d[k]) : 1 / r->d[k];
+    }
+    r->tnear = (real)(tnear * l);
+    r->tfar = (real)(tfar * l);
+    if (!(r->tnear <= r->tfar)) return 0;
+    triangle_ray_setup(r);
+    *len = l;
+    return 1;
+}
+
+typedef struct {
+    const tr_scene *s;
+    const tr_accel *acc;
+    const void *state;
+    const tr_rays_in *in;
+    tr_hits_out *out;
+    uint8_t *blocked;
+} query_ctx;
+
+static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
+    query_ctx *q = vctx;
+    const tr_rays_in *in = q->in;
+    tr_hits_out *out = q->out;
+    tr_ray rays[RAY_BATCH]; tr_hit hits[RAY_BATCH]; tr_counters cnt[RAY_BATCH];
+    double len[RAY_BATCH]; int64_t id[RAY_BATCH];
+    for (int64_t i = begin; i < end;) {
+        int n = 0;
+        for (; i < end && n < RAY_BATCH; i++) {
+            out->t[i] = INFINITY; out->geom_id[i] = -1; out->prim_id[i] = -1;
+            out->u[i] = 0; out->v[i] = 0;
+            out->ng[3 * i] = out->ng[3 * i + 1] = out->ng[3 * i + 2] = 0;
+            if (out->nodes) out->nodes[i] = out->cells[i] = out->prims[i] = 0;
+            if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len[n]))
+                continue;
+            hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
+            cnt[n] = (tr_counters){ 0, 0, 0 };
+            id[n++] = i;
+        }
+        if (n == 0) continue;
+        q->acc->intersect(q->state, q->s, rays, n, hits, cnt);
+        for (int j = 0; j < n; j++) {
+            const int64_t k = id[j];
+            if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
+            if (hits[j].prim < 0) continue;
+            const int32_t p = hits[j].prim, g = q->s->geom[p];
+            out->t[k] = (double)hits[j].t / len[j];
+            out->geom_id[k] = g;
+            out->prim_id[k] = q->s->geoms[g].kind == TR_GEOM_MESH ? p - q->s->geoms[g].prim0 : 0;
+            out->u[k] = hits[j].u; out->v[k] = hits[j].v;
+            real ng[3];
+            prim_api_normal(q->s, &rays[j], &hits[j], ng);
+            for (int c = 0; c < 3; c++) out->ng[3 * k + c] = ng[c];
+        }
+    }
+}
+
+static void occluded_range(void *vctx, int64_t begin, int64_t end, int tid) {
+    query_ctx *q = vctx;
+    const tr_rays_in *in = q->in;
+    tr_ray rays[RAY_BATCH]; uint8_t blk[RAY_BATCH]; tr_counters cnt[RAY_BATCH];
+    double len; int64_t id[RAY_BATCH];
+    for (int64_t i = begin; i < end;) {
+        int n = 0;
+        for (; i < end && n < RAY_BATCH; i++) {
+            q->blocked[i] = 0;
+            if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len))
+                continue;
+            cnt[n] = (tr_counters){ 0, 0, 0 };
+            id[n++] = i;
+        }
+        if (n == 0) continue;
+        q->acc->occluded(q->state, q->s, rays, n, blk, cnt);
+        for (int j = 0; j < n; j++) q->blocked[id[j]] = blk[j];
+    }
+}
+
+/* An accelerator instance: its table and its state. */
+typedef struct { const tr_accel *acc; void *state; } accel_handle;
+
+static const tr_accel *accel_table(int index) {
+    return (const tr_accel *)TR_SUF(tr_accels)[index];
+}
+
+tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
+                                 tr_build_stats *st, char *err) {
+    *out = NULL;
+    accel_handle *h = calloc(1, sizeof *h);
+    if (!h) return TR_ERR_NOMEM;
+    h->acc = accel_table(index);
+    tr_status rc = h->acc->build(scene, p, &h->state, st, err);
+    if (rc != TR_OK) { free(h); return rc; }
+    *out = h;
+    return TR_OK;
+}
+
+void TR_SUF(tr_accel_free)(void *ptr) {
+    accel_handle *h = ptr;
+    if (!h) return;
+    h->acc->free(h->state);
+    free(h);
+}
+
+tr_status TR_SUF(tr_intersect)(const void *scene, const void *accel, const tr_rays_in *in,
+                               tr_hits_out *out, int nthreads) {
+    const accel_handle *h = accel;
+    query_ctx q = { scene, h->acc, h->state, in, out, NULL };
+    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, intersect_range, &q);
+    return TR_OK;
+}
+
+tr_status TR_SUF(tr_occluded)(const void *scene, const void *accel, const tr_rays_in *in,
+                              uint8_t *blocked, int nthreads) {
+    const accel_handle *h = accel;
+    query_ctx q = { scene, h->acc, h->state, in, NULL, blocked };
+    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, occluded_range, &q);
+    return TR_OK;
+}

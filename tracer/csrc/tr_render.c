@@ -1,0 +1,219 @@
+/* tr_render.c -- the Whitted renderer (DESIGN.md section 4).
+ *
+ * Per camera sample: the closest hit; direct light from every point light through one shadow
+ * ray each (every surface, glass too, is opaque to shadow rays); then, while depth < max_depth,
+ * the perfect mirror reflection and the refraction, recursively. Radiance is linear RGB in
+ * double whatever the geometric precision; a miss is black.
+ *
+ * Offset rule (self-intersection). A secondary ray starts at the hit point P moved along the
+ * geometric normal, to the side the new ray leaves into, by
+ *     delta = OFFSET_SCALE * sum_k |n_k| err_k,
+ * where err is the shape's bound on the rounding error of P (triangles: gamma(7) sum_i |b_i v_i|;
+ * spheres: gamma(5) (|r n| + |c|), per axis; pbrt-v3's error analysis), then rounded one ulp
+ * further away per axis. delta scales with the coordinates' magnitude and with the precision,
+ * so the rule holds from tiny to huge scenes; OFFSET_SCALE = 4 covers the rounding of the next
+ * intersection test, which the bound alone does not. Shadow rays stop just short of the light.
+ */
+
+#define OFFSET_SCALE 4
+#define TR_PI 3.14159265358979323846
+
+typedef struct {
+    const tr_scene *s;
+    const tr_accel *acc;
+    const void *state;
+    const tr_render_desc *rd;
+    float *image;
+    tr_render_stats *stats;     /* one per thread */
+} render_ctx;
+
+static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
+    for (int k = 0; k < 3; k++) {
+        r->o[k] = o[k];
+        r->d[k] = d[k];
+        real a = fabs(d[k]);
+        r->inv[k] = a < 1 / INV_HUGE ? copysign(INV_HUGE, d[k]) : 1 / d[k];
+    }
+    r->tnear = 0;
+    r->tfar = tfar;
+    triangle_ray_setup(r);
+}
+
+static void add_counters(tr_render_stats *st, const tr_counters *c) {
+    st->nodes += c->nodes; st->cells += c->cells; st->prims += c->prims;
+}
+
+/* P offset along ng to the side of w (see the offset rule above). */
+static void offset_origin(const tr_surface *sf, const real w[3], real o[3]) {
+    real delta = 0;
+    for (int k = 0; k < 3; k++) delta += fabs(sf->ng[k]) * sf->err[k];
+    delta *= OFFSET_SCALE;
+    const real sign = dot3(w, sf->ng) < 0 ? -1 : 1;
+    for (int k = 0; k < 3; k++) {
+        const real off = sign * delta * sf->ng[k];
+        o[k] = sf->P[k] + off;
+        if (off > 0) o[k] = nextafter(o[k], REAL_MAX);
+        else if (off < 0) o[k] = nextafter(o[k], -REAL_MAX);
+    }
+}
+
+/* Exact unpolarised Fresnel reflectance of a dielectric interface (Mitsuba's fresnel()).
+ * cos_i is measured against the outward normal (negative: the ray leaves the object).
+ * Returns R; sets cos_t (signed as Mitsuba: opposite to cos_i) and eta_ti. */
+static double fresnel_dielectric(double cos_i, double eta, double *cos_t, double *eta_ti) {
+    const int outside = cos_i >= 0;
+    const double eta_it = outside ? eta : 1 / eta;
+    *eta_ti = outside ? 1 / eta : eta;
+    const double cos_t_sqr = 1 - (*eta_ti) * (*eta_ti) * (1 - cos_i * cos_i);
+    const double ci = fabs(cos_i), ct = sqrt(fmax(0.0, cos_t_sqr));
+    *cos_t = outside ? -ct : ct;
+    if (cos_t_sqr <= 0) return 1;          /* total internal reflection */
+    if (eta == 1) return 0;                /* index matched: no interface */
+    if (ci == 0) return 1;
+    const double a_s = (eta_it * ct - ci) / (eta_it * ct + ci);
+    const double a_p = (eta_it * ci - ct) / (eta_it * ci + ct);
+    return 0.5 * (a_s * a_s + a_p * a_p);
+}
+
+static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], const real d[3],
+                  int depth, double L[3]) {
+    L[0] = L[1] = L[2] = 0;
+    tr_ray r;
+    ray_make(&r, o, d, INFINITY);
+    tr_hit h = { r.tfar, 0, 0, -1 };
+    tr_counters cnt = { 0, 0, 0 };
+    c->acc->intersect(c->state, c->s, &r, 1, &h, &cnt);
+    add_counters(st, &cnt);
+    if (h.prim < 0) return;
+
+    tr_surface sf;
+    prim_surface(c->s, &r, &h, &sf);
+    const double *mat = c->rd->materials + 5 * c->s->geom[h.prim];
+    const int code = (int)mat[0];
+    real wo[3] = { -d[0], -d[1], -d[2] };
+
+    if (code == TR_MAT_DIFFUSE) {
+        /* Two-sided Lambert: the shading normal turned towards the viewer. */
+        real n[3];
+        const real flip = dot3(sf.ns, wo) < 0 ? -1 : 1;
+        for (int k = 0; k < 3; k++) n[k] = flip * sf.ns[k];
+        for (int l = 0; l < c->rd->nlights; l++) {
+            const double *light = c->rd->lights + 6 * l;
+            real to[3] = { (real)light[0] - sf.P[0], (real)light[1] - sf.P[1], (real)light[2] - sf.P[2] };
+            const double dist2 = (double)dot3(to, to);
+            if (!(dist2 > 0)) continue;
+            const real dist = sqrt((real)dist2);
+            real wl[3] = { to[0] / dist, to[1] / dist, to[2] / dist };
+            const double cos_l = dot3(n, wl);
+            if (!(cos_l > 0)) continue;
+            /* Shadow ray from the offset origin to just short of the light. */
+            real so[3], sd[3];
+            offset_origin(&sf, wl, so);
+            for (int k = 0; k < 3; k++) sd[k] = (real)light[k] - so[k];
+            const real slen = sqrt(dot3(sd, sd));
+            if (!(slen > 0)) continue;
+            for (int k = 0; k < 3; k++) sd[k] /= slen;
+            tr_ray sr;
+            ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS));
+            uint8_t blocked = 0;
+            tr_counters sc = { 0, 0, 0 };
+            c->acc->occluded(c->state, c->s, &sr, 1, &blocked, &sc);
+            add_counters(st, &sc);
+            st->shadow++;
+            if (blocked) continue;
+            const double k_d = cos_l / (TR_PI * dist2);
+            for (int k = 0; k < 3; k++) L[k] += mat[1 + k] * light[3 + k] * k_d;
+        }
+    }
+    if (depth >= c->rd->max_depth || code == TR_MAT_DIFFUSE) return;
+
+    const real cos_o = dot3(wo, sf.ns);
+    real wr[3];                                   /* mirror direction about ns */
+    for (int k = 0; k < 3; k++) wr[k] = d[k] + 2 * cos_o * sf.ns[k];
+    normalize3(wr);
+    double Lc[3];
+    real co[3];
+    if (code == TR_MAT_MIRROR) {
+        offset_origin(&sf, wr, co);
+        st->reflected++;
+        trace(c, st, co, wr, depth + 1, Lc);
+        for (int k = 0; k < 3; k++) L[k] += mat[1 + k] * Lc[k];
+        return;
+    }
+    /* Glass: the Fresnel-weighted reflection and the refraction, eta^2-scaled (Mitsuba). */
+    double cos_t, eta_ti;
+    const double R = fresnel_dielectric(cos_o, mat[4], &cos_t, &eta_ti);
+    if (R > 0) {
+        offset_origin(&sf, wr, co);
+        st->reflected++;
+        trace(c, st, co, wr, depth + 1, Lc);
+        for (int k = 0; k < 3; k++) L[k] += R * Lc[k];
+    }
+    if (R < 1) {
+        real wt[3];
+        for (int k = 0; k < 3; k++)
+            wt[k] = (real)(-wo[k] * eta_ti + sf.ns[k] * (cos_t + cos_o * eta_ti));
+        normalize3(wt);
+        offset_origin(&sf, wt, co);
+        st->refracted++;
+        trace(c, st, co, wt, depth + 1, Lc);
+        const double T = (1 - R) * eta_ti * eta_ti;
+        for (int k = 0; k < 3; k++) L[k] += T * Lc[k];
+    }
+}
+
+static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
+    const render_ctx *c = vctx;
+    const tr_render_desc *rd = c->rd;
+    tr_render_stats *st = &c->stats[tid];
+    const int k = rd->spp_side;
+    const double aspect = (double)rd->width / rd->height, th = rd->tan_half_fov;
+    real o[3] = { (real)rd->origin[0], (real)rd->origin[1], (real)rd->origin[2] };
+    for (int64_t p = begin; p < end; p++) {
+        const int i = (int)(p % rd->width);
+        const int j = rd->row0 + (int)(p / rd->width);
+        double sum[3] = { 0, 0, 0 };
+        for (int b = 0; b < k; b++) {
+            const double py = j + (b + 0.5) / k;
+            const double y = (1.0 - 2.0 * py / rd->height) * th;
+            for (int a = 0; a < k; a++) {
+                const double px = i + (a + 0.5) / k;
+                const double x = (2.0 * px / rd->width - 1.0) * th * aspect;
+                double dd[3];
+                for (int q = 0; q < 3; q++) dd[q] = rd->forward[q] + x * rd->right[q] + y * rd->up[q];
+                const double len = sqrt(dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]);
+                real dir[3] = { (real)(dd[0] / len), (real)(dd[1] / len), (real)(dd[2] / len) };
+                double L[3];
+                st->primary++;
+                trace(c, st, o, dir, 0, L);
+                for (int q = 0; q < 3; q++) sum[q] += L[q];
+            }
+        }
+        float *px = c->image + 3 * ((int64_t)j * rd->width + i);
+        for (int q = 0; q < 3; q++) px[q] = (float)(sum[q] / (k * k));
+    }
+}
+
+tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_render_desc *rd,
+                            float *image, tr_render_stats *out, int nthreads, char *err) {
+    const tr_scene *s = scene;
+    const accel_handle *h = accel;
+    if (rd->nmaterials != s->ngeoms) {
+        snprintf(err, TR_ERRLEN, "materials: %d given for %d geometries", rd->nmaterials, s->ngeoms);
+        return TR_ERR_VALUE;
+    }
+    if (nthreads < 1) nthreads = 1;
+    tr_render_stats *per = calloc(nthreads, sizeof *per);
+    if (!per) return TR_ERR_NOMEM;
+    render_ctx c = { s, h->acc, h->state, rd, image, per };
+    const int64_t npix = (int64_t)(rd->row1 - rd->row0) * rd->width;
+    tr_parallel_for(npix, 16, nthreads, render_range, &c);
+    memset(out, 0, sizeof *out);
+    for (int t = 0; t < nthreads; t++) {
+        out->primary += per[t].primary; out->shadow += per[t].shadow;
+        out->reflected += per[t].reflected; out->refracted += per[t].refracted;
+        out->nodes += per[t].nodes; out->cells += per[t].cells; out->prims += per[t].prims;
+    }
+    free(per);
+    return TR_OK;
+}

@@ -1,0 +1,86 @@
+"""tr.render: the Whitted renderer of the C core (DESIGN.md section 4)."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import _core
+from .camera import Camera, spp_side
+from .materials import pack
+from .scene import Scene, _precision, _threads
+
+RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
+
+
+def _scene_tables(scene: Scene):
+    mats = np.array([[code, *rgb, ior] for code, rgb, ior in
+                     (pack(g.material) for g in scene.geometries)], dtype=np.float64).reshape(-1, 5)
+    lights = np.array([[*p, *i] for p, i in scene.lights], dtype=np.float64).reshape(-1, 6)
+    return np.ascontiguousarray(mats), np.ascontiguousarray(lights)
+
+
+def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, max_depth: int = 5,
+           accel: str = "bvh", precision: str = "float64", threads=None, progress=None,
+           stats: dict | None = None, **accel_params) -> np.ndarray:
+    """Render a (height, width, 3) float32 linear-RGB radiance image.
+
+    progress: None (a bar only when the render takes more than ~2 s), True or False.
+    stats: pass a dict to receive ray counts by type and traversal counters."""
+    if not isinstance(camera, Camera):
+        raise ValueError(f"camera must be a tr.Camera, got {camera!r}")
+    for name, value in (("width", width), ("height", height)):
+        if int(value) != value or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    width, height = int(width), int(height)
+    spp_side(spp)
+    if int(max_depth) != max_depth or max_depth < 0:
+        raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
+    bits = _precision(precision)
+    nthreads = _threads(threads)
+    cap = scene._accel(accel, bits, accel_params)
+    core = scene._core(bits)
+    mats, lights = _scene_tables(scene)
+    f, r, u = camera.frame()
+    th = math.tan(math.radians(camera.fov) / 2.0)     # as Camera.rays computes it
+    cam = np.ascontiguousarray(np.concatenate([camera.origin, f, r, u, [th]]), np.float64)
+    image = np.zeros((height, width, 3), dtype=np.float32)
+    totals = {}
+
+    def run(y0, y1):
+        s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), int(max_depth),
+                         y0, y1, nthreads, image)
+        for k, v in s.items():
+            totals[k] = totals.get(k, 0) + v
+
+    # Render in bands of rows so that a progress bar can follow long renders.
+    t0 = time.perf_counter()
+    band = max(1, min(height, 16))
+    bar = None
+    y = 0
+    while y < height:
+        y1 = min(height, y + band)
+        run(y, y1)
+        y = y1
+        elapsed = time.perf_counter() - t0
+        if bar is None and y < height and progress is not False and (progress or elapsed > 0.5):
+            est = elapsed / y * height
+            if progress or est > 2.0:
+                bar = _bar(height, y)
+        if bar is not None:
+            bar.update(y1 - bar.n)
+    if bar is not None:
+        bar.close()
+    if stats is not None:
+        stats.update(totals)
+        stats["time"] = time.perf_counter() - t0
+    return image
+
+
+def _bar(total, done):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is optional for the tracer itself
+        return None
+    return tqdm(total=total, initial=done, unit="row", desc="render", leave=False)
