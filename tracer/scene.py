@@ -280,6 +280,21 @@ class Scene:
         _core.occluded(self._core(bits), cap, O, D, tn, tf, blocked, _threads(threads))
         return blocked.view(bool)
 
+    def spawn(self, origins, directions, new_directions, accel="bvh", precision="float64",
+              threads=None, **accel_params) -> np.ndarray:
+        """Where secondary rays start: for each ray's closest hit, the origin from which a ray
+        leaving in new_directions[i] starts under the renderer's offset rule (tr_prims.c);
+        NaN rows where the ray misses."""
+        bits = _precision(precision)
+        O, D, tn, tf = self._rays(origins, directions, 0.0, np.inf)
+        W = _array(new_directions, "new_directions")
+        if W.shape != O.shape:
+            raise ValueError(f"new_directions must have shape {O.shape}, got {W.shape}")
+        cap = self._accel(accel, bits, accel_params)
+        out = np.empty_like(O)
+        _core.spawn(self._core(bits), cap, O, D, tn, tf, W, out, _threads(threads))
+        return out
+
     def __repr__(self):
         kinds = {}
         for g in self._geoms:

@@ -342,6 +342,32 @@ static PyObject *py_occluded(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ---- spawn(scene, accel, O, D, tnear, tfar, W, out, threads) ------------------------------- */
+static PyObject *py_spawn(PyObject *self, PyObject *args) {
+    PyObject *scap, *acap, *O, *D, *tn, *tf, *W, *out;
+    int nthreads;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOi", &scap, &acap, &O, &D, &tn, &tf, &W, &out, &nthreads)) return NULL;
+    scene_obj *s; accel_obj *a;
+    if (get_pair(scap, acap, &s, &a) != 0) return NULL;
+    buffers b = { .n = 0 };
+    tr_rays_in in;
+    const double *w;
+    double *spawn;
+    if (rays_in(&b, O, D, tn, tf, &in) != 0 || !(w = buf(&b, W, 'd', 3 * in.n, 0, "new directions")) ||
+        !(spawn = buf(&b, out, 'd', 3 * in.n, 1, "spawn"))) {
+        release(&b);
+        return NULL;
+    }
+    tr_status rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = s->bits == 32 ? tr_spawn_f32(s->scene, a->accel, &in, w, spawn, nthreads)
+                       : tr_spawn_f64(s->scene, a->accel, &in, w, spawn, nthreads);
+    Py_END_ALLOW_THREADS
+    release(&b);
+    if (rc != TR_OK) return raise_status(rc, "");
+    Py_RETURN_NONE;
+}
+
 /* ---- render(scene, accel, camera[13], materials, lights, w, h, spp, depth, y0, y1, threads, image) */
 static PyObject *py_render(PyObject *self, PyObject *args) {
     PyObject *scap, *acap, *cam, *mats, *lights, *image;
@@ -400,6 +426,7 @@ static PyMethodDef methods[] = {
     { "accel_build", py_accel_build, METH_VARARGS, "build an accelerator" },
     { "intersect", py_intersect, METH_VARARGS, "closest hits of a ray batch" },
     { "occluded", py_occluded, METH_VARARGS, "any hit of a ray batch" },
+    { "spawn", py_spawn, METH_VARARGS, "offset origins of secondary rays" },
     { "render", py_render, METH_VARARGS, "Whitted render of a band of rows" },
     { NULL, NULL, 0, NULL }
 };

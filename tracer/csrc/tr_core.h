@@ -127,6 +127,8 @@ typedef struct {
                                tr_hits_out *out, int nthreads);                              \
     tr_status tr_occluded_##S(const void *scene, const void *accel, const tr_rays_in *in,   \
                               uint8_t *blocked, int nthreads);                               \
+    tr_status tr_spawn_##S(const void *scene, const void *accel, const tr_rays_in *in,       \
+                           const double *w, double *spawn, int nthreads);                    \
     tr_status tr_render_##S(const void *scene, const void *accel, const tr_render_desc *rd, \
                             float *image, tr_render_stats *st, int nthreads, char *err);
 TR_DECLARE_API(f32)

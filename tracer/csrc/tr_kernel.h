@@ -32,15 +32,14 @@ typedef double real;
 
 /* Bound on the relative error of n floating-point operations (pbrt's gamma(n)). */
 #define GAMMA(n) (((n) * REAL_EPS) / (1 - (n) * REAL_EPS))
-/* Stand-in for 1/0 in the slab test: huge but finite, so (lo - o) * inv is never NaN. */
-#define INV_HUGE ((real)1e30)
 
 typedef struct { real lo[3], hi[3]; } tr_box;
 
 /* A ray as every kernel sees it (direction of unit length). */
 typedef struct {
     real o[3], d[3];
-    real inv[3];            /* 1/d, zero components replaced by +-INV_HUGE */
+    real inv[3];            /* 1/d exactly: +-inf for +-0 components (see box_hit) */
+    int neg[3];             /* sign bit of d: which slab plane is entered first */
     real tnear, tfar;
     int kx, ky, kz;         /* watertight triangle test: axis permutation ... */
     real Sx, Sy, Sz;        /* ... and shear (Woop, Benthin, Wald 2013) */
@@ -113,17 +112,20 @@ static inline real box_area(const tr_box *b) {
     return 2 * (e0*e1 + e1*e2 + e2*e0);
 }
 
-/* Slab test (Kay & Kajiya; the reciprocal trick of Williams et al. 2005). Returns 1 and the
- * entry distance if the ray's [tnear, tfar] overlaps the box. The far distance is scaled by
- * 1 + 2 gamma(3) so that rounding never culls a box the ray touches (pbrt-v3). */
+/* Slab test (Kay & Kajiya; Williams et al. 2005, as pbrt-v3's Bounds3::IntersectP). Returns 1
+ * and the entry distance if the ray's [tnear, tfar] overlaps the box. The near and far planes
+ * are chosen by the direction's sign bit, so -0.0 works. A zero direction component gives
+ * inv = +-inf; if the origin lies exactly on that slab's plane the product is 0 * inf = NaN,
+ * and the comparisons below ignore NaN, which treats the ray (which runs inside the plane) as
+ * inside the slab, as the primitive tests do. The far distance is scaled by 1 + 2 gamma(3) so
+ * that rounding never culls a box the ray touches. */
 static inline int box_hit(const tr_box *b, const tr_ray *r, real tfar, real *tentry) {
     real t0 = r->tnear, t1 = tfar;
     for (int k = 0; k < 3; k++) {
-        real a = (b->lo[k] - r->o[k]) * r->inv[k];
-        real c = (b->hi[k] - r->o[k]) * r->inv[k];
-        real lo = rmin(a, c), hi = rmax(a, c) * (1 + 2 * GAMMA(3));
-        t0 = rmax(t0, lo);
-        t1 = rmin(t1, hi);
+        const real tn = ((r->neg[k] ? b->hi[k] : b->lo[k]) - r->o[k]) * r->inv[k];
+        const real tf = ((r->neg[k] ? b->lo[k] : b->hi[k]) - r->o[k]) * r->inv[k] * (1 + 2 * GAMMA(3));
+        if (tn > t0) t0 = tn;      /* false for NaN: ignored */
+        if (tf < t1) t1 = tf;
     }
     *tentry = t0;
     return t0 <= t1;

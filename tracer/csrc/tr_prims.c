@@ -69,3 +69,29 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
         break;
     }
 }
+
+/* Offset rule (self-intersection). A secondary ray starts at the hit point P moved along the
+ * geometric normal, to the side the new ray leaves into, by
+ *     delta = OFFSET_SCALE * sum_k |n_k| err_k,
+ * where err is the shape's bound on the rounding error of P (triangles: gamma(7) max |v_ik|;
+ * spheres: gamma(5) (|r n| + |c|), per axis; after pbrt-v3's error analysis), then rounded one ulp
+ * further away per axis. delta scales with the coordinates' magnitude and with the precision,
+ * so the rule holds from tiny to huge scenes; OFFSET_SCALE = 4 covers the rounding of the next
+ * intersection test, which the bound alone does not. Shadow rays stop just short of the light.
+ */
+#define OFFSET_SCALE 4
+
+/* P offset along ng to the side of w (see the offset rule above). */
+static void offset_origin(const tr_surface *sf, const real w[3], real o[3]) {
+    real delta = 0;
+    for (int k = 0; k < 3; k++) delta += fabs(sf->ng[k]) * sf->err[k];
+    delta *= OFFSET_SCALE;
+    const real sign = dot3(w, sf->ng) < 0 ? -1 : 1;
+    for (int k = 0; k < 3; k++) {
+        const real off = sign * delta * sf->ng[k];
+        o[k] = sf->P[k] + off;
+        if (off > 0) o[k] = nextafter(o[k], REAL_MAX);
+        else if (off < 0) o[k] = nextafter(o[k], -REAL_MAX);
+    }
+}
+

@@ -23,8 +23,8 @@ static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnea
         r->o[k] = (real)o[k];
         r->d[k] = (real)dn[k];
         if (!isfinite(r->o[k])) return 0;
-        real a = fabs(r->d[k]);
-        r->inv[k] = a < 1 / INV_HUGE ? copysign(INV_HUGE, r->d[k]) : 1 / r->d[k];
+        r->inv[k] = 1 / r->d[k];
+        r->neg[k] = signbit(r->d[k]) != 0;
     }
     r->tnear = (real)(tnear * l);
     r->tfar = (real)(tfar * l);
@@ -139,5 +139,39 @@ tr_status TR_SUF(tr_occluded)(const void *scene, const void *accel, const tr_ray
     const accel_handle *h = accel;
     query_ctx q = { scene, h->acc, h->state, in, NULL, blocked };
     tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, occluded_range, &q);
+    return TR_OK;
+}
+
+/* Spawn points: for each ray's closest hit, the origin a secondary ray leaving in direction
+ * w[i] starts from (the renderer's offset rule); NaN where the ray misses. Lets tests and
+ * experiments check self-intersection with exactly the renderer's rule. */
+typedef struct { query_ctx q; const double *w; double *spawn; } spawn_ctx;
+
+static void spawn_range(void *vctx, int64_t begin, int64_t end, int tid) {
+    spawn_ctx *sc = vctx;
+    const tr_rays_in *in = sc->q.in;
+    for (int64_t i = begin; i < end; i++) {
+        double *out = sc->spawn + 3 * i;
+        out[0] = out[1] = out[2] = NAN;
+        tr_ray r;
+        double len;
+        if (!ray_init(&r, in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len)) continue;
+        tr_hit h = { r.tfar, 0, 0, -1 };
+        tr_counters c = { 0, 0, 0 };
+        sc->q.acc->intersect(sc->q.state, sc->q.s, &r, 1, &h, &c);
+        if (h.prim < 0) continue;
+        tr_surface sf;
+        prim_surface(sc->q.s, &r, &h, &sf);
+        real w[3] = { (real)sc->w[3 * i], (real)sc->w[3 * i + 1], (real)sc->w[3 * i + 2] }, o[3];
+        offset_origin(&sf, w, o);
+        for (int k = 0; k < 3; k++) out[k] = o[k];
+    }
+}
+
+tr_status TR_SUF(tr_spawn)(const void *scene, const void *accel, const tr_rays_in *in,
+                           const double *w, double *spawn, int nthreads) {
+    const accel_handle *h = accel;
+    spawn_ctx sc = { { scene, h->acc, h->state, in, NULL, NULL }, w, spawn };
+    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, spawn_range, &sc);
     return TR_OK;
 }

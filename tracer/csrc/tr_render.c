@@ -4,18 +4,8 @@
  * ray each (every surface, glass too, is opaque to shadow rays); then, while depth < max_depth,
  * the perfect mirror reflection and the refraction, recursively. Radiance is linear RGB in
  * double whatever the geometric precision; a miss is black.
- *
- * Offset rule (self-intersection). A secondary ray starts at the hit point P moved along the
- * geometric normal, to the side the new ray leaves into, by
- *     delta = OFFSET_SCALE * sum_k |n_k| err_k,
- * where err is the shape's bound on the rounding error of P (triangles: gamma(7) sum_i |b_i v_i|;
- * spheres: gamma(5) (|r n| + |c|), per axis; pbrt-v3's error analysis), then rounded one ulp
- * further away per axis. delta scales with the coordinates' magnitude and with the precision,
- * so the rule holds from tiny to huge scenes; OFFSET_SCALE = 4 covers the rounding of the next
- * intersection test, which the bound alone does not. Shadow rays stop just short of the light.
  */
 
-#define OFFSET_SCALE 4
 #define TR_PI 3.14159265358979323846
 
 typedef struct {
@@ -31,8 +21,8 @@ static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
     for (int k = 0; k < 3; k++) {
         r->o[k] = o[k];
         r->d[k] = d[k];
-        real a = fabs(d[k]);
-        r->inv[k] = a < 1 / INV_HUGE ? copysign(INV_HUGE, d[k]) : 1 / d[k];
+        r->inv[k] = 1 / d[k];
+        r->neg[k] = signbit(d[k]) != 0;
     }
     r->tnear = 0;
     r->tfar = tfar;
@@ -41,20 +31,6 @@ static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
 
 static void add_counters(tr_render_stats *st, const tr_counters *c) {
     st->nodes += c->nodes; st->cells += c->cells; st->prims += c->prims;
-}
-
-/* P offset along ng to the side of w (see the offset rule above). */
-static void offset_origin(const tr_surface *sf, const real w[3], real o[3]) {
-    real delta = 0;
-    for (int k = 0; k < 3; k++) delta += fabs(sf->ng[k]) * sf->err[k];
-    delta *= OFFSET_SCALE;
-    const real sign = dot3(w, sf->ng) < 0 ? -1 : 1;
-    for (int k = 0; k < 3; k++) {
-        const real off = sign * delta * sf->ng[k];
-        o[k] = sf->P[k] + off;
-        if (off > 0) o[k] = nextafter(o[k], REAL_MAX);
-        else if (off < 0) o[k] = nextafter(o[k], -REAL_MAX);
-    }
 }
 
 /* Exact unpolarised Fresnel reflectance of a dielectric interface (Mitsuba's fresnel()).

@@ -57,12 +57,18 @@ static inline void triangle_bounds(const real *v, tr_box *b) {
     box_grow_point(b, v); box_grow_point(b, v + 3); box_grow_point(b, v + 6);
 }
 
-/* Hit point from the barycentrics, and pbrt-v3's bound on its rounding error. */
+/* Hit point from the barycentrics, and a bound on the error that matters for leaving the
+ * surface: pbrt-v3's gamma(7) sum_i |b_i v_i| bounds the rounding of P, but the next ray's
+ * intersection test rounds the triangle's coordinates relative to its origin, so the bound is
+ * taken as gamma(7) max_ik |v_ik| on every axis (it never vanishes for a triangle lying in a
+ * coordinate plane, where pbrt's per-axis bound is 0). */
 static inline void triangle_point(const real *v, const tr_hit *h, real P[3], real err[3]) {
     const real b0 = 1 - h->u - h->v, b1 = h->u, b2 = h->v;
+    real m = 0;
+    for (int k = 0; k < 9; k++) m = rmax(m, fabs(v[k]));
     for (int k = 0; k < 3; k++) {
         P[k] = b0 * v[k] + b1 * v[3 + k] + b2 * v[6 + k];
-        err[k] = GAMMA(7) * (fabs(b0 * v[k]) + fabs(b1 * v[3 + k]) + fabs(b2 * v[6 + k]));
+        err[k] = GAMMA(7) * m;
     }
 }
 

@@ -1,0 +1,121 @@
+"""Every accelerator in the registry agrees with brute force (the oracle).
+
+Ties: a ray through an edge or vertex shared by several triangles hits all of them at the
+same point; the accelerators may pick any of them. Where prim or geom ids differ, the test
+requires the two hits to be at the same distance (relative 1e-5 in float32, 1e-12 in float64,
+the rounding of two triangles' t at one point) instead of the same id.
+"""
+import numpy as np
+import pytest
+
+import tracer as tr
+from util import axis_rays, edge_vertex_rays, icosphere, random_rays, random_scene
+
+ACCELS = [a for a in tr.accelerators() if a != "brute"]
+PRECISIONS = ["float32", "float64"]
+TIE_RTOL = {"float32": 1e-5, "float64": 1e-12}
+
+
+def assert_same_hits(scene, O, D, accel, precision, context, **kw):
+    ref = scene.intersect(O, D, accel="brute", precision=precision, **kw)
+    got = scene.intersect(O, D, accel=accel, precision=precision, **kw)
+    hit_ref, hit_got = ref.geom_id >= 0, got.geom_id >= 0
+    bad = np.flatnonzero(hit_ref != hit_got)
+    assert bad.size == 0, (f"{context}: {accel}/{precision} hit/miss differs from brute on "
+                           f"{bad.size} rays, first indices {bad[:5].tolist()}, "
+                           f"origins {O[bad[:2]].tolist()} directions {D[bad[:2]].tolist()}")
+    both = hit_ref & hit_got
+    same_id = (ref.geom_id == got.geom_id) & (ref.prim_id == got.prim_id)
+    # Same primitive: the same test on the same ray, so the same t bit for bit.
+    k = both & same_id
+    np.testing.assert_array_equal(got.t[k], ref.t[k], err_msg=f"{context}: {accel}/{precision} t")
+    # Different primitive: only a tie at one point is allowed.
+    tie = both & ~same_id
+    rel = np.abs(got.t[tie] - ref.t[tie]) / np.maximum(np.abs(ref.t[tie]), 1e-300)
+    worst = np.flatnonzero(tie)[np.argsort(-rel)[:3]] if tie.any() else []
+    assert np.all(rel <= TIE_RTOL[precision]), (
+        f"{context}: {accel}/{precision} picks another primitive at another distance on rays "
+        f"{list(worst)} (relative t gap up to {rel.max():.3g})")
+    return ref, got
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("accel", ACCELS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_scenes(accel, precision, seed):
+    scene = random_scene(seed)
+    O, D = random_rays(seed + 100, 3000)
+    assert_same_hits(scene, O, D, accel, precision, f"seed {seed} random rays")
+    O, D = axis_rays()
+    assert_same_hits(scene, O, D, accel, precision, f"seed {seed} axis-parallel rays")
+    # Bounded intervals: closest hit within [tnear, tfar] and any hit agree with brute force.
+    O, D = random_rays(seed + 200, 2000)
+    rng = np.random.default_rng(seed)
+    tnear, tfar = rng.uniform(0, 1, len(O)), rng.uniform(1, 4, len(O))
+    assert_same_hits(scene, O, D, accel, precision, f"seed {seed} [tnear, tfar]", tnear=tnear, tfar=tfar)
+    occ_ref = scene.occluded(O, D, tnear=tnear, tfar=tfar, accel="brute", precision=precision)
+    occ = scene.occluded(O, D, tnear=tnear, tfar=tfar, accel=accel, precision=precision)
+    np.testing.assert_array_equal(occ, occ_ref, err_msg=f"seed {seed}: {accel} occluded")
+
+
+def inside_convex(V, F, P):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    side = np.einsum("fk,pfk->pf", n, P[:, None, :] - V[F[:, 0]][None])
+    return np.all(side < 0, axis=1)
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("accel", ["brute"] + ACCELS)
+def test_edges_and_vertices_of_closed_mesh_always_hit(accel, precision):
+    V, F = icosphere(level=2)
+    scene = tr.Scene()
+    scene.add_mesh(V, F)
+    for origin in [(3.1, 2.3, 1.7), (0.0, 0.0, 4.0), (0.05, -0.1, 0.02)]:   # outside and inside
+        # In float32 the vertices and rays are rounded: the rays pass within an ulp of the
+        # vertices and edges, which a watertight test must still catch.
+        O, D = edge_vertex_rays(V, F, origin)
+        # From outside, a ray that only touches the (convex) mesh at a silhouette vertex or edge
+        # may pass beside it once rounded; every ray that enters the interior just before or
+        # after its target must hit.
+        target = O + D
+        must = inside_convex(V, F, target - 1e-6 * D) | inside_convex(V, F, target + 1e-6 * D)
+        hits = scene.intersect(O, D, accel=accel, precision=precision)
+        miss = np.flatnonzero((hits.geom_id < 0) & must)
+        assert miss.size == 0, f"{accel}/{precision}: {miss.size} edge/vertex rays from {origin} miss"
+        if accel != "brute":
+            assert_same_hits(scene, O, D, accel, precision, f"edge/vertex rays from {origin}")
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("accel", ACCELS)
+def test_grazing_rays(accel, precision):
+    # Rays skimming a sphere's silhouette and a plane at tiny angles.
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0)
+    V = np.array([[-3, -3, -1.5], [3, -3, -1.5], [3, 3, -1.5], [-3, 3, -1.5]], float)
+    scene.add_mesh(V, np.array([[0, 1, 2], [0, 2, 3]]))
+    rng = np.random.default_rng(7)
+    n = 2000
+    y = 1.0 + rng.uniform(-1e-6, 1e-6, n)
+    O = np.stack([np.full(n, -5.0), y, rng.uniform(-0.1, 0.1, n)], axis=1)
+    D = np.tile([1.0, 0.0, 0.0], (n, 1))
+    D[:, 1] = rng.uniform(-1e-7, 1e-7, n)
+    assert_same_hits(scene, O, D, accel, precision, "sphere silhouette")
+    O2 = np.stack([rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), np.full(n, -1.5 + 1e-3)], axis=1)
+    D2 = np.stack([np.ones(n), rng.uniform(-1, 1, n), -rng.uniform(0, 1e-3, n)], axis=1)
+    assert_same_hits(scene, O2, D2, accel, precision, "plane at grazing angles")
+
+
+@pytest.mark.parametrize("accel", ACCELS)
+def test_rays_from_inside_closed_shapes_hit(accel):
+    rng = np.random.default_rng(3)
+    scene = tr.Scene()
+    V, F = icosphere(level=2, radius=1.0, center=(2.0, 0, 0))
+    scene.add_mesh(V, F)
+    scene.add_sphere((-2.0, 0, 0), 1.0)
+    for c in [(2.0, 0, 0), (-2.0, 0, 0)]:
+        O = np.asarray(c) + rng.uniform(-0.5, 0.5, (2000, 3))
+        D = rng.normal(size=(2000, 3))
+        for precision in PRECISIONS:
+            hits = scene.intersect(O, D, accel=accel, precision=precision)
+            assert np.all(hits.geom_id >= 0), f"{accel}/{precision}: rays from inside {c} escaped"

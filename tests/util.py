@@ -1,0 +1,120 @@
+"""Scenes and rays shared by the tests: closed and open meshes, overlapping spheres, and the
+adversarial rays of issue 2 (edges, vertices, axis-parallel with signed zeros, grazing)."""
+from __future__ import annotations
+
+import numpy as np
+
+import tracer as tr
+
+
+def icosphere(level=1, radius=1.0, center=(0.0, 0.0, 0.0)):
+    """Closed triangle mesh with outward winding; vertices shared (watertight)."""
+    t = (1 + 5 ** 0.5) / 2
+    V = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
+         (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    F = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
+         (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
+         (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    V = [np.array(v, float) / np.linalg.norm(v) for v in V]
+    for _ in range(level):
+        cache, F2 = {}, []
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = V[a] + V[b]
+                V.append(m / np.linalg.norm(m))
+                cache[key] = len(V) - 1
+            return cache[key]
+        for a, b, c in F:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            F2 += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        F = F2
+    return np.array(V) * radius + np.asarray(center, float), np.array(F, np.int32)
+
+
+def grid_plane(n=4, size=2.0, z=0.0, jitter=0.0, rng=None):
+    """Open mesh: an n x n grid of quads split in two triangles, in the plane z."""
+    xs = np.linspace(-size / 2, size / 2, n + 1)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    V = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], axis=1)
+    if jitter and rng is not None:
+        V[:, 2] += rng.uniform(-jitter, jitter, len(V))
+    F = []
+    for i in range(n):
+        for j in range(n):
+            a = i * (n + 1) + j
+            b, c, d = a + n + 1, a + 1, a + n + 2
+            F += [(a, b, d), (a, d, c)]
+    return V, np.array(F, np.int32)
+
+
+def random_scene(seed, n_spheres=6, n_meshes=3, scale=1.0, offset=(0.0, 0.0, 0.0)):
+    """Overlapping spheres, closed icospheres and open jittered planes."""
+    rng = np.random.default_rng(seed)
+    s = tr.Scene()
+    off = np.asarray(offset, float)
+    for _ in range(n_spheres):
+        s.add_sphere(off + scale * rng.uniform(-1, 1, 3), scale * rng.uniform(0.1, 0.6))
+    for k in range(n_meshes):
+        if k % 2 == 0:
+            V, F = icosphere(level=int(rng.integers(1, 3)), radius=scale * rng.uniform(0.2, 0.8),
+                             center=off + scale * rng.uniform(-1, 1, 3))
+        else:
+            V, F = grid_plane(n=int(rng.integers(2, 6)), size=2 * scale, z=0.0, jitter=0.1 * scale, rng=rng)
+            V = V + off + scale * np.array([0, 0, rng.uniform(-0.5, 0.5)])
+        s.add_mesh(V, F)
+    return s
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def random_rays(seed, n, scale=1.0, offset=(0.0, 0.0, 0.0)):
+    """Rays from outside the scene towards it, from inside it, and random."""
+    rng = np.random.default_rng(seed)
+    off = np.asarray(offset, float)
+    k = n // 3
+    o1 = off + scale * unit(rng.normal(size=(k, 3))) * 4
+    d1 = unit(off + scale * rng.uniform(-1, 1, (k, 3)) - o1)
+    o2 = off + scale * rng.uniform(-1.2, 1.2, (k, 3))
+    d2 = unit(rng.normal(size=(k, 3)))
+    o3 = off + scale * rng.uniform(-3, 3, (n - 2 * k, 3))
+    d3 = rng.normal(size=(n - 2 * k, 3))
+    return np.concatenate([o1, o2, o3]), np.concatenate([d1, d2, d3])
+
+
+def axis_rays(scale=1.0, offset=(0.0, 0.0, 0.0), n=7):
+    """Axis-parallel rays with +0.0 and -0.0 components, through a lattice of points."""
+    off = np.asarray(offset, float)
+    pts = np.linspace(-1.0, 1.0, n) * scale
+    O, D = [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            for zero in (0.0, -0.0):
+                d = np.full(3, zero)
+                d[axis] = sign
+                for a in pts:
+                    for b in pts:
+                        o = off.copy()
+                        o[axis] -= sign * 4 * scale
+                        o[(axis + 1) % 3] += a
+                        o[(axis + 2) % 3] += b
+                        O.append(o)
+                        D.append(d.copy())
+    return np.array(O), np.array(D)
+
+
+def edge_vertex_rays(V, F, origin):
+    """Rays from `origin` aimed exactly at every vertex and every edge midpoint of a mesh."""
+    targets = [V]
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    targets.append(0.5 * (V[E[:, 0]] + V[E[:, 1]]))
+    P = np.concatenate(targets)
+    O = np.broadcast_to(np.asarray(origin, float), P.shape).copy()
+    return O, P - O
+
+
+def hit_points(O, D, hits):
+    return O + hits.t[:, None] * D
