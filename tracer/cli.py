@@ -1,0 +1,158 @@
+"""The `tracer` command.
+
+    tracer render SCENE.toml -o out.png [--accel NAME] [--spp N] [--size WxH] [--depth N]
+                                        [--threads N] [--precision float32|float64]
+    tracer check SCENE.toml ...         (reference.check: the tracer against Embree and Mitsuba)
+
+`render` takes its settings from the scene file's [render] table; options given on the command
+line override them. The output format follows the suffix: .png (8-bit sRGB), .exr or .npy
+(linear float radiance). A scene file that cannot be loaded exits with status 2 and a message
+naming the file and key; other bad arguments exit with status 2 too.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .imageio import FORMATS, image_format, write_image
+from .render import render
+from .sceneio import SceneFileError, load_scene
+
+EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
+EXIT_FAILURE = 1   # the render or the output file failed
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}")
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
+    return w, h
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return n
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tracer", description="Whitted ray tracer: render TOML scene files "
+        "(format: docs/scene-format.md) and check them against Embree and Mitsuba 3.")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    render = commands.add_parser(
+        "render", help="render a scene file to an image",
+        description="Render a scene file. Options override the file's [render] table.")
+    render.add_argument("scene", type=Path, metavar="SCENE.toml")
+    render.add_argument("-o", "--output", type=Path, metavar="OUT",
+                        help="output image: " + ", ".join(f"{s} ({d})" for s, d in FORMATS.items())
+                        + "; default: the scene's name with .png, in the current directory")
+    render.add_argument("--accel", metavar="NAME", help="accelerator (tr.accelerators())")
+    render.add_argument("--spp", type=_positive_int, metavar="N",
+                        help="samples per pixel, a square: 1, 4, 9, 16, ...")
+    render.add_argument("--size", type=_size, metavar="WxH", help="image size, e.g. 640x480")
+    render.add_argument("--depth", type=_nonnegative_int, metavar="N",
+                        help="maximum number of specular bounces (max_depth)")
+    render.add_argument("--threads", type=_positive_int, metavar="N",
+                        help="render threads (default: all cores; the image does not depend on it)")
+    render.add_argument("--precision", choices=["float32", "float64"])
+    render.set_defaults(run=run_render)
+
+    # `check` belongs to reference/check.py, which parses its own arguments (see main()).
+    commands.add_parser(
+        "check", add_help=False,
+        help="check a scene against Embree and Mitsuba 3 (needs the [reference] extra)")
+    return parser
+
+
+def run_render(args) -> int:
+    output = args.output or Path(args.scene.stem + ".png")
+    try:
+        image_format(output)
+    except ValueError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    try:
+        scene, camera, settings = load_scene(args.scene)
+    except SceneFileError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+
+    # Command-line options override the scene file's [render] table.
+    overrides = {"accel": args.accel, "spp": args.spp, "max_depth": args.depth,
+                 "precision": args.precision}
+    settings.update({k: v for k, v in overrides.items() if v is not None})
+    if args.size is not None:
+        settings["width"], settings["height"] = args.size
+
+    t0 = time.perf_counter()
+    try:
+        image = render(scene, camera, settings["width"], settings["height"],
+                       spp=settings["spp"], max_depth=settings["max_depth"],
+                       accel=settings["accel"], precision=settings["precision"],
+                       threads=args.threads)
+    except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, ...)
+        return _fail(str(exc), EXIT_USAGE)
+    seconds = time.perf_counter() - t0
+    try:
+        write_image(output, image)
+    except OSError as exc:
+        return _fail(f"cannot write {output}: {exc.strerror or exc}", EXIT_FAILURE)
+
+    clipped = float(np.mean(np.any(image > 1.0, axis=2))) * 100.0
+    print(f"{settings['width']}x{settings['height']}, spp {settings['spp']}, "
+          f"depth {settings['max_depth']}, {settings['accel']} {settings['precision']}: "
+          f"{seconds:.2f} s, mean {float(image.mean()):.3f}, {clipped:.1f}% clipped -> {output}")
+    return 0
+
+
+def run_check(argv: list[str]) -> int:
+    """Hand `tracer check ARGS` to reference.check.main(ARGS), imported only now, since the
+    reference package needs the [reference] extra (embreex, mitsuba, colour-science)."""
+    try:
+        check = importlib.import_module("reference.check")
+        status = check.main(argv)
+    except ModuleNotFoundError as exc:
+        return _fail(f"'tracer check' needs the reference package and its dependencies "
+                     f"(missing module: {exc.name}); install them with: "
+                     f"pip install -e '.[reference]'", EXIT_FAILURE)
+    return int(status or 0)
+
+
+def _fail(message: str, status: int) -> int:
+    print(f"tracer: error: {message}", file=sys.stderr)
+    return status
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # reference.check parses its own options: pass everything after `check` through unchanged.
+    if argv and argv[0] == "check":
+        return run_check(argv[1:])
+    args = build_parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
