@@ -1,0 +1,1 @@
+"""Scripts that regenerate results/ (see `python -m experiments --help`)."""

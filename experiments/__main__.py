@@ -1,0 +1,52 @@
+"""python -m experiments [all|NAME ...] [--quick] [--out DIR]
+
+Regenerates results/: each experiment writes results/NAME.md and .csv (and plots). `all` runs
+every experiment in order; Ctrl-C stops after the current one finishes writing nothing partial,
+and keeps what the finished ones wrote."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+from pathlib import Path
+
+from .common import RESULTS
+
+# name -> module; each module has run(quick: bool, out_dir: Path) -> None
+EXPERIMENTS = {
+    "gallery": "experiments.gallery",
+    "bench_core": "experiments.bench_core",
+}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("names", nargs="*", default=["all"], help=f"all, or some of: {', '.join(EXPERIMENTS)}")
+    p.add_argument("--quick", action="store_true", help="small sizes and few repeats (minutes, not half an hour)")
+    p.add_argument("--out", type=Path, default=RESULTS, help="output directory (default: results/)")
+    a = p.parse_args(argv)
+    names = list(EXPERIMENTS) if a.names == ["all"] else a.names
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown:
+        p.error(f"unknown experiment(s) {', '.join(unknown)}; valid: all, {', '.join(EXPERIMENTS)}")
+    done = []
+    t_all = time.perf_counter()
+    try:
+        for name in names:
+            t0 = time.perf_counter()
+            print(f"[experiments] {name} ({'quick' if a.quick else 'full'}) ...", flush=True)
+            importlib.import_module(EXPERIMENTS[name]).run(quick=a.quick, out_dir=a.out)
+            done.append(name)
+            print(f"[experiments] {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
+    except KeyboardInterrupt:
+        print(f"\n[experiments] interrupted during {name}; finished and kept: {', '.join(done) or 'none'}",
+              file=sys.stderr)
+        return 130
+    print(f"[experiments] all done in {time.perf_counter() - t_all:.1f} s: {', '.join(done)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""Rays per second of the core: brute force and the BVH, float32 and float64, against Embree.
+
+Scene: a UV sphere of about 80,000 triangles (radius 1). Ray sets: (a) coherent, the pinhole
+camera rays of a square image from z = 3 with tan(fov/2) = 0.25 (every ray hits, as in
+notes/embreex.md), (b) random, origins uniform in the sphere's box with uniform directions.
+All rates are single-threaded and measured in the same run on the same rays (Embree gets the
+same float32-rounded rays); brute force runs a subset of the rays (it tests every triangle).
+Then the BVH build time and the 2-thread scaling. Every timed configuration's hits are first
+checked against brute force on a subset."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+import tracer as tr
+
+from .common import hit_disagreements, median_time, write_results
+
+
+def embree_rate(V, F, O, D, repeats):
+    """Embree's single-threaded rays/s on the same rays (raw embreex, full hit record), or None."""
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        return None
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, V.astype(np.float32), F.astype(np.int32))
+    O32, D32 = np.ascontiguousarray(O, np.float32), np.ascontiguousarray(D, np.float32)
+    scene.run(O32[:1], D32[:1])             # commit before timing
+    t = median_time(lambda: scene.run(O32, D32, output=1), repeats)
+    return len(O) / t
+
+
+def run(quick: bool, out_dir: Path) -> None:
+    n_tri = 80_000
+    side = 400 if quick else 707              # 160,000 or 500,000 primary rays
+    n_random = side * side
+    repeats = 3 if quick else 5
+    n_brute = 500 if quick else 2000
+
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0, tessellate=n_tri)
+    V, F = scene.mesh(0)
+    cam = tr.Camera((0, 0, 3), (0, 0, 0), (0, 1, 0), 2 * math.degrees(math.atan(0.25)))
+    O, D = (a.reshape(-1, 3) for a in cam.rays(side, side))
+    rng = np.random.default_rng(1)
+    O2 = rng.uniform(-1, 1, (n_random, 3))
+    D2 = rng.normal(size=(n_random, 3))
+    D2 /= np.linalg.norm(D2, axis=1, keepdims=True)
+    # Everyone gets the same float32-rounded rays (Embree's inputs).
+    rays = {"coherent": (O.astype(np.float32).astype(float), D.astype(np.float32).astype(float)),
+            "random": (O2.astype(np.float32).astype(float), D2.astype(np.float32).astype(float))}
+
+    rows, build_rows = [], []
+    for precision in ("float32", "float64"):
+        st = scene.build("bvh", precision=precision)
+        build_rows.append({"precision": precision, "build_s": st["time"], "nodes": int(st["nodes"]),
+                           "leaves": int(st["leaves"]), "max_depth": int(st["max_depth"]),
+                           "memory_MB": st["memory"] / 2**20})
+        for name, (o, d) in rays.items():
+            check = hit_disagreements(scene, o[:n_brute], d[:n_brute], "bvh", precision)
+            t_bvh = median_time(lambda: scene.intersect(o, d, accel="bvh", precision=precision, threads=1), repeats)
+            t_bvh2 = median_time(lambda: scene.intersect(o, d, accel="bvh", precision=precision, threads=2), repeats)
+            ob, db = o[:n_brute], d[:n_brute]
+            t_brute = median_time(lambda: scene.intersect(ob, db, accel="brute", precision=precision, threads=1),
+                                  1, warmup=0)
+            rows.append({"rays": name, "precision": precision, "n_rays": len(o),
+                         "brute_Mrays_s": n_brute / t_brute / 1e6,
+                         "bvh_Mrays_s": len(o) / t_bvh / 1e6,
+                         "bvh_2threads_Mrays_s": len(o) / t_bvh2 / 1e6,
+                         "scaling_2threads": t_bvh / t_bvh2,
+                         "bvh_over_brute": (len(o) / t_bvh) / (n_brute / t_brute),
+                         "disagreements_vs_brute": f"{check}/{n_brute}"})
+    embree_rows = []
+    for name, (o, d) in rays.items():
+        rate = embree_rate(V, F, o, d, repeats)
+        if rate is None:
+            continue
+        ours = {r["precision"]: r["bvh_Mrays_s"] for r in rows if r["rays"] == name}
+        embree_rows.append({"rays": name, "embree_Mrays_s": rate / 1e6,
+                            "bvh_float32_over_embree": ours["float32"] / (rate / 1e6),
+                            "bvh_float64_over_embree": ours["float64"] / (rate / 1e6)})
+    text = (f"UV sphere of {len(F)} triangles; coherent = {side}x{side} pinhole rays from z = 3 "
+            f"(tan(fov/2) = 0.25, all hit); random = {n_random} rays from uniform points in the box "
+            f"[-1, 1]^3 in uniform directions. Single-threaded unless stated; medians of {repeats} "
+            f"runs after a warm-up; brute force on the first {n_brute} rays of each set. "
+            "Embree (embreex 4.4, robust mode, one `run(output=1)` call) gets the same float32 rays.")
+    if not embree_rows:
+        text += "\n\nEmbree: embreex is not installed, so its column is missing."
+    write_results("bench_core", "Core throughput: brute force, BVH and Embree",
+                  {"triangles": len(F), "coherent_rays": side * side, "random_rays": n_random,
+                   "repeats": repeats, "brute_rays": n_brute, "quick": quick},
+                  [("Rays per second", rows, list(rows[0])),
+                   ("Against Embree (same rays, one thread each)", embree_rows,
+                    ["rays", "embree_Mrays_s", "bvh_float32_over_embree", "bvh_float64_over_embree"]),
+                   ("BVH build", build_rows, list(build_rows[0]))],
+                  text=text, out_dir=out_dir)
