@@ -39,6 +39,7 @@ typedef struct { real lo[3], hi[3]; } tr_box;
 typedef struct {
     real o[3], d[3];
     real inv[3];            /* 1/d exactly: +-inf for +-0 components (see box_hit) */
+    real inv_far[3];        /* inv * (1 + 2 gamma(3)): conservative exit distances */
     int neg[3];             /* sign bit of d: which slab plane is entered first */
     real tnear, tfar;
     int kx, ky, kz;         /* watertight triangle test: axis permutation ... */
@@ -117,18 +118,28 @@ static inline real box_area(const tr_box *b) {
  * are chosen by the direction's sign bit, so -0.0 works. A zero direction component gives
  * inv = +-inf; if the origin lies exactly on that slab's plane the product is 0 * inf = NaN,
  * and the comparisons below ignore NaN, which treats the ray (which runs inside the plane) as
- * inside the slab, as the primitive tests do. The far distance is scaled by 1 + 2 gamma(3) so
- * that rounding never culls a box the ray touches. */
+ * inside the slab, as the primitive tests do. Exit distances use inv_far = inv (1 + 2 gamma(3))
+ * (pbrt-v3's bound; Embree scales rdir the same way), which covers the four roundings of
+ * (far - o) * inv_far, so rounding never culls a box the ray touches. */
 static inline int box_hit(const tr_box *b, const tr_ray *r, real tfar, real *tentry) {
     real t0 = r->tnear, t1 = tfar;
     for (int k = 0; k < 3; k++) {
         const real tn = ((r->neg[k] ? b->hi[k] : b->lo[k]) - r->o[k]) * r->inv[k];
-        const real tf = ((r->neg[k] ? b->lo[k] : b->hi[k]) - r->o[k]) * r->inv[k] * (1 + 2 * GAMMA(3));
+        const real tf = ((r->neg[k] ? b->lo[k] : b->hi[k]) - r->o[k]) * r->inv_far[k];
         if (tn > t0) t0 = tn;      /* false for NaN: ignored */
         if (tf < t1) t1 = tf;
     }
     *tentry = t0;
     return t0 <= t1;
+}
+
+/* Per-ray set-up of the slab-test fields from the (unit) direction. */
+static inline void ray_slab_setup(tr_ray *r) {
+    for (int k = 0; k < 3; k++) {
+        r->inv[k] = 1 / r->d[k];
+        r->inv_far[k] = r->inv[k] * (1 + 2 * GAMMA(3));
+        r->neg[k] = signbit(r->d[k]) != 0;
+    }
 }
 
 /* Accept a candidate distance into a hit record: inside [tnear, current t], and strictly

@@ -17,18 +17,18 @@ static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnea
     if (m == 0 || isnan(tnear) || isnan(tfar)) return 0;
     /* Length without overflow or underflow: scale by the largest component first. */
     const double s0 = d[0] / m, s1 = d[1] / m, s2 = d[2] / m;
-    const double l = m * sqrt(s0 * s0 + s1 * s1 + s2 * s2);
-    const double dn[3] = { s0 / (l / m), s1 / (l / m), s2 / (l / m) };
+    const double q = sqrt(s0 * s0 + s1 * s1 + s2 * s2), l = m * q;
+    if (!isfinite(l)) return 0;            /* longer than DBL_MAX */
+    const double dn[3] = { s0 / q, s1 / q, s2 / q };
     for (int k = 0; k < 3; k++) {
         r->o[k] = (real)o[k];
         r->d[k] = (real)dn[k];
         if (!isfinite(r->o[k])) return 0;
-        r->inv[k] = 1 / r->d[k];
-        r->neg[k] = signbit(r->d[k]) != 0;
     }
     r->tnear = (real)(tnear * l);
     r->tfar = (real)(tfar * l);
     if (!(r->tnear <= r->tfar)) return 0;
+    ray_slab_setup(r);
     triangle_ray_setup(r);
     *len = l;
     return 1;

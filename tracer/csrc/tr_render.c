@@ -21,11 +21,10 @@ static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
     for (int k = 0; k < 3; k++) {
         r->o[k] = o[k];
         r->d[k] = d[k];
-        r->inv[k] = 1 / d[k];
-        r->neg[k] = signbit(d[k]) != 0;
     }
     r->tnear = 0;
     r->tfar = tfar;
+    ray_slab_setup(r);
     triangle_ray_setup(r);
 }
 
