@@ -17,6 +17,7 @@ from .common import RESULTS
 EXPERIMENTS = {
     "gallery": "experiments.gallery",
     "bench_core": "experiments.bench_core",
+    "validation": "experiments.validation",
 }
 
 

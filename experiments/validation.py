@@ -1,0 +1,213 @@
+"""results/validation.md and .csv: every shipped scene and every accelerator judged by Embree
+(hits) and Mitsuba 3 (image), with the tolerances of `tracer check` (reference/check.py).
+
+    python -m experiments.validation [--quick] [--out results]
+
+--quick: 64x48 images, 4 spp, 2048 secondary rays; otherwise each scene's own [render]
+width, height and spp, and 8192 secondary rays. Both precisions. Exit status 1 when a
+tolerance is broken (the files are written either way).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+from experiments.common import command, header
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES_DIR = ROOT / "experiments" / "scenes"
+NAME = "validation"
+PRECISIONS = ("float64", "float32")
+SEED = 0
+QUICK_TEXT = "quick (64x48, 4 spp, 2048 secondary rays)"
+FULL_TEXT = "each scene's [render] size and spp, 8192 secondary rays"
+
+CSV_FIELDS = ["scene", "accel", "precision", "check", "width", "height", "spp", "max_depth",
+              "rays", "hit_miss", "hit_miss_ties", "cracks", "ref_cracks", "prim", "prim_ties",
+              "t_err_max", "t_rel_max", "de2000_mean", "de2000_p99", "de2000_max", "max_abs",
+              "n_over", "tracer_s", "mitsuba_s", "mitsuba_warm_s", "mitsuba_variant", "ok"]
+
+
+def _header(title, params) -> str:
+    """experiments.common.header, with the command as typed for `python -m experiments.validation`
+    (common names only `python -m experiments`)."""
+    text = header(title, params)
+    if sys.argv and sys.argv[0].endswith("validation.py"):
+        typed = " ".join(["python -m experiments.validation"] + sys.argv[1:])
+        text = text.replace(f"- command: `{command()}`", f"- command: `{typed}`", 1)
+    return text
+
+
+def _versions() -> str:
+    out = []
+    for mod in ("numpy", "embreex", "mitsuba", "drjit", "colour"):
+        try:
+            m = __import__(mod)
+            out.append(f"{'colour-science' if mod == 'colour' else mod} {m.__version__}")
+        except Exception:  # noqa: BLE001 - a version line is informative only
+            out.append(f"{mod} (missing)")
+    return ", ".join(out)
+
+
+def _progress(items, desc):
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return items
+    return tqdm(items, desc=desc, unit="scene", leave=False)
+
+
+def validate(quick: bool, scenes=None, accels=None):
+    """Run the check for every scene: a list of (scene path, check result)."""
+    import tracer as tr
+    from tracer.sceneio import load_scene
+
+    from reference import check
+
+    scenes = sorted(scenes or SCENES_DIR.glob("*.toml"))
+    accels = list(accels or tr.accelerators())
+    out = []
+    for path in _progress(scenes, "validation"):
+        scene, camera, settings = load_scene(path)
+        if quick:
+            w, h, spp, rays = 64, 48, 4, 2048
+        else:
+            w, h, spp, rays = settings["width"], settings["height"], settings["spp"], 8192
+        result = check.check_scene(scene, camera, w, h, spp=spp, max_depth=settings["max_depth"],
+                                   accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
+                                   out_dir=None, name=path.stem)
+        out.append((path, result))
+    return out
+
+
+def _rows(results):
+    rows = []
+    for path, r in results:
+        base = dict(scene=path.stem, width=r["width"], height=r["height"], spp=r["spp"],
+                    max_depth=r["max_depth"],
+                    mitsuba_variant=(r.get("mitsuba") or {}).get("variant", ""))
+        for hrow in r["hits"]:
+            rows.append(dict(base, accel=hrow["accel"], precision=hrow["precision"],
+                             check=f"hits vs {hrow['reference']} ({hrow['geometry']})",
+                             **{k: hrow[k] for k in ("rays", "hit_miss", "hit_miss_ties", "cracks",
+                                                     "ref_cracks", "prim", "prim_ties",
+                                                     "t_err_max", "t_rel_max", "ok")}))
+        for irow in r["images"]:
+            from reference.check import TOLERANCES
+            ok = irow["de2000_mean"] <= TOLERANCES["de2000_mean"][0] and \
+                irow["de2000_p99"] <= TOLERANCES["de2000_p99"][0]
+            rows.append(dict(base, accel=irow["accel"], precision=irow["precision"],
+                             check="image vs mitsuba", ok=ok,
+                             **{k: irow[k] for k in ("de2000_mean", "de2000_p99", "de2000_max",
+                                                     "max_abs", "n_over", "tracer_s", "mitsuba_s",
+                                                     "mitsuba_warm_s")}))
+    return rows
+
+
+def _fmt(x, spec):
+    if x is None or x == "" or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return format(x, spec)
+
+
+def write(results, out_dir, quick):
+    from reference import check
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = _rows(results)
+    with open(out_dir / f"{NAME}.csv", "w", newline="") as f:
+        params = {"mode": QUICK_TEXT if quick else FULL_TEXT, "precisions": "/".join(PRECISIONS),
+                  "seed": SEED}
+        for line in _header("Validation", params).splitlines():
+            if line.strip():
+                f.write("# " + line.lstrip("# ") + "\n")
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
+    info = next((r["mitsuba"] for _, r in results if r.get("mitsuba")), None)
+    failures = [f"{p.stem}: {m}" for p, r in results for m in r["failures"]]
+    params = {"mode": QUICK_TEXT if quick else FULL_TEXT, "precisions": "/".join(PRECISIONS),
+              "seed": SEED, "scenes": " ".join(p.name for p, _ in results)}
+    head = _header("Validation: the tracer against Embree (hits) and Mitsuba 3 (images)", params)
+    lines = head.rstrip("\n").splitlines() + [
+             f"- Mitsuba: " + (f"variant **{info['variant']}** ({info['reason']}), integrator "
+                               f"{info['integrator']}" if info else "not run"),
+             f"- versions: {_versions()}", ""]
+    lines += ["Hits: the camera rays (pixel centres) plus random secondary rays (from the hit "
+              "points into the hemisphere, from inside the scene's bounds, at triangle edges and "
+              "vertices), float32-rounded, through each accelerator and Embree on the scene's "
+              "float32 triangles; scenes with analytic shapes also through the tracer's brute "
+              "force on the whole scene. `ties` are disagreements on shared edges, open borders "
+              "and silhouettes where either answer is right; `ref cracks` are rays Embree let "
+              "through a closed surface. t err is the hit points' distance across the surface "
+              "relative to the coordinates' size.", ""]
+    hdr = ["scene", "accel", "precision", "reference", "rays", "hit/miss", "ties", "prim_id",
+           "ties", "ref cracks", "t err", "ok"]
+    lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+    for r in rows:
+        if not r["check"].startswith("hits"):
+            continue
+        lines.append("| " + " | ".join(str(x) for x in [
+            r["scene"], r["accel"], r["precision"], r["check"][len("hits vs "):], r["rays"],
+            r["hit_miss"], r["hit_miss_ties"], r["prim"], r["prim_ties"], r["ref_cracks"],
+            _fmt(r["t_err_max"], ".1e"), "ok" if r["ok"] else "**FAIL**"]) + " |")
+    lines += ["", "Images: the tracer's render against Mitsuba's (same pixel-centre sample grid, "
+              "box filter). Tracer time: median of 3 after a warm-up; Mitsuba: the first call "
+              "(includes JIT compilation unless drjit's kernel cache is warm) / a second call.", ""]
+    hdr = ["scene", "size", "spp", "accel", "precision", "dE00 mean", "dE00 p99", "max abs",
+           f"dE00>{1:g}", "tracer s", "mitsuba s (first / warm)", "mitsuba / tracer time", "ok"]
+    lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
+    for r in rows:
+        if r["check"] != "image vs mitsuba":
+            continue
+        warm = r["mitsuba_warm_s"]
+        ratio = (warm if not math.isnan(warm) else r["mitsuba_s"]) / r["tracer_s"]
+        lines.append("| " + " | ".join(str(x) for x in [
+            r["scene"], f"{r['width']}x{r['height']}", r["spp"], r["accel"], r["precision"],
+            _fmt(r["de2000_mean"], ".4f"), _fmt(r["de2000_p99"], ".3f"), _fmt(r["max_abs"], ".2e"),
+            r["n_over"], _fmt(r["tracer_s"], ".4f"),
+            f"{_fmt(r['mitsuba_s'], '.3f')} / {_fmt(warm, '.3f')}", f"{ratio:.1f}x",
+            "ok" if r["ok"] else "**FAIL**"]) + " |")
+    not_comp = [f"{p.stem}: {m}" for p, r in results for m in r["not_comparable"]]
+    if not_comp:
+        lines += ["", "Not comparable with Mitsuba: " + "; ".join(not_comp)]
+    lines += ["", "Tolerances (the test fails beyond them):", ""]
+    lines += [f"- {k} <= {v:g}: {why}" for k, (v, why) in check.TOLERANCES.items()]
+    lines += ["", "Result: " + ("all tolerances hold." if not failures else
+                                "**broken tolerances:**")]
+    lines += [f"- {m}" for m in failures]
+    (out_dir / f"{NAME}.md").write_text("\n".join(lines) + "\n")
+    return failures
+
+
+def run(quick: bool, out_dir) -> None:
+    """Write OUT_DIR/validation.md and .csv (the entry point of `python -m experiments all`)."""
+    failures = write(validate(quick), out_dir, quick)
+    print(f"{NAME}: {'all tolerances hold' if not failures else f'{len(failures)} broken'}"
+          f" -> {Path(out_dir) / (NAME + '.md')}")
+    for m in failures:
+        print(f"  {m}")
+    run.failures = failures
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.validation", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="small images and fewer rays")
+    p.add_argument("--out", type=Path, default=ROOT / "results", help="output folder")
+    args = p.parse_args(argv)
+    try:
+        run(args.quick, args.out)
+    except KeyboardInterrupt:
+        print("interrupted; nothing written", file=sys.stderr)
+        return 130
+    return 1 if run.failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

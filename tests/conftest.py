@@ -1,0 +1,38 @@
+"""Suite-wide hooks.
+
+In CI (the environment variable CI set to anything but "", "0" or "false") a skipped test
+marked `reference` is a failure: CI installs the reference extra and libllvm19, so a skip
+there means a reference check silently did not run.
+"""
+import os
+
+import pytest
+
+
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def _is_reference(item) -> bool:
+    return item.get_closest_marker("reference") is not None
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if _in_ci() and report.skipped and _is_reference(item) and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = (f"reference test skipped in CI (CI={os.environ.get('CI')!r}), which "
+                           f"counts as a failure: {reason}")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    outcome = yield
+    report = outcome.get_result()
+    name = os.path.basename(str(getattr(collector, "path", "")))
+    if _in_ci() and report.skipped and name.startswith("test_reference"):
+        report.outcome = "failed"
+        report.longrepr = f"reference test module {name} skipped in CI: {report.longrepr}"
