@@ -11,7 +11,7 @@ core = Extension(
     include_dirs=["tracer/csrc"],
     depends=sorted(glob("tracer/csrc/*.h") + glob("tracer/csrc/*.c") + glob("tracer/csrc/*.inc")),
     extra_compile_args=["-std=c11", "-O3", "-fno-math-errno", "-ffp-contract=off",
-                        "-Wall", "-Wextra", "-Wno-unused-parameter", "-Wno-missing-field-initializers"],
+                        "-Wall", "-Wextra", "-Wno-unused-parameter", "-Wno-missing-field-initializers", "-Wno-psabi"],
     extra_link_args=["-lpthread", "-lm"],
 )
 setup(ext_modules=[core])

@@ -1,5 +1,5 @@
-/* accel_bvh.c -- bounding volume hierarchy: binned SAH build, flat node array, ordered
- * stack traversal.
+/* accel_bvh.c -- bounding volume hierarchy: binned SAH build of a binary tree, collapsed into
+ * a flat array of 4-wide nodes, ordered stack traversal.
  *
  * Build: top-down, `bins` bins over the centroid bounds on each axis, cost
  * C_trav + (N_L A_L + N_R A_R) / A (Wald 2007; pbrt-v3 bvh.cpp; C_trav = C_isect = 1). A node
@@ -7,9 +7,17 @@
  * testing them all. Degenerate cases (all centroids equal, depth near the stack limit) split
  * at the median of the index range, so the tree is always finite and at most 71 deep.
  *
- * Node layout (float: 32 bytes, double: 56): the box, then `first` and `count`.
- *   leaf:  count > 0, primitives idx[first .. first + count)
- *   inner: count == 0, children at first and first + 1
+ * Collapse: each 4-wide node takes a binary node's children and keeps replacing its largest
+ * inner child by that child's two children until it has 4 (the usual BVH2 -> BVH4 collapse).
+ * Wide nodes store their children's boxes as structure-of-arrays, so the four slab tests are
+ * one loop over lanes that the compiler turns into SIMD (SSE: 4 floats or 2 doubles at once).
+ *
+ * Binary node (build only): the box, then `first` and `count`.
+ *   leaf:  count > 0, primitives idx[first .. first + count); inner: count == 0, children at
+ *   first and first + 1.
+ * Wide node (float: 128 bytes, double: 224): box[6][4] = lo x, y, z, hi x, y, z of each child
+ * lane, then child[4] and count[4]: count > 0 a leaf of primitives idx[child .. child + count),
+ * count == 0 an inner child (wide node index child), count < 0 an empty lane.
  */
 
 typedef struct {
@@ -18,13 +26,19 @@ typedef struct {
 } bvh_node;
 
 typedef struct {
-    bvh_node *nodes;
+    real box[6][4];
+    int32_t child[4], count[4];
+} bvh4_node;
+
+typedef struct {
+    bvh4_node *nodes;      /* nodes[0] is the root */
     int32_t nnodes;
     int32_t *idx;          /* primitive indices, leaves point into it */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
 #define BVH_STACK 80
+#define BVH4_STACK 256   /* 3 entries per level of a tree at most 71 deep */
 #define BVH_MAX_BINS 64
 
 typedef struct { int32_t node, begin, end, depth; } bvh_job;
@@ -37,6 +51,50 @@ static void bvh_free(void *state) {
 
 static real centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
 
+/* The binary tree while it is built. */
+typedef struct { bvh_node *nodes; int32_t n; } bin2;
+
+static void wide_init(bvh4_node *w) {
+    for (int i = 0; i < 4; i++) {
+        for (int k = 0; k < 3; k++) { w->box[k][i] = REAL_MAX; w->box[3 + k][i] = -REAL_MAX; }
+        w->child[i] = 0;
+        w->count[i] = -1;
+    }
+}
+
+/* Fills wide node `wi` from binary node `bi` (recursively for its inner children). */
+static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
+    int32_t kids[4];
+    int nk = 0;
+    const bvh_node *root = &t->nodes[bi];
+    if (root->count > 0) kids[nk++] = bi;           /* a tree that is a single leaf */
+    else { kids[nk++] = root->first; kids[nk++] = root->first + 1; }
+    while (nk < 4) {                                  /* open the largest inner child */
+        int best = -1;
+        real best_area = -1;
+        for (int i = 0; i < nk; i++) {
+            const bvh_node *k = &t->nodes[kids[i]];
+            if (k->count == 0 && box_area(&k->box) > best_area) { best = i; best_area = box_area(&k->box); }
+        }
+        if (best < 0) break;
+        const int32_t first = t->nodes[kids[best]].first;
+        kids[best] = first;
+        kids[nk++] = first + 1;
+    }
+    bvh4_node *w = &b->nodes[wi];
+    wide_init(w);
+    for (int i = 0; i < nk; i++) {
+        const bvh_node *k = &t->nodes[kids[i]];
+        for (int a = 0; a < 3; a++) { w->box[a][i] = k->box.lo[a]; w->box[3 + a][i] = k->box.hi[a]; }
+        if (k->count > 0) { w->child[i] = k->first; w->count[i] = k->count; }
+        else { w->child[i] = b->nnodes++; w->count[i] = 0; }
+    }
+    for (int i = 0; i < nk; i++) {
+        const bvh_node *k = &t->nodes[kids[i]];
+        if (k->count == 0) collapse(b, t, kids[i], w->child[i]);
+    }
+}
+
 static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                            tr_build_stats *st, char *err) {
     const int leaf_size = (int)p->v[0];
@@ -44,21 +102,19 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     const int32_t n = s->nprims;
     bvh *b = calloc(1, sizeof *b);
     if (!b) return TR_ERR_NOMEM;
-    b->nodes = malloc((n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof *b->nodes);
+    bin2 t = { malloc((n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof(bvh_node)), 1 };
     b->idx = malloc((n > 0 ? n : 1) * sizeof *b->idx);
     bvh_job *jobs = malloc(2 * BVH_STACK * sizeof *jobs);
-    if (!b->nodes || !b->idx || !jobs) { free(jobs); bvh_free(b); return TR_ERR_NOMEM; }
+    if (!t.nodes || !b->idx || !jobs) { free(jobs); free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
     for (int32_t i = 0; i < n; i++) b->idx[i] = i;
 
     int32_t leaves = 0, max_depth = 0;
-    b->nnodes = 1;
     int njobs = 0;
     if (n > 0) jobs[njobs++] = (bvh_job){ 0, 0, n, 0 };
-    else { box_empty(&b->nodes[0].box); b->nodes[0].first = 0; b->nodes[0].count = -1; }  /* empty */
 
     while (njobs > 0) {
         bvh_job J = jobs[--njobs];
-        bvh_node *node = &b->nodes[J.node];
+        bvh_node *node = &t.nodes[J.node];
         const int32_t cnt = J.end - J.begin;
         tr_box cb;                                  /* centroid bounds */
         box_empty(&node->box); box_empty(&cb);
@@ -131,62 +187,128 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
         } else {
             mid = J.begin + cnt / 2;     /* no usable split: halve the index range */
         }
-        const int32_t left = b->nnodes;
-        b->nnodes += 2;
+        const int32_t left = t.n;
+        t.n += 2;
         node->first = left; node->count = 0;
         jobs[njobs++] = (bvh_job){ left + 1, mid, J.end, J.depth + 1 };
         jobs[njobs++] = (bvh_job){ left, J.begin, mid, J.depth + 1 };
     }
     free(jobs);
+    /* Collapse into 4-wide nodes: at most one per binary inner node, plus a root. */
+    b->nodes = malloc((t.n > 1 ? t.n : 2) * sizeof *b->nodes);
+    if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
+    b->nnodes = 1;
+    if (n == 0) wide_init(&b->nodes[0]);
+    else collapse(b, &t, 0, 0);
+    free(t.nodes);
     tr_stat(st, "nodes", b->nnodes);
     tr_stat(st, "leaves", n > 0 ? leaves : 1);
     tr_stat(st, "max_depth", max_depth);
-    tr_stat(st, "memory", (double)b->nnodes * sizeof(bvh_node) + (double)n * sizeof(int32_t));
+    tr_stat(st, "memory", (double)b->nnodes * sizeof(bvh4_node) + (double)n * sizeof(int32_t));
     *state = b;
     return TR_OK;
 }
 
-/* Closest hit: descend into the nearer child first, keep the farther one with its entry
- * distance on the stack, and skip it later if a hit has come nearer. */
+/* Slab tests of the ray against a wide node's four lanes, with the arithmetic and NaN rule of
+ * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. With GCC or
+ * Clang the four lanes are one vector (SSE: 4 floats, or 2 x 2 doubles); otherwise a loop. */
+#if defined(__GNUC__)
+#if TR_PRECISION == 32
+typedef int32_t lane_int;
+#else
+typedef int64_t lane_int;
+#endif
+typedef real vreal __attribute__((vector_size(4 * sizeof(real))));
+typedef lane_int vmask __attribute__((vector_size(4 * sizeof(real))));
+
+static inline vreal vload(const real *p) { vreal v; memcpy(&v, p, sizeof v); return v; }
+static inline vreal vselect(vmask m, vreal a, vreal b) {   /* m ? a : b, lane-wise */
+    vmask ia, ib;
+    memcpy(&ia, &a, sizeof a); memcpy(&ib, &b, sizeof b);
+    vmask r = (m & ia) | (~m & ib);
+    vreal out; memcpy(&out, &r, sizeof out);
+    return out;
+}
+
+static inline int wide_hit(const bvh4_node *w, const tr_ray *r, real tfar, real tentry[4]) {
+    vreal t0 = { r->tnear, r->tnear, r->tnear, r->tnear }, t1 = { tfar, tfar, tfar, tfar };
+    for (int k = 0; k < 3; k++) {
+        const vreal tn = (vload(w->box[r->near[k]]) - r->o[k]) * r->inv[k];
+        const vreal tf = (vload(w->box[r->far[k]]) - r->o[k]) * r->inv_far[k];
+        t0 = vselect(tn > t0, tn, t0);      /* false for NaN: ignored */
+        t1 = vselect(tf < t1, tf, t1);
+    }
+    const vmask hit = t0 <= t1;
+    int mask = 0;
+    for (int i = 0; i < 4; i++) {
+        tentry[i] = t0[i];
+        mask |= (hit[i] != 0 && w->count[i] >= 0) << i;
+    }
+    return mask;
+}
+#else
+static inline int wide_hit(const bvh4_node *w, const tr_ray *r, real tfar, real tentry[4]) {
+    int mask = 0;
+    for (int i = 0; i < 4; i++) {
+        real t0 = r->tnear, t1 = tfar;
+        for (int k = 0; k < 3; k++) {
+            const real tn = (w->box[r->near[k]][i] - r->o[k]) * r->inv[k];
+            const real tf = (w->box[r->far[k]][i] - r->o[k]) * r->inv_far[k];
+            if (tn > t0) t0 = tn;
+            if (tf < t1) t1 = tf;
+        }
+        tentry[i] = t0;
+        mask |= (t0 <= t1 && w->count[i] >= 0) << i;
+    }
+    return mask;
+}
+#endif
+
+/* Stack entries: a wide node index (>= 0) or a leaf, ~(4 * node + lane) (< 0). */
+typedef struct { int32_t ref; real t; } bvh4_entry;
+
+static inline void leaf_of(const bvh *b, int32_t ref, int32_t *first, int32_t *count) {
+    const int32_t code = ~ref;
+    const bvh4_node *w = &b->nodes[code >> 2];
+    *first = w->child[code & 3];
+    *count = w->count[code & 3];
+}
+
+/* Closest hit: at each wide node push the lanes it hits, the nearest last (popped first);
+ * skip entries whose entry distance is beyond the hit found so far. */
 static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     const bvh *b = state;
-    const bvh_node *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit *h = &hits[j];
-        int32_t stack[BVH_STACK];
-        real stack_t[BVH_STACK];
+        bvh4_entry stack[BVH4_STACK];
         int sp = 0;
-        real t0;
-        if (nodes[0].count < 0 || !box_hit(&nodes[0].box, r, h->t, &t0)) continue;
-        int32_t ni = 0;
-        for (;;) {
-            const bvh_node *node = &nodes[ni];
-            c[j].nodes++;
-            if (node->count > 0) {
+        stack[sp++] = (bvh4_entry){ 0, r->tnear };
+        while (sp > 0) {
+            const bvh4_entry e = stack[--sp];
+            if (e.t > h->t) continue;
+            if (e.ref < 0) {
+                int32_t first, count;
+                leaf_of(b, e.ref, &first, &count);
                 c[j].cells++;
-                c[j].prims += node->count;
-                for (int32_t k = 0; k < node->count; k++)
-                    prim_intersect(s, b->idx[node->first + k], r, h);
-            } else {
-                real tl, tr_;
-                const int hl = box_hit(&nodes[node->first].box, r, h->t, &tl);
-                const int hr = box_hit(&nodes[node->first + 1].box, r, h->t, &tr_);
-                if (hl && hr) {
-                    const int near_left = tl <= tr_;
-                    stack[sp] = node->first + near_left;
-                    stack_t[sp++] = near_left ? tr_ : tl;
-                    ni = node->first + !near_left;
-                    continue;
-                }
-                if (hl) { ni = node->first; continue; }
-                if (hr) { ni = node->first + 1; continue; }
+                c[j].prims += count;
+                for (int32_t k = 0; k < count; k++) prim_intersect(s, b->idx[first + k], r, h);
+                continue;
             }
-            /* Pop the next subtree that can still hold a nearer hit. */
-            while (sp > 0 && stack_t[sp - 1] > h->t) sp--;
-            if (sp == 0) break;
-            ni = stack[--sp];
+            const bvh4_node *w = &b->nodes[e.ref];
+            c[j].nodes++;
+            real te[4];
+            int mask = wide_hit(w, r, h->t, te);
+            /* Push the hit lanes in order of decreasing entry distance (insertion sort). */
+            const int base = sp;
+            for (int i = 0; i < 4; i++) {
+                if (!(mask >> i & 1)) continue;
+                const bvh4_entry ne = { w->count[i] > 0 ? ~(4 * e.ref + i) : w->child[i], te[i] };
+                int q = sp++;
+                while (q > base && stack[q - 1].t < ne.t) { stack[q] = stack[q - 1]; q--; }
+                stack[q] = ne;
+            }
         }
     }
 }
@@ -194,36 +316,30 @@ static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *ra
 static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                          uint8_t *blocked, tr_counters *c) {
     const bvh *b = state;
-    const bvh_node *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit h = { r->tfar, 0, 0, -1 };
-        int32_t stack[BVH_STACK];
+        int32_t stack[BVH4_STACK];
         int sp = 0;
-        real t0;
-        blocked[j] = 0;
-        if (nodes[0].count < 0 || !box_hit(&nodes[0].box, r, r->tfar, &t0)) continue;
-        int32_t ni = 0;
-        for (;;) {
-            const bvh_node *node = &nodes[ni];
-            c[j].nodes++;
-            if (node->count > 0) {
+        stack[sp++] = 0;
+        while (sp > 0 && h.prim < 0) {
+            const int32_t ref = stack[--sp];
+            if (ref < 0) {
+                int32_t first, count, k = 0;
+                leaf_of(b, ref, &first, &count);
                 c[j].cells++;
-                int32_t k = 0;
-                while (k < node->count && !prim_intersect(s, b->idx[node->first + k], r, &h)) k++;
-                c[j].prims += k < node->count ? k + 1 : k;
-                if (h.prim >= 0) { blocked[j] = 1; break; }
-            } else {
-                real tl, tr_;
-                const int hl = box_hit(&nodes[node->first].box, r, r->tfar, &tl);
-                const int hr = box_hit(&nodes[node->first + 1].box, r, r->tfar, &tr_);
-                if (hl && hr) { stack[sp++] = node->first + 1; ni = node->first; continue; }
-                if (hl) { ni = node->first; continue; }
-                if (hr) { ni = node->first + 1; continue; }
+                while (k < count && !prim_intersect(s, b->idx[first + k], r, &h)) k++;
+                c[j].prims += k < count ? k + 1 : k;
+                continue;
             }
-            if (sp == 0) break;
-            ni = stack[--sp];
+            const bvh4_node *w = &b->nodes[ref];
+            c[j].nodes++;
+            real te[4];
+            const int mask = wide_hit(w, r, r->tfar, te);
+            for (int i = 0; i < 4; i++)
+                if (mask >> i & 1) stack[sp++] = w->count[i] > 0 ? ~(4 * ref + i) : w->child[i];
         }
+        blocked[j] = h.prim >= 0;
     }
 }
 

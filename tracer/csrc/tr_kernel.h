@@ -30,17 +30,25 @@ typedef double real;
 #error "TR_PRECISION must be 32 or 64"
 #endif
 
+/* Hot primitive tests must inline into the accelerators' loops. */
+#if defined(__GNUC__)
+#define TR_HOT static inline __attribute__((always_inline))
+#else
+#define TR_HOT static inline
+#endif
+
 /* Bound on the relative error of n floating-point operations (pbrt's gamma(n)). */
 #define GAMMA(n) (((n) * REAL_EPS) / (1 - (n) * REAL_EPS))
 
-typedef struct { real lo[3], hi[3]; } tr_box;
+typedef struct { real lo[3], hi[3]; } tr_box;   /* box_hit reads it as real[6] */
 
 /* A ray as every kernel sees it (direction of unit length). */
 typedef struct {
     real o[3], d[3];
     real inv[3];            /* 1/d exactly: +-inf for +-0 components (see box_hit) */
     real inv_far[3];        /* inv * (1 + 2 gamma(3)): conservative exit distances */
-    int neg[3];             /* sign bit of d: which slab plane is entered first */
+    int near[3], far[3];    /* per axis: index into a box's 6 reals (lo xyz, hi xyz) of the
+                               plane entered first and last, from d's sign bit */
     real tnear, tfar;
     int kx, ky, kz;         /* watertight triangle test: axis permutation ... */
     real Sx, Sy, Sz;        /* ... and shear (Woop, Benthin, Wald 2013) */
@@ -122,10 +130,11 @@ static inline real box_area(const tr_box *b) {
  * (pbrt-v3's bound; Embree scales rdir the same way), which covers the four roundings of
  * (far - o) * inv_far, so rounding never culls a box the ray touches. */
 static inline int box_hit(const tr_box *b, const tr_ray *r, real tfar, real *tentry) {
+    const real *p = b->lo;                 /* lo[3] then hi[3] */
     real t0 = r->tnear, t1 = tfar;
     for (int k = 0; k < 3; k++) {
-        const real tn = ((r->neg[k] ? b->hi[k] : b->lo[k]) - r->o[k]) * r->inv[k];
-        const real tf = ((r->neg[k] ? b->lo[k] : b->hi[k]) - r->o[k]) * r->inv_far[k];
+        const real tn = (p[r->near[k]] - r->o[k]) * r->inv[k];
+        const real tf = (p[r->far[k]] - r->o[k]) * r->inv_far[k];
         if (tn > t0) t0 = tn;      /* false for NaN: ignored */
         if (tf < t1) t1 = tf;
     }
@@ -138,7 +147,9 @@ static inline void ray_slab_setup(tr_ray *r) {
     for (int k = 0; k < 3; k++) {
         r->inv[k] = 1 / r->d[k];
         r->inv_far[k] = r->inv[k] * (1 + 2 * GAMMA(3));
-        r->neg[k] = signbit(r->d[k]) != 0;
+        const int neg = signbit(r->d[k]) != 0;
+        r->near[k] = neg ? 3 + k : k;
+        r->far[k] = neg ? k : 3 + k;
     }
 }
 

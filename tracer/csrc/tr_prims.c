@@ -1,7 +1,7 @@
 /* tr_prims.c -- the one primitive dispatch. Accelerators see only bounds and
  * prim_intersect(scene, i, ray, hit); shading asks prim_surface for the rest. */
 
-static inline int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
+TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
     const real *p = s->data + s->off[i];
     switch (s->kind[i]) {
     case TR_GEOM_MESH: return triangle_intersect(p, r, h, i);

@@ -7,7 +7,7 @@
  * Data: cx, cy, cz, r.
  */
 
-static inline int sphere_intersect(const real *s, const tr_ray *r, tr_hit *h, int32_t prim) {
+TR_HOT int sphere_intersect(const real *s, const tr_ray *r, tr_hit *h, int32_t prim) {
     const real rad = s[3];
     real f[3];
     sub3(f, r->o, s);                      /* centre -> origin */

@@ -20,7 +20,7 @@ static inline void triangle_ray_setup(tr_ray *r) {
     r->Sz = 1 / r->d[kz];
 }
 
-static inline int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
+TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     /* Translate the vertices to the ray origin, then permute and shear them. */
     real A[3], B[3], C[3];
