@@ -16,8 +16,9 @@
  *   leaf:  count > 0, primitives idx[first .. first + count); inner: count == 0, children at
  *   first and first + 1.
  * Wide node (float: 128 bytes, double: 224): box[6][4] = lo x, y, z, hi x, y, z of each child
- * lane, then child[4] and count[4]: count > 0 a leaf of primitives idx[child .. child + count),
- * count == 0 an inner child (wide node index child), count < 0 an empty lane.
+ * lane, then child[4] and count[4]: count > 0 a leaf of `count` packed primitive records
+ * starting at byte `child` of `prims`, count == 0 an inner child (wide node index child),
+ * count < 0 an empty lane.
  */
 
 typedef struct {
@@ -33,7 +34,8 @@ typedef struct {
 typedef struct {
     bvh4_node *nodes;      /* nodes[0] is the root */
     int32_t nnodes;
-    int32_t *idx;          /* primitive indices, leaves point into it */
+    int32_t *idx;          /* primitive indices in leaf order (build only) */
+    unsigned char *prims;  /* the primitives' packed records in leaf order (tr_prims.c) */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
@@ -46,7 +48,7 @@ typedef struct { int32_t node, begin, end, depth; } bvh_job;
 static void bvh_free(void *state) {
     bvh *b = state;
     if (!b) return;
-    free(b->nodes); free(b->idx); free(b);
+    free(b->nodes); free(b->idx); free(b->prims); free(b);
 }
 
 static real centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
@@ -201,10 +203,30 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (n == 0) wide_init(&b->nodes[0]);
     else collapse(b, &t, 0, 0);
     free(t.nodes);
+    /* Pack each leaf's primitives in leaf order; leaves then address them by byte offset. */
+    int64_t *start = malloc(((int64_t)n + 1) * sizeof *start);
+    if (!start) { bvh_free(b); return TR_ERR_NOMEM; }
+    start[0] = 0;
+    for (int32_t i = 0; i < n; i++) start[i + 1] = start[i] + (int64_t)prim_record_size(s, b->idx[i]);
+    if (start[n] > INT32_MAX) {
+        snprintf(err, TR_ERRLEN, "bvh: %lld bytes of primitives exceed the 2 GiB leaf addressing",
+                 (long long)start[n]);
+        free(start); bvh_free(b);
+        return TR_ERR_VALUE;
+    }
+    b->prims = malloc(start[n] ? start[n] : 1);
+    if (!b->prims) { free(start); bvh_free(b); return TR_ERR_NOMEM; }
+    for (int32_t i = 0; i < n; i++) prim_pack(s, b->idx[i], b->prims + start[i]);
+    const int64_t bytes = start[n];
+    for (int32_t w = 0; w < b->nnodes; w++)
+        for (int lane = 0; lane < 4; lane++)
+            if (b->nodes[w].count[lane] > 0) b->nodes[w].child[lane] = (int32_t)start[b->nodes[w].child[lane]];
+    free(start);
+    free(b->idx); b->idx = NULL;
     tr_stat(st, "nodes", b->nnodes);
     tr_stat(st, "leaves", n > 0 ? leaves : 1);
     tr_stat(st, "max_depth", max_depth);
-    tr_stat(st, "memory", (double)b->nnodes * sizeof(bvh4_node) + (double)n * sizeof(int32_t));
+    tr_stat(st, "memory", (double)b->nnodes * sizeof(bvh4_node) + (double)bytes);
     *state = b;
     return TR_OK;
 }
@@ -274,8 +296,15 @@ static inline void leaf_of(const bvh *b, int32_t ref, int32_t *first, int32_t *c
     *count = w->count[code & 3];
 }
 
-/* Closest hit: at each wide node push the lanes it hits, the nearest last (popped first);
- * skip entries whose entry distance is beyond the hit found so far. */
+#if defined(__GNUC__)
+#define lowest_lane(m) __builtin_ctz(m)
+#else
+static inline int lowest_lane(int m) { int i = 0; while (!(m >> i & 1)) i++; return i; }
+#endif
+
+/* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
+ * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
+ * far. A single hit lane is followed without touching the stack. */
 static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     const bvh *b = state;
@@ -284,31 +313,44 @@ static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *ra
         tr_hit *h = &hits[j];
         bvh4_entry stack[BVH4_STACK];
         int sp = 0;
-        stack[sp++] = (bvh4_entry){ 0, r->tnear };
-        while (sp > 0) {
-            const bvh4_entry e = stack[--sp];
-            if (e.t > h->t) continue;
-            if (e.ref < 0) {
+        int32_t cur = 0;
+        for (;;) {
+            if (cur < 0) {                                /* a leaf */
                 int32_t first, count;
-                leaf_of(b, e.ref, &first, &count);
+                leaf_of(b, cur, &first, &count);
                 c[j].cells++;
                 c[j].prims += count;
-                for (int32_t k = 0; k < count; k++) prim_intersect(s, b->idx[first + k], r, h);
-                continue;
+                const unsigned char *rec = b->prims + first;
+                for (int32_t k = 0; k < count; k++) prim_intersect_record(&rec, r, h);
+            } else {
+                const bvh4_node *w = &b->nodes[cur];
+                c[j].nodes++;
+                real te[4];
+                int mask = wide_hit(w, r, h->t, te);
+                if (mask) {
+                    int i = lowest_lane(mask);
+                    mask &= mask - 1;
+                    int32_t ref = w->count[i] > 0 ? ~(4 * cur + i) : w->child[i];
+                    if (!mask) { cur = ref; continue; }
+                    /* Two to four lanes: push them all, order by decreasing distance. */
+                    const int base = sp;
+                    stack[sp++] = (bvh4_entry){ ref, te[i] };
+                    do {
+                        i = lowest_lane(mask);
+                        mask &= mask - 1;
+                        const bvh4_entry e = { w->count[i] > 0 ? ~(4 * cur + i) : w->child[i], te[i] };
+                        int q = sp++;
+                        while (q > base && stack[q - 1].t < e.t) { stack[q] = stack[q - 1]; q--; }
+                        stack[q] = e;
+                    } while (mask);
+                    cur = stack[--sp].ref;
+                    continue;
+                }
             }
-            const bvh4_node *w = &b->nodes[e.ref];
-            c[j].nodes++;
-            real te[4];
-            int mask = wide_hit(w, r, h->t, te);
-            /* Push the hit lanes in order of decreasing entry distance (insertion sort). */
-            const int base = sp;
-            for (int i = 0; i < 4; i++) {
-                if (!(mask >> i & 1)) continue;
-                const bvh4_entry ne = { w->count[i] > 0 ? ~(4 * e.ref + i) : w->child[i], te[i] };
-                int q = sp++;
-                while (q > base && stack[q - 1].t < ne.t) { stack[q] = stack[q - 1]; q--; }
-                stack[q] = ne;
-            }
+            /* Pop the nearest entry that can still hold a nearer hit. */
+            while (sp > 0 && stack[sp - 1].t > h->t) sp--;
+            if (sp == 0) break;
+            cur = stack[--sp].ref;
         }
     }
 }
@@ -328,7 +370,8 @@ static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *ray
                 int32_t first, count, k = 0;
                 leaf_of(b, ref, &first, &count);
                 c[j].cells++;
-                while (k < count && !prim_intersect(s, b->idx[first + k], r, &h)) k++;
+                const unsigned char *rec = b->prims + first;
+                while (k < count && !prim_intersect_record(&rec, r, &h)) k++;
                 c[j].prims += k < count ? k + 1 : k;
                 continue;
             }

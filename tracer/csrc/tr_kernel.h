@@ -74,7 +74,7 @@ typedef struct tr_scene {
     int32_t nprims, ngeoms;
     uint8_t *kind;             /* per primitive: TR_GEOM_* */
     int32_t *geom;             /* per primitive: geometry id */
-    int64_t *off;              /* per primitive: offset into data */
+    int64_t *off;              /* per primitive: offset into data (nprims + 1 entries) */
     real *data;                /* triangles: v0 v1 v2 (9 reals); spheres: c, r (4) */
     tr_box *bounds;            /* per primitive */
     tr_box world;

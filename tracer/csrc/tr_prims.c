@@ -1,13 +1,51 @@
 /* tr_prims.c -- the one primitive dispatch. Accelerators see only bounds and
  * prim_intersect(scene, i, ray, hit); shading asks prim_surface for the rest. */
 
-TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
-    const real *p = s->data + s->off[i];
-    switch (s->kind[i]) {
+/* Reals a primitive of each kind stores in the scene's data (tr_scene.c copies them). */
+static int64_t prim_kind_nreals(int kind) {
+    switch (kind) {
+    case TR_GEOM_MESH: return 9;       /* v0, v1, v2 */
+    case TR_GEOM_SPHERE: return 4;     /* centre, radius */
+    default: return 0;
+    }
+}
+
+TR_HOT int prim_intersect_data(int kind, const real *p, int32_t i, const tr_ray *r, tr_hit *h) {
+    switch (kind) {
     case TR_GEOM_MESH: return triangle_intersect(p, r, h, i);
     case TR_GEOM_SPHERE: return sphere_intersect(p, r, h, i);
     default: return 0;
     }
+}
+
+TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
+    return prim_intersect_data(s->kind[i], s->data + s->off[i], i, r, h);
+}
+
+/* Packed primitive records, for accelerators that keep each leaf's primitives side by side in
+ * memory (one cache-friendly run instead of index -> offset -> data lookups). The accelerator
+ * still sees no primitive kinds: it packs records and asks for "intersect this record". A
+ * record is a header (primitive index, kind) followed by the primitive's reals as the scene
+ * stores them; records are contiguous and sizes follow from the scene. */
+typedef struct { int32_t prim, kind; } prim_header;
+
+static size_t prim_record_size(const tr_scene *s, int32_t i) {
+    return sizeof(prim_header) + (size_t)(s->off[i + 1] - s->off[i]) * sizeof(real);
+}
+
+static void prim_pack(const tr_scene *s, int32_t i, unsigned char *out) {
+    const prim_header h = { i, s->kind[i] };
+    memcpy(out, &h, sizeof h);
+    memcpy(out + sizeof h, s->data + s->off[i], prim_record_size(s, i) - sizeof h);
+}
+
+/* Intersects the record at *rec and advances *rec past it. */
+TR_HOT int prim_intersect_record(const unsigned char **rec, const tr_ray *r, tr_hit *h) {
+    prim_header hd;
+    memcpy(&hd, *rec, sizeof hd);
+    const real *p = (const real *)(*rec + sizeof hd);
+    *rec += sizeof hd + prim_kind_nreals(hd.kind) * sizeof(real);
+    return prim_intersect_data(hd.kind, p, hd.prim, r, h);
 }
 
 static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {

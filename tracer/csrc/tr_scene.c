@@ -15,11 +15,7 @@ static int64_t geom_nprims(const tr_geom_desc *g) {
 }
 
 static int64_t geom_nreals(const tr_geom_desc *g) {
-    switch (g->kind) {
-    case TR_GEOM_MESH: return 9 * g->nfaces;
-    case TR_GEOM_SPHERE: return 4;
-    default: return 0;
-    }
+    return geom_nprims(g) * prim_kind_nreals(g->kind);
 }
 
 tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err) {
@@ -45,7 +41,7 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
     s->geoms = calloc(desc->ngeoms ? desc->ngeoms : 1, sizeof *s->geoms);
     s->kind = malloc(nprims ? nprims : 1);
     s->geom = malloc((nprims ? nprims : 1) * sizeof *s->geom);
-    s->off = malloc((nprims ? nprims : 1) * sizeof *s->off);
+    s->off = malloc((nprims + 1) * sizeof *s->off);   /* off[nprims]: end of data */
     s->data = malloc((nreals ? nreals : 1) * sizeof *s->data);
     s->bounds = malloc((nprims ? nprims : 1) * sizeof *s->bounds);
     if (!s->geoms || !s->kind || !s->geom || !s->off || !s->data || !s->bounds) goto nomem;
@@ -85,6 +81,7 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
             prim++;
         }
     }
+    s->off[nprims] = off;
     box_empty(&s->world);
     for (int32_t i = 0; i < s->nprims; i++) {
         prim_bounds(s, i, &s->bounds[i]);
