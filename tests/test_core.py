@@ -372,3 +372,24 @@ def test_crash_prone_input_in_a_subprocess():
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "ok" in r.stdout, f"rc={r.returncode}\n{r.stderr[-2000:]}"
+
+
+def test_adaptive_depth_control_bounds_the_ray_tree():
+    # A glass sphere in a closed mirror box: every glass hit splits the ray in two, so the full
+    # tree at max_depth 50 is astronomically large. With min_weight the render ends, stays
+    # finite, and pruned branches are counted.
+    V, F = icosphere(level=1, radius=3.0)
+    s = tr.Scene()
+    s.add_mesh(V, F, material=tr.Mirror(0.9))
+    s.add_sphere((0, 0, 0), 1.0, material=tr.Glass(1.5))
+    s.add_sphere((1.5, 1.0, 0), 0.4, material=tr.Diffuse(0.7))
+    s.add_point_light((-1.5, 1.5, 1.0), 5.0)
+    cam = tr.Camera((0, 0, 2.5), (0, 0, 0), (0, 1, 0), 60)
+    st = {}
+    img = tr.render(s, cam, 24, 18, max_depth=50, min_weight=1e-3, stats=st)
+    assert np.all(np.isfinite(img)) and st["pruned"] > 0
+    # Each branch cut could have added at most min_weight times the radiance it carries: the
+    # default cut (1e-4) stays within 1e-3 of the whole tree at depth 5.
+    full = tr.render(s, cam, 24, 18, max_depth=5, min_weight=0.0)
+    cut = tr.render(s, cam, 24, 18, max_depth=5)
+    assert np.max(np.abs(full - cut)) < 1e-3

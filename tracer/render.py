@@ -12,6 +12,7 @@ from .materials import pack
 from .scene import Scene, _precision, _threads
 
 RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
+MIN_WEIGHT = 1e-4   # default adaptive depth control; see render()
 
 
 def _scene_tables(scene: Scene):
@@ -23,11 +24,15 @@ def _scene_tables(scene: Scene):
 
 def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, max_depth: int = 5,
            accel: str = "bvh", precision: str = "float64", threads=None, progress=None,
-           stats: dict | None = None, **accel_params) -> np.ndarray:
+           stats: dict | None = None, min_weight: float = MIN_WEIGHT, **accel_params) -> np.ndarray:
     """Render a (height, width, 3) float32 linear-RGB radiance image.
 
     progress: None (a bar only when the render takes more than ~2 s), True or False.
-    stats: pass a dict to receive ray counts by type and traversal counters."""
+    stats: pass a dict to receive ray counts by type (primary, shadow, reflected, refracted,
+    pruned) and traversal counters (nodes_visited, cells_visited, prims_tested).
+    min_weight: adaptive depth control (Hall & Greenberg 1983): a specular branch whose path
+    throughput falls below it is not traced (it could add at most min_weight times its
+    radiance). 0 traces the whole ray tree up to max_depth, as Mitsuba's Whitted integrator."""
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a tr.Camera, got {camera!r}")
     for name, value in (("width", width), ("height", height)):
@@ -37,6 +42,9 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     spp_side(spp)
     if int(max_depth) != max_depth or max_depth < 0:
         raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
+    min_weight = float(min_weight)
+    if not (min_weight >= 0 and np.isfinite(min_weight)):
+        raise ValueError(f"min_weight must be a finite number >= 0, got {min_weight!r}")
     bits = _precision(precision)
     nthreads = _threads(threads)
     cap = scene._accel(accel, bits, accel_params)
@@ -50,7 +58,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
 
     def run(y0, y1):
         s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), int(max_depth),
-                         y0, y1, nthreads, image)
+                         min_weight, y0, y1, nthreads, image)
         for k, v in s.items():
             totals[k] = totals.get(k, 0) + v
 

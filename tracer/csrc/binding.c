@@ -372,12 +372,13 @@ static PyObject *py_spawn(PyObject *self, PyObject *args) {
 static PyObject *py_render(PyObject *self, PyObject *args) {
     PyObject *scap, *acap, *cam, *mats, *lights, *image;
     int w, h, spp, depth, y0, y1, nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOOiiiiiiiO", &scap, &acap, &cam, &mats, &lights, &w, &h, &spp,
-                          &depth, &y0, &y1, &nthreads, &image)) return NULL;
+    double min_weight;
+    if (!PyArg_ParseTuple(args, "OOOOOiiiidiiiO", &scap, &acap, &cam, &mats, &lights, &w, &h, &spp,
+                          &depth, &min_weight, &y0, &y1, &nthreads, &image)) return NULL;
     scene_obj *s; accel_obj *a;
     if (get_pair(scap, acap, &s, &a) != 0) return NULL;
-    if (w < 1 || h < 1 || y0 < 0 || y1 > h || y0 >= y1 || spp < 1 || depth < 0) {
-        PyErr_SetString(PyExc_ValueError, "render: bad size, rows, spp or depth");
+    if (w < 1 || h < 1 || y0 < 0 || y1 > h || y0 >= y1 || spp < 1 || depth < 0 || !(min_weight >= 0)) {
+        PyErr_SetString(PyExc_ValueError, "render: bad size, rows, spp, depth or min_weight");
         return NULL;
     }
     int k = 1;
@@ -401,6 +402,7 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
     rd.tan_half_fov = c[12];
     rd.width = w; rd.height = h; rd.spp_side = k; rd.max_depth = depth;
     rd.row0 = y0; rd.row1 = y1;
+    rd.min_weight = min_weight;
     rd.nmaterials = (int)(mv.len / (5 * sizeof(double))); rd.materials = mv.buf;
     rd.nlights = (int)(lv.len / (6 * sizeof(double))); rd.lights = lv.buf;
     tr_render_stats st;
@@ -413,9 +415,10 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
     PyBuffer_Release(&mv); PyBuffer_Release(&lv);
     release(&b);
     if (rc != TR_OK) return raise_status(rc, err);
-    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "primary", (long long)st.primary,
+    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "primary", (long long)st.primary,
                          "shadow", (long long)st.shadow, "reflected", (long long)st.reflected,
-                         "refracted", (long long)st.refracted, "nodes_visited", (long long)st.nodes,
+                         "refracted", (long long)st.refracted, "pruned", (long long)st.pruned,
+                         "nodes_visited", (long long)st.nodes,
                          "cells_visited", (long long)st.cells, "prims_tested", (long long)st.prims);
 }
 

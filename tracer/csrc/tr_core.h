@@ -105,12 +105,13 @@ typedef struct {
     double tan_half_fov;
     int width, height, spp_side, max_depth;
     int row0, row1;                    /* render rows [row0, row1) */
+    double min_weight;                 /* adaptive depth control (tr_render.c) */
     int nmaterials; const double *materials;   /* per geometry: code, r, g, b, ior */
     int nlights; const double *lights;         /* px, py, pz, Ir, Ig, Ib */
 } tr_render_desc;
 
 typedef struct {
-    int64_t primary, shadow, reflected, refracted;
+    int64_t primary, shadow, reflected, refracted, pruned;
     int64_t nodes, cells, prims;
 } tr_render_stats;
 

@@ -4,6 +4,12 @@
  * ray each (every surface, glass too, is opaque to shadow rays); then, while depth < max_depth,
  * the perfect mirror reflection and the refraction, recursively. Radiance is linear RGB in
  * double whatever the geometric precision; a miss is black.
+ *
+ * Adaptive depth control (Hall & Greenberg 1983): a specular branch whose throughput (the
+ * product of the weights along its path, largest RGB component) falls below min_weight is not
+ * traced; it could add at most min_weight times the radiance it would have brought. This
+ * bounds the ray tree when glass splits every ray in two (a glass object in a mirror box at
+ * max_depth 50); min_weight = 0 traces the whole tree, as Mitsuba's Whitted integrator does.
  */
 
 #define TR_PI 3.14159265358979323846
@@ -50,8 +56,10 @@ static double fresnel_dielectric(double cos_i, double eta, double *cos_t, double
     return 0.5 * (a_s * a_s + a_p * a_p);
 }
 
+static double max3(double a, double b, double c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
+
 static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], const real d[3],
-                  int depth, double L[3]) {
+                  int depth, double weight, double L[3]) {
     L[0] = L[1] = L[2] = 0;
     tr_ray r;
     ray_make(&r, o, d, INFINITY);
@@ -108,31 +116,36 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
     normalize3(wr);
     double Lc[3];
     real co[3];
+    const double min_w = c->rd->min_weight;
     if (code == TR_MAT_MIRROR) {
+        const double w = weight * max3(mat[1], mat[2], mat[3]);
+        if (!(w >= min_w) || w == 0) { st->pruned++; return; }
         offset_origin(&sf, wr, co);
         st->reflected++;
-        trace(c, st, co, wr, depth + 1, Lc);
+        trace(c, st, co, wr, depth + 1, w, Lc);
         for (int k = 0; k < 3; k++) L[k] += mat[1 + k] * Lc[k];
         return;
     }
     /* Glass: the Fresnel-weighted reflection and the refraction, eta^2-scaled (Mitsuba). */
     double cos_t, eta_ti;
     const double R = fresnel_dielectric(cos_o, mat[4], &cos_t, &eta_ti);
-    if (R > 0) {
+    const double T = (1 - R) * eta_ti * eta_ti;
+    if (R > 0 && !(weight * R >= min_w)) st->pruned++;
+    else if (R > 0) {
         offset_origin(&sf, wr, co);
         st->reflected++;
-        trace(c, st, co, wr, depth + 1, Lc);
+        trace(c, st, co, wr, depth + 1, weight * R, Lc);
         for (int k = 0; k < 3; k++) L[k] += R * Lc[k];
     }
-    if (R < 1) {
+    if (R < 1 && !(weight * T >= min_w)) st->pruned++;
+    else if (R < 1) {
         real wt[3];
         for (int k = 0; k < 3; k++)
             wt[k] = (real)(-wo[k] * eta_ti + sf.ns[k] * (cos_t + cos_o * eta_ti));
         normalize3(wt);
         offset_origin(&sf, wt, co);
         st->refracted++;
-        trace(c, st, co, wt, depth + 1, Lc);
-        const double T = (1 - R) * eta_ti * eta_ti;
+        trace(c, st, co, wt, depth + 1, weight * T, Lc);
         for (int k = 0; k < 3; k++) L[k] += T * Lc[k];
     }
 }
@@ -160,7 +173,7 @@ static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
                 real dir[3] = { (real)(dd[0] / len), (real)(dd[1] / len), (real)(dd[2] / len) };
                 double L[3];
                 st->primary++;
-                trace(c, st, o, dir, 0, L);
+                trace(c, st, o, dir, 0, 1.0, L);
                 for (int q = 0; q < 3; q++) sum[q] += L[q];
             }
         }
@@ -187,6 +200,7 @@ tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_rende
     for (int t = 0; t < nthreads; t++) {
         out->primary += per[t].primary; out->shadow += per[t].shadow;
         out->reflected += per[t].reflected; out->refracted += per[t].refracted;
+        out->pruned += per[t].pruned;
         out->nodes += per[t].nodes; out->cells += per[t].cells; out->prims += per[t].prims;
     }
     free(per);
