@@ -16,6 +16,7 @@ from .common import RESULTS
 # name -> module; each module has run(quick: bool, out_dir: Path) -> None
 EXPERIMENTS = {
     "gallery": "experiments.gallery",
+    "quadrant_table": "experiments.quadrant_table",
     "bench_core": "experiments.bench_core",
     "validation": "experiments.validation",
 }

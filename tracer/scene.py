@@ -44,14 +44,14 @@ class Geometry:
 class Hits:
     """Closest hits of a batch of rays: t, geom_id, prim_id, u, v, ng (and counters)."""
     __slots__ = ("t", "geom_id", "prim_id", "u", "v", "ng",
-                 "nodes_visited", "cells_visited", "prims_tested")
+                 "nodes_visited", "cells_visited", "prims_tested", "max_siblings")
 
     def __init__(self, t, geom_id, prim_id, u, v, ng, counters=None):
         self.t, self.geom_id, self.prim_id, self.u, self.v, self.ng = t, geom_id, prim_id, u, v, ng
         if counters is None:
-            self.nodes_visited = self.cells_visited = self.prims_tested = None
+            self.nodes_visited = self.cells_visited = self.prims_tested = self.max_siblings = None
         else:
-            self.nodes_visited, self.cells_visited, self.prims_tested = counters
+            self.nodes_visited, self.cells_visited, self.prims_tested, self.max_siblings = counters
 
     def __len__(self):
         return len(self.t)
@@ -265,9 +265,9 @@ class Scene:
         t, u, v = np.empty(n), np.empty(n), np.empty(n)
         geom_id, prim_id = np.empty(n, np.int32), np.empty(n, np.int32)
         ng = np.empty((n, 3))
-        counters = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)) if stats else None
+        counters = tuple(np.empty(n, np.int64) for _ in range(4)) if stats else None
         _core.intersect(self._core(bits), cap, O, D, tn, tf, t, geom_id, prim_id, u, v, ng,
-                        *(counters or (None, None, None)), nthreads)
+                        *(counters or (None, None, None, None)), nthreads)
         return Hits(t, geom_id, prim_id, u, v, ng, counters)
 
     def occluded(self, origins, directions, tnear=0.0, tfar=np.inf, accel="bvh",

@@ -223,8 +223,9 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
             if (b->nodes[w].count[lane] > 0) b->nodes[w].child[lane] = (int32_t)start[b->nodes[w].child[lane]];
     free(start);
     free(b->idx); b->idx = NULL;
-    tr_stat(st, "nodes", b->nnodes);
-    tr_stat(st, "leaves", n > 0 ? leaves : 1);
+    tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
+    tr_stat(st, "inner_nodes", b->nnodes);
+    tr_stat(st, "leaves", leaves);
     tr_stat(st, "max_depth", max_depth);
     tr_stat(st, "memory", (double)b->nnodes * sizeof(bvh4_node) + (double)bytes);
     *state = b;

@@ -284,12 +284,12 @@ static int rays_in(buffers *b, PyObject *O, PyObject *D, PyObject *tn, PyObject 
     return 0;
 }
 
-/* ---- intersect(scene, accel, O, D, tnear, tfar, t, geom, prim, u, v, ng, nodes, cells, prims, threads) */
+/* ---- intersect(scene, accel, O, D, tnear, tfar, t, geom, prim, u, v, ng, nodes, cells, prims, max_siblings, threads) */
 static PyObject *py_intersect(PyObject *self, PyObject *args) {
-    PyObject *scap, *acap, *O, *D, *tn, *tf, *t, *gid, *pid, *u, *v, *ng, *nodes, *cells, *prims;
+    PyObject *scap, *acap, *O, *D, *tn, *tf, *t, *gid, *pid, *u, *v, *ng, *nodes, *cells, *prims, *sib;
     int nthreads;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOi", &scap, &acap, &O, &D, &tn, &tf, &t, &gid, &pid,
-                          &u, &v, &ng, &nodes, &cells, &prims, &nthreads)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOi", &scap, &acap, &O, &D, &tn, &tf, &t, &gid, &pid,
+                          &u, &v, &ng, &nodes, &cells, &prims, &sib, &nthreads)) return NULL;
     scene_obj *s; accel_obj *a;
     if (get_pair(scap, acap, &s, &a) != 0) return NULL;
     buffers b = { .n = 0 };
@@ -302,7 +302,8 @@ static PyObject *py_intersect(PyObject *self, PyObject *args) {
         goto fail;
     if (nodes != Py_None) {
         if (!(out.nodes = buf(&b, nodes, 'q', in.n, 1, "nodes")) || !(out.cells = buf(&b, cells, 'q', in.n, 1, "cells")) ||
-            !(out.prims = buf(&b, prims, 'q', in.n, 1, "prims")))
+            !(out.prims = buf(&b, prims, 'q', in.n, 1, "prims")) ||
+            !(out.max_siblings = buf(&b, sib, 'q', in.n, 1, "max_siblings")))
             goto fail;
     }
     tr_status rc;

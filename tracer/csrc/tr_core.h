@@ -97,6 +97,7 @@ typedef struct {
 typedef struct {
     double *t; int32_t *geom_id, *prim_id; double *u, *v, *ng;   /* ng (n, 3) */
     int64_t *nodes, *cells, *prims;   /* per-ray counters, or NULL */
+    int64_t *max_siblings;            /* per ray, or NULL (with the counters) */
 } tr_hits_out;
 
 /* ---- rendering -------------------------------------------------------------------------------- */

@@ -60,7 +60,10 @@ typedef struct {
     int32_t prim;           /* scene-wide primitive index, -1 = none */
 } tr_hit;
 
-typedef struct { int64_t nodes, cells, prims; } tr_counters;
+/* Per-ray counters. max_siblings: the most children entered under one parent (a maximum,
+ * not a sum; the octree fills it, the others leave it 0). */
+typedef struct { int64_t nodes, cells, prims, max_siblings; } tr_counters;
+#define TR_COUNTERS_MAX_SIBLINGS 1
 
 typedef struct {
     int kind, smooth;

@@ -12,6 +12,9 @@
 
 #include "accel_brute.c"
 #include "accel_bvh.c"
+#include "accel_quadrant.c"
+#include "accel_octree.c"
+#include "accel_grid.c"
 #include "tr_registry.c"
 
 #include "tr_query.c"

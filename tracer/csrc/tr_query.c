@@ -56,10 +56,11 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             out->u[i] = 0; out->v[i] = 0;
             out->ng[3 * i] = out->ng[3 * i + 1] = out->ng[3 * i + 2] = 0;
             if (out->nodes) out->nodes[i] = out->cells[i] = out->prims[i] = 0;
+            if (out->max_siblings) out->max_siblings[i] = 0;
             if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len[n]))
                 continue;
             hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
-            cnt[n] = (tr_counters){ 0, 0, 0 };
+            cnt[n] = (tr_counters){ 0 };
             id[n++] = i;
         }
         if (n == 0) continue;
@@ -67,6 +68,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
         for (int j = 0; j < n; j++) {
             const int64_t k = id[j];
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
+            if (out->max_siblings) out->max_siblings[k] = cnt[j].max_siblings;
             if (hits[j].prim < 0) continue;
             const int32_t p = hits[j].prim, g = q->s->geom[p];
             out->t[k] = (double)hits[j].t / len[j];
@@ -91,7 +93,7 @@ static void occluded_range(void *vctx, int64_t begin, int64_t end, int tid) {
             q->blocked[i] = 0;
             if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len))
                 continue;
-            cnt[n] = (tr_counters){ 0, 0, 0 };
+            cnt[n] = (tr_counters){ 0 };
             id[n++] = i;
         }
         if (n == 0) continue;
@@ -157,7 +159,7 @@ static void spawn_range(void *vctx, int64_t begin, int64_t end, int tid) {
         double len;
         if (!ray_init(&r, in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len)) continue;
         tr_hit h = { r.tfar, 0, 0, -1 };
-        tr_counters c = { 0, 0, 0 };
+        tr_counters c = { 0 };
         sc->q.acc->intersect(sc->q.state, sc->q.s, &r, 1, &h, &c);
         if (h.prim < 0) continue;
         tr_surface sf;

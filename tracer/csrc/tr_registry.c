@@ -6,6 +6,9 @@ extern const tr_accel TR_SUF(tr_accel_bvh);
 
 const tr_accel_info *const TR_SUF(tr_accels)[] = {
     &TR_SUF(tr_accel_brute).info,
+    &TR_SUF(tr_accel_quadrant).info,
+    &TR_SUF(tr_accel_octree).info,
+    &TR_SUF(tr_accel_grid).info,
     &TR_SUF(tr_accel_bvh).info,
     NULL
 };

@@ -64,7 +64,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
     tr_ray r;
     ray_make(&r, o, d, INFINITY);
     tr_hit h = { r.tfar, 0, 0, -1 };
-    tr_counters cnt = { 0, 0, 0 };
+    tr_counters cnt = { 0 };
     c->acc->intersect(c->state, c->s, &r, 1, &h, &cnt);
     add_counters(st, &cnt);
     if (h.prim < 0) return;
@@ -99,7 +99,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
             tr_ray sr;
             ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS));
             uint8_t blocked = 0;
-            tr_counters sc = { 0, 0, 0 };
+            tr_counters sc = { 0 };
             c->acc->occluded(c->state, c->s, &sr, 1, &blocked, &sc);
             add_counters(st, &sc);
             st->shadow++;

@@ -1,0 +1,284 @@
+/* accel_quadrant.c -- the paper's section 2.1: a static split of the area the objects occupy
+ * on the projection plane into four quadrants, and the path finder of section 2.1.1.
+ *
+ * da Cunha & Freitas, "Aceleracao do metodo ray-tracing" (UFRGS, c. 1989), 2.1; the decisions
+ * where the text is silent are in docs/accelerators.md, and experiments/quadrant_table.py checks
+ * the path finder against an exact 2-D traversal.
+ *
+ * Frame. The projection plane is a parameter (plane = "xy", "yz" or "zx": in-plane axes u, v
+ * and the projection axis w). The area is the (slightly padded) world box projected on it,
+ * [U0, U1] x [V0, V1]; NS is the line u = uc, WE the line v = vc through its centre C. A cell is
+ * a quadrant of the area extruded through the world box along w.
+ *
+ * Numbering (it is the one that makes the paper's table for quadrant 0 come out right):
+ * quadrant k = (u >= uc) + 2 (v >= vc), so 0 is the (U0, V0) corner. The paper's y axis points
+ * down the screen, so the edge v = V0 is "north": the interior vectors are S = +v (on the north
+ * edge), N = -v (south edge), E = +u (west edge), W = -u (east edge). Quadrant 0 owns S and E,
+ * 1 owns S and W, 2 owns N and E, 3 owns N and W.
+ *
+ * Storage: an object is listed in every quadrant its projected bounds overlap, in primitive
+ * order; each reference carries a bit mask of the quadrants holding its object, so an object
+ * already tested in an earlier quadrant of the ray's list is skipped (tested once per ray).
+ *
+ * Stop rules: "exact" stops after a quadrant only if the nearest hit so far lies before the
+ * ray leaves that quadrant; "paper" stops at the first quadrant of the list with any hit, as
+ * the paper writes (it can return a farther object than brute force: that is its cost).
+ */
+
+typedef struct {
+    int empty;
+    int paper;                     /* stop_rule: 0 exact, 1 paper */
+    int au, av, aw;                /* plane axes u, v; projection axis w */
+    tr_box box;                    /* padded world box: the cells' extent */
+    real uc, vc;                   /* the centre C */
+    real u0, v0, inv_du, inv_dv;   /* the area's corner and 1 / its extent (for t and q) */
+    real pad;                      /* storage padding (scale-aware rounding slack) */
+    int32_t first[5];              /* quadrant k: refs first[k] .. first[k+1] - 1 */
+    int32_t *idx;                  /* primitive of each reference */
+    uint8_t *mask;                 /* quadrants holding that primitive (bit k = quadrant k) */
+    int32_t *extra, nextra;        /* primitives with unusable bounds: tested for every ray */
+} quad;
+
+#define QUAD_INF ((real)INFINITY)
+
+/* A direction component this small moves the ray by less than 1e-30 per unit length: the
+ * ray is treated as parallel to that axis (whatever tr_ray.inv holds for it). */
+static inline int quad_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]) >= (real)1e-30); }
+
+/* Rounding slack of the structure: a few ulps of the world's coordinates. */
+static real quad_pad(const tr_box *w) {
+    real m = 0;
+    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));
+    const real pad = 64 * REAL_EPS * m;
+    return pad > 0 ? pad : (real)FLT_MIN;
+}
+
+/* Bounds the cells can hold: finite, and small enough that extents and midpoints do not
+ * overflow. Other primitives (e.g. a float32 sphere at 1e300) are tested for every ray. */
+static int quad_bounded(const tr_box *b) {
+    for (int k = 0; k < 3; k++)
+        if (!(fabs(b->lo[k]) <= REAL_MAX / 8 && fabs(b->hi[k]) <= REAL_MAX / 8 && b->lo[k] <= b->hi[k]))
+            return 0;
+    return 1;
+}
+
+/* Slack of a ray parameter t when deciding "the hit lies before the cell's exit". */
+static inline real quad_margin(real t) { return 32 * REAL_EPS * fabs(t); }
+
+/* The ray's parameter interval inside the box, clipped to [t0, t1]; 0 if empty. */
+static int quad_clip(const tr_box *b, const tr_ray *r, real t0, real t1, real *te, real *tx) {
+    for (int k = 0; k < 3; k++) {
+        if (quad_parallel(r, k)) {
+            if (r->o[k] < b->lo[k] || r->o[k] > b->hi[k]) return 0;
+            continue;
+        }
+        real a = (b->lo[k] - r->o[k]) * r->inv[k], c = (b->hi[k] - r->o[k]) * r->inv[k];
+        if (a > c) { real s = a; a = c; c = s; }
+        if (a > t0) t0 = a;
+        if (c < t1) t1 = c;
+    }
+    *te = t0; *tx = t1;
+    return t0 <= t1;
+}
+
+static void quad_free(void *state) {
+    quad *Q = state;
+    if (!Q) return;
+    free(Q->idx); free(Q->mask); free(Q->extra); free(Q);
+}
+
+static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
+                            tr_build_stats *st, char *err) {
+    quad *Q = calloc(1, sizeof *Q);
+    if (!Q) return TR_ERR_NOMEM;
+    Q->paper = (int)p->v[0] == 1;
+    const int plane = (int)p->v[1];           /* xy | yz | zx */
+    Q->au = plane; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
+    const int32_t n = s->nprims;
+    tr_box world;
+    box_empty(&world);
+    Q->extra = malloc((n ? n : 1) * sizeof *Q->extra);
+    if (!Q->extra) { quad_free(Q); return TR_ERR_NOMEM; }
+    for (int32_t i = 0; i < n; i++) {
+        if (quad_bounded(&s->bounds[i])) box_grow(&world, &s->bounds[i]);
+        else Q->extra[Q->nextra++] = i;
+    }
+    if (Q->nextra == n) {
+        Q->empty = 1;
+        *state = Q;
+        tr_stat(st, "nodes", 0); tr_stat(st, "leaves", 4); tr_stat(st, "memory", 0);
+        tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", Q->nextra);
+        return TR_OK;
+    }
+    const int u = Q->au, v = Q->av;
+    Q->pad = quad_pad(&world);
+    Q->box = world;
+    for (int k = 0; k < 3; k++) { Q->box.lo[k] -= Q->pad; Q->box.hi[k] += Q->pad; }
+    Q->uc = (real)0.5 * (Q->box.lo[u] + Q->box.hi[u]);
+    Q->vc = (real)0.5 * (Q->box.lo[v] + Q->box.hi[v]);
+    Q->u0 = Q->box.lo[u]; Q->v0 = Q->box.lo[v];
+    Q->inv_du = 1 / (Q->box.hi[u] - Q->box.lo[u]);
+    Q->inv_dv = 1 / (Q->box.hi[v] - Q->box.lo[v]);
+
+    /* Which quadrants each object's projected bounds overlap (closed, padded). */
+    uint8_t *pm = malloc(n);
+    if (!pm) { quad_free(Q); return TR_ERR_NOMEM; }
+    int32_t count[4] = { 0, 0, 0, 0 };
+    for (int32_t i = 0; i < n; i++) {
+        const tr_box *b = &s->bounds[i];
+        if (!quad_bounded(b)) { pm[i] = 0; continue; }
+        const int ulo = b->lo[u] - Q->pad <= Q->uc, uhi = b->hi[u] + Q->pad >= Q->uc;
+        const int vlo = b->lo[v] - Q->pad <= Q->vc, vhi = b->hi[v] + Q->pad >= Q->vc;
+        uint8_t m = 0;
+        for (int k = 0; k < 4; k++) {
+            const int in_u = (k & 1) ? uhi : ulo, in_v = (k & 2) ? vhi : vlo;
+            if (in_u && in_v) { m |= (uint8_t)(1 << k); count[k]++; }
+        }
+        pm[i] = m;
+    }
+    Q->first[0] = 0;
+    for (int k = 0; k < 4; k++) Q->first[k + 1] = Q->first[k] + count[k];
+    const int32_t nref = Q->first[4];
+    Q->idx = malloc((nref ? nref : 1) * sizeof *Q->idx);
+    Q->mask = malloc(nref ? nref : 1);
+    if (!Q->idx || !Q->mask) { free(pm); quad_free(Q); return TR_ERR_NOMEM; }
+    int32_t fill[4] = { Q->first[0], Q->first[1], Q->first[2], Q->first[3] };
+    for (int32_t i = 0; i < n; i++)
+        for (int k = 0; k < 4; k++)
+            if (pm[i] & (1 << k)) { Q->idx[fill[k]] = i; Q->mask[fill[k]++] = pm[i]; }
+    free(pm);
+
+    *state = Q;
+    int32_t most = 0;
+    for (int k = 0; k < 4; k++) most = count[k] > most ? count[k] : most;
+    tr_stat(st, "nodes", 1);
+    tr_stat(st, "leaves", 4);
+    tr_stat(st, "max_depth", 1);
+    tr_stat(st, "refs", nref);
+    tr_stat(st, "max_leaf_objects", most);
+    tr_stat(st, "unbounded", Q->nextra);
+    tr_stat(st, "memory", (double)sizeof *Q + (double)nref * (sizeof(int32_t) + 1));
+    return TR_OK;
+}
+
+/* The path finder (paper 2.1.1), for any origin quadrant: the quadrants the ray crosses, in
+ * order, from the point where it enters the cells (parameter te). list[i] are quadrants;
+ * bound[i] is the ray parameter where it leaves list[i] for list[i + 1].
+ *
+ * The paper's table is written for quadrant 0; quadrant k is quadrant 0 mirrored in u when
+ * bit 0 of k is set and in v when bit 1 is set, which turns E into W, S into N, t into 1 - t,
+ * q into 1 - q and quadrant j into j ^ k. The branches follow the paper's (docs/accelerators.md
+ * writes the four tables out and marks the rows the paper leaves open; these are completed). */
+static int quad_path(const quad *Q, const tr_ray *r, real te, int list[3], real bound[2]) {
+    const int u = Q->au, v = Q->av;
+    const int par_u = quad_parallel(r, u), par_v = quad_parallel(r, v);
+    const real du = par_u ? 0 : r->d[u], dv = par_v ? 0 : r->d[v];
+    /* The origin quadrant: where the ray enters the cells; a point on NS or WE belongs to the
+     * side the ray moves into (to the high side if it runs along the line). */
+    const real pu = r->o[u] + te * r->d[u], pv = r->o[v] + te * r->d[v];
+    const int bu = pu > Q->uc || (pu == Q->uc && !signbit(du));
+    const int bv = pv > Q->vc || (pv == Q->vc && !signbit(dv));
+    const int k = bu | bv << 1;
+    list[0] = k;
+    /* v . E (or v . W) and v . S (or v . N): the origin quadrant's two interior vectors. */
+    const real vE = bu ? -du : du, vS = bv ? -dv : dv;
+    if (vS <= 0 && vE <= 0) return 1;       /* heads out of the area, or along w: own quadrant */
+    /* Where the ray meets NS and WE: ray parameters, and the paper's t (along NS) and q (along
+     * WE), measured in quadrant 0's frame. A line the ray runs parallel to is never met. */
+    const real sNS = par_u ? QUAD_INF : (Q->uc - r->o[u]) * r->inv[u];
+    const real sWE = par_v ? QUAD_INF : (Q->vc - r->o[v]) * r->inv[v];
+    real t = QUAD_INF, q = QUAD_INF;
+    if (!par_u) { t = (r->o[v] + sNS * r->d[v] - Q->v0) * Q->inv_dv; if (bv) t = 1 - t; }
+    if (!par_v) { q = (r->o[u] + sWE * r->d[u] - Q->u0) * Q->inv_du; if (bu) q = 1 - q; }
+
+    if (vS < 0) {                           /* se v.S < 0: se t > 0 {0,1} senao {0} */
+        if (t > 0) { list[1] = k ^ 1; bound[0] = sNS; return 2; }
+        return 1;
+    }
+    if (vE < 0) {                           /* se v.E < 0: se q > 0 {0,2} senao {0} */
+        if (q > 0) { list[1] = k ^ 2; bound[0] = sWE; return 2; }
+        return 1;
+    }
+    /* Both products >= 0, not both 0. Completed rows: a ray parallel to WE (v.S = 0) crosses
+     * only NS, one parallel to NS (v.E = 0) only WE. */
+    if (vS == 0) { list[1] = k ^ 1; bound[0] = sNS; return 2; }
+    if (vE == 0) { list[1] = k ^ 2; bound[0] = sWE; return 2; }
+    /* se t = q = 0.5 {0,3}: NS and WE met at the same point, C. The paper's t < 0.5 (NS met
+     * first) and q < 0.5 (WE first) are decided on the ray parameters, the same conditions in
+     * exact arithmetic, so that rounding cannot make both or neither hold. */
+    if (sNS == sWE) { list[1] = k ^ 3; bound[0] = sNS; return 2; }
+    if (sNS < sWE) {                        /* 0 < t < 0.5: 0.5 < q <= 1 {0,1,3}; q > 1 {0,1} */
+        list[1] = k ^ 1; bound[0] = sNS;
+        if (q <= 1) { list[2] = k ^ 3; bound[1] = sWE; return 3; }
+        return 2;
+    }
+    list[1] = k ^ 2; bound[0] = sWE;        /* 0 <= q < 0.5: 0.5 < t <= 1 {0,2,3}; t > 1 {0,2} */
+    if (t <= 1) { list[2] = k ^ 3; bound[1] = sNS; return 3; }
+    return 2;
+}
+
+/* Walk one ray's quadrants. any = 1: stop at the first hit (occlusion). */
+static void quad_walk(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit *h,
+                      tr_counters *c, int any) {
+    real te, tx;
+    if (Q->empty || !quad_clip(&Q->box, r, r->tnear, h->t, &te, &tx)) return;
+    int list[3];
+    real bound[2];
+    const int n = quad_path(Q, r, te, list, bound);
+    unsigned visited = 0;
+    real tin = te;
+    for (int i = 0; i < n; i++) {
+        /* The rest of the list lies beyond the cells' exit or beyond a hit already found. */
+        if (tin > tx || (h->prim >= 0 && tin > h->t)) break;
+        const int k = list[i];
+        const real tout = i + 1 < n ? bound[i] : tx;
+        c->nodes++; c->cells++;
+        int found = 0;
+        for (int32_t j = Q->first[k]; j < Q->first[k + 1]; j++) {
+            if (Q->mask[j] & visited) continue;          /* tested in an earlier quadrant */
+            c->prims++;
+            found |= prim_intersect(s, Q->idx[j], r, h);
+            if (any && found) return;
+        }
+        visited |= 1u << k;
+        if (Q->paper && found) return;                   /* paper: first quadrant with a hit */
+        if (h->prim >= 0 && h->t < tout - quad_margin(tout)) return;   /* exact */
+        if (tout > tin) tin = tout;
+    }
+}
+
+static void quad_trace(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit *h,
+                       tr_counters *c, int any) {
+    quad_walk(Q, s, r, h, c, any);
+    for (int32_t j = 0; j < Q->nextra && !(any && h->prim >= 0); j++) {
+        c->prims++;
+        prim_intersect(s, Q->extra[j], r, h);
+    }
+}
+
+static void quad_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
+                           tr_hit *hits, tr_counters *c) {
+    for (int j = 0; j < n; j++) quad_trace(state, s, &rays[j], &hits[j], &c[j], 0);
+}
+
+static void quad_occluded(const void *state, const tr_scene *s, const tr_ray *rays, int n,
+                          uint8_t *blocked, tr_counters *c) {
+    for (int j = 0; j < n; j++) {
+        tr_hit h = { rays[j].tfar, 0, 0, -1 };
+        quad_trace(state, s, &rays[j], &h, &c[j], 1);
+        blocked[j] = h.prim >= 0;
+    }
+}
+
+static const tr_param_def quad_params[] = {
+    { "stop_rule", TR_PARAM_CHOICE, 0, 0, 0, "exact|paper",
+      "exact: stop after a quadrant only if the hit lies inside it (always correct); "
+      "paper: stop at the first quadrant with any hit (the paper's rule)" },
+    { "plane", TR_PARAM_CHOICE, 0, 0, 0, "xy|yz|zx",
+      "projection plane (in-plane axes u, v); xy is the image plane of a camera looking along z" },
+};
+
+const tr_accel TR_SUF(tr_accel_quadrant) = {
+    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params, 2 },
+    quad_build, quad_intersect, quad_occluded, quad_free
+};
