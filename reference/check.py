@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tracer.cli import nonnegative_int, parse_size   # the argument types of `tracer render`
+
 from . import MissingReference
 from . import compare
 
@@ -342,16 +344,6 @@ def format_report(result) -> str:
 
 
 # ---- command line --------------------------------------------------------------------------------
-def _size(text):
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-        if w < 1 or h < 1:
-            raise ValueError
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 64x48, got {text!r}")
-    return w, h
-
-
 def _spp(text):
     try:
         n = int(text)
@@ -363,20 +355,10 @@ def _spp(text):
     return n
 
 
-def _count(text):
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return n
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add `tracer check`'s arguments to an argparse parser (or subparser)."""
     parser.add_argument("scene", type=Path, metavar="SCENE.toml")
-    parser.add_argument("--size", type=_size, default=(64, 48), metavar="WxH",
+    parser.add_argument("--size", type=parse_size, default=(64, 48), metavar="WxH",
                         help="image size and camera-ray grid (default 64x48)")
     parser.add_argument("--spp", type=_spp, default=4, metavar="N",
                         help="samples per pixel, a square (default 4)")
@@ -384,9 +366,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="accelerators to check (default: all of tr.accelerators())")
     parser.add_argument("--precision", nargs="+", action="extend",
                         choices=["float32", "float64"], help="precisions (default float64)")
-    parser.add_argument("--depth", type=_count, metavar="N",
+    parser.add_argument("--depth", type=nonnegative_int, metavar="N",
                         help="max_depth (default: the scene file's)")
-    parser.add_argument("--rays", type=_count, default=4096, metavar="N",
+    parser.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                         help="random secondary rays besides the camera rays (default 4096)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
     parser.add_argument("-o", "--output", type=Path, default=Path("check-out"), metavar="DIR",

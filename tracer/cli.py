@@ -27,7 +27,7 @@ EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status fo
 EXIT_FAILURE = 1   # the render or the output file failed
 
 
-def _size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -37,7 +37,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
@@ -47,7 +47,7 @@ def _positive_int(text: str) -> int:
     return n
 
 
-def _nonnegative_int(text: str) -> int:
+def nonnegative_int(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
@@ -71,12 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output image: " + ", ".join(f"{s} ({d})" for s, d in FORMATS.items())
                         + "; default: the scene's name with .png, in the current directory")
     render.add_argument("--accel", metavar="NAME", help="accelerator (tr.accelerators())")
-    render.add_argument("--spp", type=_positive_int, metavar="N",
+    render.add_argument("--spp", type=positive_int, metavar="N",
                         help="samples per pixel, a square: 1, 4, 9, 16, ...")
-    render.add_argument("--size", type=_size, metavar="WxH", help="image size, e.g. 640x480")
-    render.add_argument("--depth", type=_nonnegative_int, metavar="N",
+    render.add_argument("--size", type=parse_size, metavar="WxH", help="image size, e.g. 640x480")
+    render.add_argument("--depth", type=nonnegative_int, metavar="N",
                         help="maximum number of specular bounces (max_depth)")
-    render.add_argument("--threads", type=_positive_int, metavar="N",
+    render.add_argument("--threads", type=positive_int, metavar="N",
                         help="render threads (default: all cores; the image does not depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
     render.set_defaults(run=run_render)

@@ -42,25 +42,6 @@ typedef struct {
 #define GRID_AUTO_MAX 64
 #define GRID_MAX_REFS (1 << 28)
 
-static inline int grid_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]) >= (real)1e-30); }
-static inline real grid_margin(real t) { return 32 * REAL_EPS * fabs(t); }
-
-static real grid_pad(const tr_box *w) {
-    real m = 0;
-    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));
-    const real pad = 64 * REAL_EPS * m;
-    return pad > 0 ? pad : (real)FLT_MIN;
-}
-
-/* Bounds the grid can hold (finite, no overflow in extents); the rest are tested for every
- * ray (as in accel_quadrant.c). */
-static int grid_bounded(const tr_box *b) {
-    for (int k = 0; k < 3; k++)
-        if (!(fabs(b->lo[k]) <= REAL_MAX / 8 && fabs(b->hi[k]) <= REAL_MAX / 8 && b->lo[k] <= b->hi[k]))
-            return 0;
-    return 1;
-}
-
 /* Cell coordinate of a position along axis k, clamped into the grid (NaN -> 0). */
 static inline int grid_cell(const grid *G, int k, real x) {
     const real f = floor((x - G->box.lo[k]) * G->invw[k]);
@@ -82,13 +63,9 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
     const int res = (int)p->v[0];
     const int32_t n = s->nprims;
     tr_box world;
-    box_empty(&world);
     G->extra = malloc((n ? n : 1) * sizeof *G->extra);
     if (!G->extra) { grid_free(G); return TR_ERR_NOMEM; }
-    for (int32_t i = 0; i < n; i++) {
-        if (grid_bounded(&s->bounds[i])) box_grow(&world, &s->bounds[i]);
-        else G->extra[G->nextra++] = i;
-    }
+    G->nextra = cells_split(s, &world, G->extra);
     if (G->nextra == n) {
         G->empty = 1;
         *state = G;
@@ -96,7 +73,7 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
         tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", G->nextra);
         return TR_OK;
     }
-    G->pad = grid_pad(&world);
+    G->pad = cells_pad(&world);
     G->box = world;
     for (int k = 0; k < 3; k++) { G->box.lo[k] -= G->pad; G->box.hi[k] += G->pad; }
     real ext[3], longest = 0;
@@ -129,7 +106,7 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
         for (int32_t i = 0; i < n; i++) {
             const tr_box *b = &s->bounds[i];
             int32_t *rg = range + 6 * (int64_t)i;
-            if (!grid_bounded(b)) { rg[0] = rg[1] = rg[2] = 0; rg[3] = rg[4] = rg[5] = -1; continue; }
+            if (!cells_bounded(b)) { rg[0] = rg[1] = rg[2] = 0; rg[3] = rg[4] = rg[5] = -1; continue; }
             for (int k = 0; k < 3; k++) {
                 rg[k] = grid_cell(G, k, b->lo[k] - G->pad);
                 rg[3 + k] = grid_cell(G, k, b->hi[k] + G->pad);
@@ -192,38 +169,15 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
     return TR_OK;
 }
 
-/* Per-ray mailbox (as in accel_octree.c). */
-#define GRID_MB_BITS 10
-#define GRID_MB_SIZE (1 << GRID_MB_BITS)
-#define GRID_MB_MAX (GRID_MB_SIZE / 2)
-typedef struct { int32_t slot[GRID_MB_SIZE]; int16_t used[GRID_MB_MAX]; int n; } grid_mailbox;
-
-static void grid_mb_init(grid_mailbox *m) { memset(m->slot, 0xff, sizeof m->slot); m->n = 0; }
-static void grid_mb_clear(grid_mailbox *m) {
-    for (int i = 0; i < m->n; i++) m->slot[m->used[i]] = -1;
-    m->n = 0;
-}
-static inline int grid_mb_seen(grid_mailbox *m, int32_t i) {
-    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - GRID_MB_BITS);
-    for (;;) {
-        const int32_t v = m->slot[h];
-        if (v == i) return 1;
-        if (v < 0) break;
-        h = (h + 1) & (GRID_MB_SIZE - 1);
-    }
-    if (m->n < GRID_MB_MAX) { m->slot[h] = i; m->used[m->n++] = (int16_t)h; }
-    return 0;
-}
-
 /* Walk one ray; any = 1: stop at the first hit (occlusion). */
 static void grid_walk(const grid *G, const tr_scene *s, const tr_ray *r, tr_hit *h,
-                      tr_counters *c, grid_mailbox *mb, int any) {
+                      tr_counters *c, cells_mailbox *mb, int any) {
     if (G->empty) return;
     /* Clip the ray to the grid box. */
     real te = r->tnear, tx = h->t;
     int par[3];
     for (int k = 0; k < 3; k++) {
-        par[k] = grid_parallel(r, k);
+        par[k] = cells_parallel(r, k);
         if (par[k]) {
             if (r->o[k] < G->box.lo[k] || r->o[k] > G->box.hi[k]) return;
             continue;
@@ -250,7 +204,7 @@ static void grid_walk(const grid *G, const tr_scene *s, const tr_ray *r, tr_hit 
         c->nodes++; c->cells++;
         for (int32_t j = G->start[cell]; j < G->start[cell + 1]; j++) {
             const int32_t i = G->idx[j];
-            if (grid_mb_seen(mb, i)) continue;
+            if (cells_mb_seen(mb, i)) continue;
             c->prims++;
             if (prim_intersect(s, i, r, h) && any) return;
         }
@@ -260,7 +214,7 @@ static void grid_walk(const grid *G, const tr_scene *s, const tr_ray *r, tr_hit 
         if (next[2] < next[ax]) ax = 2;
         /* Stop if the nearest hit, or the end of the ray's segment, lies before that boundary. */
         const real tlim = h->prim >= 0 ? rmin(h->t, tx) : tx;
-        if (tlim < next[ax] - grid_margin(next[ax]) || !(next[ax] < GRID_INF)) return;
+        if (tlim < next[ax] - cells_margin(next[ax]) || !(next[ax] < GRID_INF)) return;
         pos[ax] += step[ax];
         if (pos[ax] == out[ax]) return;
         next[ax] = (G->box.lo[ax] + (pos[ax] + (step[ax] > 0)) * G->w[ax] - r->o[ax]) * r->inv[ax];
@@ -269,32 +223,29 @@ static void grid_walk(const grid *G, const tr_scene *s, const tr_ray *r, tr_hit 
 
 /* One ray: the grid, then the primitives kept outside it. */
 static void grid_trace(const grid *G, const tr_scene *s, const tr_ray *r, tr_hit *h,
-                       tr_counters *c, grid_mailbox *mb, int any) {
+                       tr_counters *c, cells_mailbox *mb, int any) {
     grid_walk(G, s, r, h, c, mb, any);
-    for (int32_t j = 0; j < G->nextra && !(any && h->prim >= 0); j++) {
-        c->prims++;
-        prim_intersect(s, G->extra[j], r, h);
-    }
+    cells_test_extra(s, G->extra, G->nextra, r, h, c, any);
 }
 
 static void grid_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                            tr_hit *hits, tr_counters *c) {
-    grid_mailbox mb;
-    grid_mb_init(&mb);
+    cells_mailbox mb;
+    cells_mb_init(&mb);
     for (int j = 0; j < n; j++) {
         grid_trace(state, s, &rays[j], &hits[j], &c[j], &mb, 0);
-        grid_mb_clear(&mb);
+        cells_mb_clear(&mb);
     }
 }
 
 static void grid_occluded(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           uint8_t *blocked, tr_counters *c) {
-    grid_mailbox mb;
-    grid_mb_init(&mb);
+    cells_mailbox mb;
+    cells_mb_init(&mb);
     for (int j = 0; j < n; j++) {
         tr_hit h = { rays[j].tfar, 0, 0, -1 };
         grid_trace(state, s, &rays[j], &h, &c[j], &mb, 1);
-        grid_mb_clear(&mb);
+        cells_mb_clear(&mb);
         blocked[j] = h.prim >= 0;
     }
 }

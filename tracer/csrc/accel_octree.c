@@ -67,25 +67,6 @@ static const int8_t OCT_ADJ[8][6] = {
     /* 7 */ {  6, -1,  5, -1,  3, -1 },
 };
 
-static inline int oct_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]) >= (real)1e-30); }
-static inline real oct_margin(real t) { return 32 * REAL_EPS * fabs(t); }
-
-static real oct_pad(const tr_box *w) {
-    real m = 0;
-    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));
-    const real pad = 64 * REAL_EPS * m;
-    return pad > 0 ? pad : (real)FLT_MIN;
-}
-
-/* Bounds the tree can hold (finite, no overflow in extents and midpoints); the rest are
- * tested for every ray (as in accel_quadrant.c). */
-static int oct_bounded(const tr_box *b) {
-    for (int k = 0; k < 3; k++)
-        if (!(fabs(b->lo[k]) <= REAL_MAX / 8 && fabs(b->hi[k]) <= REAL_MAX / 8 && b->lo[k] <= b->hi[k]))
-            return 0;
-    return 1;
-}
-
 static void oct_child_box(const tr_box *b, int o, tr_box *c) {
     for (int k = 0; k < 3; k++) {
         const real mid = (real)0.5 * (b->lo[k] + b->hi[k]);
@@ -253,13 +234,9 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     const int probe = (int)p->v[4];
     const int32_t n = s->nprims;
     tr_box root;
-    box_empty(&root);
     T->extra = malloc((n ? n : 1) * sizeof *T->extra);
     if (!T->extra) { oct_free(T); return TR_ERR_NOMEM; }
-    for (int32_t i = 0; i < n; i++) {
-        if (oct_bounded(&s->bounds[i])) box_grow(&root, &s->bounds[i]);
-        else T->extra[T->nextra++] = i;
-    }
+    T->nextra = cells_split(s, &root, T->extra);
     if (T->nextra == n) {
         T->empty = 1;
         *state = T;
@@ -267,13 +244,13 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
         tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", T->nextra);
         return TR_OK;
     }
-    B.pad = oct_pad(&root);
+    B.pad = cells_pad(&root);
     B.budget = 32 * (int64_t)n + 4096;
     B.refs = n - T->nextra;
     for (int k = 0; k < 3; k++) { root.lo[k] -= B.pad; root.hi[k] += B.pad; }
     ob_new_node(&B, &root, 0);
     for (int32_t i = 0; i < n && !B.nomem; i++)
-        if (oct_bounded(&s->bounds[i])) ob_insert(&B, i);
+        if (cells_bounded(&s->bounds[i])) ob_insert(&B, i);
 
     /* Flatten: the node array as built (children are 8 consecutive nodes), leaf lists packed. */
     int64_t nrefs = 0;
@@ -322,40 +299,13 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
 
 /* ---- traversal ------------------------------------------------------------------------ */
 
-/* Per-ray mailbox: the primitives already tested, in a small open-addressing set that is
- * cleared slot by slot after each ray. When it is full, further primitives are simply tested
- * again where they recur (harmless: the same test gives the same t, which does not replace
- * an equal hit). */
-#define OCT_MB_BITS 10
-#define OCT_MB_SIZE (1 << OCT_MB_BITS)
-#define OCT_MB_MAX (OCT_MB_SIZE / 2)
-typedef struct { int32_t slot[OCT_MB_SIZE]; int16_t used[OCT_MB_MAX]; int n; } oct_mailbox;
-
-static void oct_mb_init(oct_mailbox *m) { memset(m->slot, 0xff, sizeof m->slot); m->n = 0; }
-static void oct_mb_clear(oct_mailbox *m) {
-    for (int i = 0; i < m->n; i++) m->slot[m->used[i]] = -1;
-    m->n = 0;
-}
-/* 1 if i was tested already; otherwise records it (if there is room) and returns 0. */
-static inline int oct_mb_seen(oct_mailbox *m, int32_t i) {
-    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - OCT_MB_BITS);
-    for (;;) {
-        const int32_t v = m->slot[h];
-        if (v == i) return 1;
-        if (v < 0) break;
-        h = (h + 1) & (OCT_MB_SIZE - 1);
-    }
-    if (m->n < OCT_MB_MAX) { m->slot[h] = i; m->used[m->n++] = (int16_t)h; }
-    return 0;
-}
-
 typedef struct {
     const octree *T;
     const tr_scene *s;
     const tr_ray *r;
     tr_hit *h;
     tr_counters *c;
-    oct_mailbox *mb;
+    cells_mailbox *mb;
     int any;                   /* occlusion: stop at the first hit */
     int walk_only;             /* probe: walk the cells, test no primitive */
     int done;
@@ -373,13 +323,13 @@ static void oct_leaf(oct_ctx *X, const oct_node *nd, real tout) {
     const int32_t *idx = X->T->idx + nd->first;
     int found = 0;
     for (int32_t j = 0; j < nd->count; j++) {
-        if (oct_mb_seen(X->mb, idx[j])) continue;
+        if (cells_mb_seen(X->mb, idx[j])) continue;
         X->c->prims++;
         found |= prim_intersect(X->s, idx[j], X->r, X->h);
         if (X->any && found) { X->done = 1; return; }
     }
     if (X->T->paper && found) X->done = 1;                          /* paper: first leaf hit */
-    else if (X->h->prim >= 0 && X->h->t < tout - oct_margin(tout)) X->done = 1;   /* exact */
+    else if (X->h->prim >= 0 && X->h->t < tout - cells_margin(tout)) X->done = 1;   /* exact */
 }
 
 /* The paper's walk over the face-adjacency graph, in node ni, for the ray's parameters
@@ -484,7 +434,7 @@ static void oct_trace(oct_ctx *X) {
     const tr_box *b = &T->nodes[0].box;
     real t0[3], t1[3];
     for (int k = 0; k < 3; k++) {
-        X->par[k] = oct_parallel(r, k);
+        X->par[k] = cells_parallel(r, k);
         if (signbit(r->d[k])) X->a |= 1 << k;
         if (X->par[k]) {
             if (r->o[k] < b->lo[k] || r->o[k] > b->hi[k]) return;
@@ -506,21 +456,18 @@ static void oct_trace(oct_ctx *X) {
 static void oct_query(oct_ctx *X) {
     oct_trace(X);
     if (X->walk_only) return;
-    for (int32_t j = 0; j < X->T->nextra && !(X->any && X->h->prim >= 0); j++) {
-        X->c->prims++;
-        prim_intersect(X->s, X->T->extra[j], X->r, X->h);
-    }
+    cells_test_extra(X->s, X->T->extra, X->T->nextra, X->r, X->h, X->c, X->any);
 }
 
 static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
-    oct_mailbox mb;
-    oct_mb_init(&mb);
+    cells_mailbox mb;
+    cells_mb_init(&mb);
     oct_ctx X = { state, s, NULL, NULL, NULL, &mb, 0, 0 };
     for (int j = 0; j < n; j++) {
         X.r = &rays[j]; X.h = &hits[j]; X.c = &c[j];
         oct_query(&X);
-        oct_mb_clear(&mb);
+        cells_mb_clear(&mb);
 #ifdef TR_COUNTERS_MAX_SIBLINGS
         c[j].max_siblings = X.max_sib;
 #endif
@@ -529,14 +476,14 @@ static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *ra
 
 static void oct_occluded(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                          uint8_t *blocked, tr_counters *c) {
-    oct_mailbox mb;
-    oct_mb_init(&mb);
+    cells_mailbox mb;
+    cells_mb_init(&mb);
     oct_ctx X = { state, s, NULL, NULL, NULL, &mb, 1, 0 };
     for (int j = 0; j < n; j++) {
         tr_hit h = { rays[j].tfar, 0, 0, -1 };
         X.r = &rays[j]; X.h = &h; X.c = &c[j];
         oct_query(&X);
-        oct_mb_clear(&mb);
+        cells_mb_clear(&mb);
         blocked[j] = h.prim >= 0;
     }
 }

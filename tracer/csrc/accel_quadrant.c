@@ -41,34 +41,10 @@ typedef struct {
 
 #define QUAD_INF ((real)INFINITY)
 
-/* A direction component this small moves the ray by less than 1e-30 per unit length: the
- * ray is treated as parallel to that axis (whatever tr_ray.inv holds for it). */
-static inline int quad_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]) >= (real)1e-30); }
-
-/* Rounding slack of the structure: a few ulps of the world's coordinates. */
-static real quad_pad(const tr_box *w) {
-    real m = 0;
-    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));
-    const real pad = 64 * REAL_EPS * m;
-    return pad > 0 ? pad : (real)FLT_MIN;
-}
-
-/* Bounds the cells can hold: finite, and small enough that extents and midpoints do not
- * overflow. Other primitives (e.g. a float32 sphere at 1e300) are tested for every ray. */
-static int quad_bounded(const tr_box *b) {
-    for (int k = 0; k < 3; k++)
-        if (!(fabs(b->lo[k]) <= REAL_MAX / 8 && fabs(b->hi[k]) <= REAL_MAX / 8 && b->lo[k] <= b->hi[k]))
-            return 0;
-    return 1;
-}
-
-/* Slack of a ray parameter t when deciding "the hit lies before the cell's exit". */
-static inline real quad_margin(real t) { return 32 * REAL_EPS * fabs(t); }
-
 /* The ray's parameter interval inside the box, clipped to [t0, t1]; 0 if empty. */
 static int quad_clip(const tr_box *b, const tr_ray *r, real t0, real t1, real *te, real *tx) {
     for (int k = 0; k < 3; k++) {
-        if (quad_parallel(r, k)) {
+        if (cells_parallel(r, k)) {
             if (r->o[k] < b->lo[k] || r->o[k] > b->hi[k]) return 0;
             continue;
         }
@@ -96,13 +72,9 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     Q->au = plane; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
     const int32_t n = s->nprims;
     tr_box world;
-    box_empty(&world);
     Q->extra = malloc((n ? n : 1) * sizeof *Q->extra);
     if (!Q->extra) { quad_free(Q); return TR_ERR_NOMEM; }
-    for (int32_t i = 0; i < n; i++) {
-        if (quad_bounded(&s->bounds[i])) box_grow(&world, &s->bounds[i]);
-        else Q->extra[Q->nextra++] = i;
-    }
+    Q->nextra = cells_split(s, &world, Q->extra);
     if (Q->nextra == n) {
         Q->empty = 1;
         *state = Q;
@@ -111,7 +83,7 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
         return TR_OK;
     }
     const int u = Q->au, v = Q->av;
-    Q->pad = quad_pad(&world);
+    Q->pad = cells_pad(&world);
     Q->box = world;
     for (int k = 0; k < 3; k++) { Q->box.lo[k] -= Q->pad; Q->box.hi[k] += Q->pad; }
     Q->uc = (real)0.5 * (Q->box.lo[u] + Q->box.hi[u]);
@@ -126,7 +98,7 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     int32_t count[4] = { 0, 0, 0, 0 };
     for (int32_t i = 0; i < n; i++) {
         const tr_box *b = &s->bounds[i];
-        if (!quad_bounded(b)) { pm[i] = 0; continue; }
+        if (!cells_bounded(b)) { pm[i] = 0; continue; }
         const int ulo = b->lo[u] - Q->pad <= Q->uc, uhi = b->hi[u] + Q->pad >= Q->uc;
         const int vlo = b->lo[v] - Q->pad <= Q->vc, vhi = b->hi[v] + Q->pad >= Q->vc;
         uint8_t m = 0;
@@ -171,7 +143,7 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
  * writes the four tables out and marks the rows the paper leaves open; these are completed). */
 static int quad_path(const quad *Q, const tr_ray *r, real te, int list[3], real bound[2]) {
     const int u = Q->au, v = Q->av;
-    const int par_u = quad_parallel(r, u), par_v = quad_parallel(r, v);
+    const int par_u = cells_parallel(r, u), par_v = cells_parallel(r, v);
     const real du = par_u ? 0 : r->d[u], dv = par_v ? 0 : r->d[v];
     /* The origin quadrant: where the ray enters the cells; a point on NS or WE belongs to the
      * side the ray moves into (to the high side if it runs along the line). */
@@ -242,7 +214,7 @@ static void quad_walk(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit 
         }
         visited |= 1u << k;
         if (Q->paper && found) return;                   /* paper: first quadrant with a hit */
-        if (h->prim >= 0 && h->t < tout - quad_margin(tout)) return;   /* exact */
+        if (h->prim >= 0 && h->t < tout - cells_margin(tout)) return;   /* exact */
         if (tout > tin) tin = tout;
     }
 }
@@ -250,10 +222,7 @@ static void quad_walk(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit 
 static void quad_trace(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit *h,
                        tr_counters *c, int any) {
     quad_walk(Q, s, r, h, c, any);
-    for (int32_t j = 0; j < Q->nextra && !(any && h->prim >= 0); j++) {
-        c->prims++;
-        prim_intersect(s, Q->extra[j], r, h);
-    }
+    cells_test_extra(s, Q->extra, Q->nextra, r, h, c, any);
 }
 
 static void quad_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,

@@ -12,6 +12,7 @@
 
 #include "accel_brute.c"
 #include "accel_bvh.c"
+#include "tr_cells.c"
 #include "accel_quadrant.c"
 #include "accel_octree.c"
 #include "accel_grid.c"

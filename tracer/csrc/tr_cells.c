@@ -1,0 +1,74 @@
+/* tr_cells.c -- what the cell-based accelerators (quadrant, octree, grid) share: which
+ * primitives cells can hold (the others are tested for every ray), the rounding slack of cell
+ * bounds, the slack of the exact stop rule, parallel axes, and a per-ray mailbox. */
+
+/* A direction component this small moves the ray by less than 1e-30 per unit length: the
+ * ray is treated as parallel to that axis (whatever tr_ray.inv holds for it). */
+static inline int cells_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]) >= (real)1e-30); }
+
+/* Slack of a ray parameter t when deciding "the hit lies before the cell's exit". */
+static inline real cells_margin(real t) { return 32 * REAL_EPS * fabs(t); }
+
+/* Rounding slack of the structure: a few ulps of the world's coordinates. */
+static real cells_pad(const tr_box *w) {
+    real m = 0;
+    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));
+    const real pad = 64 * REAL_EPS * m;
+    return pad > 0 ? pad : (real)FLT_MIN;
+}
+
+/* Bounds the cells can hold: finite, and small enough that extents and midpoints do not
+ * overflow. Other primitives (e.g. a float32 sphere at 1e300) are tested for every ray. */
+static int cells_bounded(const tr_box *b) {
+    for (int k = 0; k < 3; k++)
+        if (!(fabs(b->lo[k]) <= REAL_MAX / 8 && fabs(b->hi[k]) <= REAL_MAX / 8 && b->lo[k] <= b->hi[k]))
+            return 0;
+    return 1;
+}
+
+/* Splits the primitives: the bounded ones grow *world, the others are listed in extra
+ * (room for s->nprims). Returns how many went to extra. */
+static int32_t cells_split(const tr_scene *s, tr_box *world, int32_t *extra) {
+    int32_t nextra = 0;
+    box_empty(world);
+    for (int32_t i = 0; i < s->nprims; i++) {
+        if (cells_bounded(&s->bounds[i])) box_grow(world, &s->bounds[i]);
+        else extra[nextra++] = i;
+    }
+    return nextra;
+}
+
+/* The primitives kept outside the cells, for one ray (any: stop at the first hit). */
+static void cells_test_extra(const tr_scene *s, const int32_t *extra, int32_t nextra,
+                             const tr_ray *r, tr_hit *h, tr_counters *c, int any) {
+    for (int32_t j = 0; j < nextra && !(any && h->prim >= 0); j++) {
+        c->prims++;
+        prim_intersect(s, extra[j], r, h);
+    }
+}
+
+/* Per-ray mailbox: an open-addressing set of the primitives tested so far (Amanatides & Woo's
+ * mailboxing without a shared per-primitive stamp, so queries stay thread-safe). When it is
+ * full, primitives are simply tested again, which costs time but never changes a result. */
+#define CELLS_MB_BITS 10
+#define CELLS_MB_SIZE (1 << CELLS_MB_BITS)
+#define CELLS_MB_MAX (CELLS_MB_SIZE / 2)
+typedef struct { int32_t slot[CELLS_MB_SIZE]; int16_t used[CELLS_MB_MAX]; int n; } cells_mailbox;
+
+static void cells_mb_init(cells_mailbox *m) { memset(m->slot, 0xff, sizeof m->slot); m->n = 0; }
+static void cells_mb_clear(cells_mailbox *m) {
+    for (int i = 0; i < m->n; i++) m->slot[m->used[i]] = -1;
+    m->n = 0;
+}
+/* 1 if i was tested already; otherwise records it (if there is room) and returns 0. */
+static inline int cells_mb_seen(cells_mailbox *m, int32_t i) {
+    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - CELLS_MB_BITS);
+    for (;;) {
+        const int32_t v = m->slot[h];
+        if (v == i) return 1;
+        if (v < 0) break;
+        h = (h + 1) & (CELLS_MB_SIZE - 1);
+    }
+    if (m->n < CELLS_MB_MAX) { m->slot[h] = i; m->used[m->n++] = (int16_t)h; }
+    return 0;
+}
