@@ -17,6 +17,9 @@ from .common import RESULTS
 EXPERIMENTS = {
     "gallery": "experiments.gallery",
     "quadrant_table": "experiments.quadrant_table",
+    "shapes_figure": "experiments.shapes_figure",
+    "shapes_convergence": "experiments.shapes_convergence",
+    "shapes_render_times": "experiments.shapes_render_times",
     "bench_core": "experiments.bench_core",
     "validation": "experiments.validation",
 }

@@ -22,6 +22,7 @@ SCENES_DIR = ROOT / "experiments" / "scenes"
 NAME = "validation"
 PRECISIONS = ("float64", "float32")
 SEED = 0
+TESSELLATE = 1000   # triangles per analytic shape where Mitsuba has no counterpart
 QUICK_TEXT = "quick (64x48, 4 spp, 2048 secondary rays)"
 FULL_TEXT = "each scene's [render] size and spp, 8192 secondary rays"
 
@@ -66,27 +67,36 @@ def validate(quick: bool, scenes=None, accels=None):
     from tracer.sceneio import load_scene
 
     from reference import check
+    from reference import mitsuba as ref_mitsuba
 
     scenes = sorted(scenes or SCENES_DIR.glob("*.toml"))
     accels = list(accels or tr.accelerators())
     out = []
     for path in _progress(scenes, "validation"):
         scene, camera, settings = load_scene(path)
+        if ref_mitsuba.unsupported_geometries(scene):
+            # Hits of the analytic scene against brute force here; the image comparison on
+            # the same scene tessellated (Mitsuba has no superellipsoids, conoids, cylindroids).
+            variants = [(path.stem, scene, False), (f"{path.stem} (tessellate={TESSELLATE})",
+                        load_scene(path, tessellate=TESSELLATE)[0], True)]
+        else:
+            variants = [(path.stem, scene, True)]
         if quick:
             w, h, spp, rays = 64, 48, 4, 2048
         else:
             w, h, spp, rays = settings["width"], settings["height"], settings["spp"], 8192
-        result = check.check_scene(scene, camera, w, h, spp=spp, max_depth=settings["max_depth"],
-                                   accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
-                                   out_dir=None, name=path.stem)
-        out.append((path, result))
+        for name, sc, images in variants:
+            result = check.check_scene(sc, camera, w, h, spp=spp, max_depth=settings["max_depth"],
+                                       accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
+                                       out_dir=None, name=name, images=images)
+            out.append((path, result))
     return out
 
 
 def _rows(results):
     rows = []
     for path, r in results:
-        base = dict(scene=path.stem, width=r["width"], height=r["height"], spp=r["spp"],
+        base = dict(scene=r["name"], width=r["width"], height=r["height"], spp=r["spp"],
                     max_depth=r["max_depth"],
                     mitsuba_variant=(r.get("mitsuba") or {}).get("variant", ""))
         for hrow in r["hits"]:
@@ -132,7 +142,7 @@ def write(results, out_dir, quick):
     info = next((r["mitsuba"] for _, r in results if r.get("mitsuba")), None)
     failures = [f"{p.stem}: {m}" for p, r in results for m in r["failures"]]
     params = {"mode": QUICK_TEXT if quick else FULL_TEXT, "precisions": "/".join(PRECISIONS),
-              "seed": SEED, "scenes": " ".join(p.name for p, _ in results)}
+              "seed": SEED, "scenes": " ".join(dict.fromkeys(p.name for p, _ in results))}
     head = _header("Validation: the tracer against Embree (hits) and Mitsuba 3 (images)", params)
     lines = head.rstrip("\n").splitlines() + [
              f"- Mitsuba: " + (f"variant **{info['variant']}** ({info['reason']}), integrator "

@@ -371,6 +371,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                         help="random secondary rays besides the camera rays (default 4096)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
+    parser.add_argument("--tessellate", type=nonnegative_int, metavar="N",
+                        help="check the scene with every analytic shape as a mesh of about N "
+                             "triangles (Mitsuba has no superellipsoids, conoids or cylindroids)")
     parser.add_argument("-o", "--output", type=Path, default=Path("check-out"), metavar="DIR",
                         help="folder for the images (default ./check-out)")
     return parser
@@ -392,7 +395,7 @@ def main(argv=None) -> int:
     from tracer.sceneio import SceneFileError, load_scene
 
     try:
-        scene, camera, settings = load_scene(args.scene)
+        scene, camera, settings = load_scene(args.scene, tessellate=getattr(args, "tessellate", None) or None)
     except SceneFileError as exc:
         print(f"tracer check: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -55,6 +55,21 @@ def test_command_line_overrides_the_render_table(tmp_path):
     assert "12x8, spp 4, depth 0, brute float32" in run.stdout
 
 
+def test_tessellate_switches_the_paper_scene_to_polygons(tmp_path):
+    # One switch: the same file rendered analytic and as meshes of about N triangles each.
+    out_a, out_t = tmp_path / "a.npy", tmp_path / "t.npy"
+    for out, extra in ((out_a, ()), (out_t, ("--tessellate", "200"))):
+        run = tracer_command("render", SCENES / "paper_scene.toml", "-o", out, "--size", "24x18", *extra)
+        assert run.returncode == 0, run.stderr
+    from tracer.sceneio import load_scene
+    analytic, _, _ = load_scene(SCENES / "paper_scene.toml")
+    meshes, _, _ = load_scene(SCENES / "paper_scene.toml", tessellate=200)
+    assert {g.kind for g in analytic.geometries} > {"mesh"}
+    assert {g.kind for g in meshes.geometries} == {"mesh"}
+    a, t = np.load(out_a), np.load(out_t)
+    assert a.max() > 0.05 and t.max() > 0.05 and not np.array_equal(a, t)
+
+
 def test_default_output_is_the_scene_name_as_png(tmp_path):
     scene = tmp_path / "tiny.toml"
     scene.write_text("[render]\nwidth = 4\nheight = 3\n[[spheres]]\n")

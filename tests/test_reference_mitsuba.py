@@ -22,6 +22,7 @@ pytestmark = pytest.mark.reference
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = sorted((ROOT / "experiments" / "scenes").glob("*.toml"))
+CHECK_SCENE = ROOT / "experiments" / "scenes" / "six_spheres.toml"   # spheres and meshes only
 W, H, SPP = 64, 48, 4
 
 
@@ -182,11 +183,18 @@ def test_fallback_to_scalar_renders_the_same_image(ref_mitsuba, tmp_path):
     assert m["max_abs"] <= 1e-3 and m["mean_abs"] <= 1e-5 and m["de2000_p99"] <= 0.01, m
 
 
+MITSUBA_TESSELLATE = 1000   # triangles per analytic shape for scenes Mitsuba cannot hold
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
 def test_shipped_scene_agrees_with_mitsuba(ref_mitsuba, path, tmp_path):
     from tracer.sceneio import load_scene
     scene, camera, settings = load_scene(path)
+    if ref_mitsuba.unsupported_geometries(scene):
+        # Mitsuba has no superellipsoids, conoids or cylindroids: compare the same scene with
+        # every analytic shape tessellated, the same triangles on both sides.
+        scene, camera, settings = load_scene(path, tessellate=MITSUBA_TESSELLATE)
     depth = settings["max_depth"]
     ours = tr.render(scene, camera, W, H, spp=SPP, max_depth=depth, progress=False)
     ref = ref_mitsuba.render(scene, camera, W, H, spp=SPP, max_depth=depth)
@@ -263,7 +271,7 @@ def test_there_are_shipped_scenes():
 # ---- tracer check ---------------------------------------------------------------------------
 @pytest.mark.slow
 def test_tracer_check_passes_a_shipped_scene_and_writes_images(ref_mitsuba, tmp_path, capsys):
-    path = SCENES[0]
+    path = CHECK_SCENE
     status = check.main([str(path), "--size", "32x24", "--spp", "4", "--rays", "512",
                          "--precision", "float64", "float32", "-o", str(tmp_path)])
     out = capsys.readouterr().out
@@ -276,10 +284,19 @@ def test_tracer_check_passes_a_shipped_scene_and_writes_images(ref_mitsuba, tmp_
 
 
 @pytest.mark.slow
+def test_tracer_check_tessellates_shapes_mitsuba_lacks(ref_mitsuba, tmp_path, capsys):
+    path = ROOT / "experiments" / "scenes" / "paper_scene.toml"
+    status = check.main([str(path), "--size", "32x24", "--spp", "1", "--rays", "64", "--accel", "bvh",
+                         "--tessellate", "200", "-o", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert status == 0 and "dE00 mean" in out, out
+
+
+@pytest.mark.slow
 def test_tracer_check_fails_on_a_wrong_image(ref_mitsuba, tmp_path, capsys, monkeypatch):
     real = tr.render
     monkeypatch.setattr(tr, "render", lambda *a, **k: real(*a, **k) * np.float32(1.1))
-    status = check.main([str(SCENES[0]), "--size", "32x24", "--rays", "64", "--accel", "brute",
+    status = check.main([str(CHECK_SCENE), "--size", "32x24", "--rays", "64", "--accel", "brute",
                          "-o", str(tmp_path)])
     out = capsys.readouterr().out
     assert status == 1 and "FAILED" in out and "de2000_mean" in out and "_diff_" in out, out
@@ -290,7 +307,7 @@ def test_tracer_check_usage_errors(tmp_path, capsys):
     bad.write_text("[[spheres]]\nradius = -1\n")
     assert check.main([str(bad), "-o", str(tmp_path)]) == check.EXIT_USAGE
     assert "radius" in capsys.readouterr().err
-    assert check.main([str(SCENES[0]), "--accel", "nope", "-o", str(tmp_path)]) == check.EXIT_USAGE
+    assert check.main([str(CHECK_SCENE), "--accel", "nope", "-o", str(tmp_path)]) == check.EXIT_USAGE
     assert "valid:" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        check.main([str(SCENES[0]), "--spp", "3"])          # not a square
+        check.main([str(CHECK_SCENE), "--spp", "3"])          # not a square

@@ -188,7 +188,7 @@ ERRORS = [
      "got -1 (integer)"),
     ("[[spheres]]\ncenter = [1, 2]\n", "spheres[0].center", "3 finite numbers"),
     ("[[spheres]]\ncenter = [1, 2, nan]\n", "spheres[0].center", "3 finite numbers"),
-    ("[[spheres]]\ncolour = 'red'\n", "spheres[0].colour", "valid keys: center, radius, material"),
+    ("[[spheres]]\ncolour = 'red'\n", "spheres[0].colour", "valid keys: center, radius, tessellate, smooth, material"),
     ("[sphere]\n", "sphere", "valid sections: render, camera, materials, lights, spheres"),
     ("[spheres]\nradius = 1\n", "spheres", "array of tables ([[spheres]]"),
     ("[render]\nwidth = 0\n", "render.width", "positive integer"),

@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--threads", type=positive_int, metavar="N",
                         help="render threads (default: all cores; the image does not depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
+    render.add_argument("--tessellate", type=positive_int, metavar="N",
+                        help="render every analytic shape as a mesh of about N triangles")
     render.set_defaults(run=run_render)
 
     # `check` belongs to reference/check.py, which parses its own arguments (see main()).
@@ -95,7 +97,7 @@ def run_render(args) -> int:
     except ValueError as exc:
         return _fail(str(exc), EXIT_USAGE)
     try:
-        scene, camera, settings = load_scene(args.scene)
+        scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate)
     except SceneFileError as exc:
         return _fail(str(exc), EXIT_USAGE)
 

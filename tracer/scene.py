@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _core
+from . import shapes as _shapes
 from .materials import as_material
 
 # Geometry kinds shared with the C core (tr_core.h, TR_GEOM_*).
-GEOM_KINDS = {"mesh": 0, "sphere": 1}
+GEOM_KINDS = {"mesh": 0, "sphere": 1, "superellipsoid": 2, "conoid": 3, "cylindroid": 4}
 PRECISIONS = {"float32": 32, "float64": 64}
 
 
@@ -125,14 +126,59 @@ class Scene:
         self._cores.clear()
         self._accels.clear()
 
-    def add_sphere(self, center=(0.0, 0.0, 0.0), radius=1.0, material=None) -> int:
-        """Analytic sphere; returns its geometry id."""
+    def add_sphere(self, center=(0.0, 0.0, 0.0), radius=1.0, material=None, tessellate=None,
+                   smooth=False) -> int:
+        """Analytic sphere; returns its geometry id. tessellate=N adds instead a closed UV mesh
+        of about N triangles (tracer.shapes; the paper's sphere is N = 400), with flat or
+        (smooth=True) analytic vertex normals."""
         c = _vec3(center, "center")
         r = float(radius)
         if not np.isfinite(r) or r <= 0:
             raise ValueError(f"radius must be a positive finite number, got {radius!r}")
+        n = _shapes.tessellation_count(tessellate, "closed")
+        if n is not None:
+            return self._add_tessellation(_shapes.tessellate_sphere(c, r, n), material, smooth)
         return self._add(Geometry("sphere", as_material(material),
                                   params=np.array([c[0], c[1], c[2], r])))
+
+    def add_superellipsoid(self, center=(0.0, 0.0, 0.0), radii=(1.0, 1.0, 1.0), e1=1.0, e2=1.0,
+                           rotation=None, material=None, tessellate=None, smooth=False) -> int:
+        """Barr's superellipsoid ((|x|/a1)^(2/e2) + (|y|/a2)^(2/e2))^(e2/e1) + (|z|/a3)^(2/e1) = 1
+        in its object frame (e1: north-south exponent, e2: east-west; 1, 1 is the ellipsoid),
+        rotated by `rotation` (3x3 object-to-world matrix, or (axis, degrees)) and moved to
+        `center`. tessellate=N: a closed mesh of about N triangles instead (docs/shapes.md)."""
+        shape = _shapes.Superellipsoid.make(center, radii, e1, e2, rotation)
+        return self._add_shape("superellipsoid", shape, material, tessellate, smooth, "closed")
+
+    def add_conoid(self, center=(0.0, 0.0, 0.0), width=2.0, depth=2.0, height=1.0,
+                   curve="ellipse", line_height=None, arc_angle=90.0, rotation=None,
+                   material=None, tessellate=None, smooth=False) -> int:
+        """Conoid: rulings parallel to the object plane x = 0 join a front directrix (y = -depth/2:
+        an "ellipse", "parabola" or "serpentine" arc of `height` over x in [-width/2, width/2],
+        standing on z = 0) to a straight line (y = +depth/2, z = line_height; default: height).
+        An open patch; docs/shapes.md. tessellate=N: a mesh of about N triangles instead."""
+        shape = _shapes.conoid(center, width, depth, height, curve, line_height, arc_angle, rotation)
+        return self._add_shape("conoid", shape, material, tessellate, smooth, "patch")
+
+    def add_cylindroid(self, center=(0.0, 0.0, 0.0), width=2.0, depth=2.0, height=1.0,
+                       curve="ellipse", height2=0.5, curve2="parabola", arc_angle=90.0,
+                       rotation=None, material=None, tessellate=None, smooth=False) -> int:
+        """Cylindroid: rulings parallel to the object plane x = 0 join two curved directrices,
+        `curve` of `height` at y = -depth/2 and `curve2` of `height2` at y = +depth/2, both over
+        x in [-width/2, width/2] on z = 0. An open patch; docs/shapes.md."""
+        shape = _shapes.cylindroid(center, width, depth, height, curve, height2, curve2,
+                                   arc_angle, rotation)
+        return self._add_shape("cylindroid", shape, material, tessellate, smooth, "patch")
+
+    def _add_shape(self, kind, shape, material, tessellate, smooth, closure) -> int:
+        n = _shapes.tessellation_count(tessellate, closure)
+        if n is None:
+            return self._add(Geometry(kind, as_material(material), params=shape.params()))
+        return self._add_tessellation(shape.tessellate(n), material, smooth)
+
+    def _add_tessellation(self, mesh, material, smooth) -> int:
+        V, F, N = mesh
+        return self.add_mesh(V, F, material=material, smooth=smooth, normals=N if smooth else None)
 
     def add_mesh(self, vertices, faces, material=None, smooth=False, normals=None) -> int:
         """Triangle mesh: vertices (V, 3) float, faces (F, 3) int (counter-clockwise = front).

@@ -34,6 +34,10 @@ Every mistake raises SceneFileError (a ValueError) whose message starts with the
 key path, e.g. "room.toml: spheres[2].radius: expected a positive number, got -1 (integer)".
 Unknown keys are errors that list the valid ones.
 
+    [[superellipsoids]], [[conoids]], [[cylindroids]]: the keys of Scene.add_superellipsoid,
+                                  # add_conoid, add_cylindroid (docs/shapes.md), rotation as
+                                  # `rotate` (as for meshes), tessellate = N for a mesh
+
 New shapes are new entries of SHAPES: a section name, its keys with parsers and defaults, and a
 function that adds one entry to a tr.Scene.
 """
@@ -51,6 +55,7 @@ import numpy as np
 from . import camera as _camera
 from . import materials as _materials
 from .scene import Scene, accelerators
+from .shapes import CURVES
 
 DEFAULT_SETTINGS = {
     "width": 320,
@@ -333,7 +338,8 @@ class ShapeSection:
 
 def build_sphere(scene: Scene, values: dict, material, where: Where) -> int:
     with tracer_errors(where):
-        return scene.add_sphere(values["center"], values["radius"], material=material)
+        return scene.add_sphere(values["center"], values["radius"], material=material,
+                                tessellate=values["tessellate"], smooth=values["smooth"])
 
 
 def build_mesh(scene: Scene, values: dict, material, where: Where) -> int:
@@ -393,9 +399,23 @@ def build_plane(scene: Scene, values: dict, material, where: Where) -> int:
         return scene.add_mesh(vertices, faces, material=material)
 
 
+def build_shape(method: str):
+    """Builder of a tracer.shapes section (docs/shapes.md): the entry's keys are the arguments
+    of Scene.<method> of the same names ("rotate" is `rotation`)."""
+    def build(scene: Scene, values: dict, material, where: Where) -> int:
+        kwargs = {("rotation" if k == "rotate" else k): v for k, v in values.items()}
+        with tracer_errors(where):
+            return getattr(scene, method)(material=material, **kwargs)
+    return build
+
+
+_SHAPE_COMMON = {"rotate": (rotation, None), "tessellate": (positive_int, None),
+                 "smooth": (boolean, False)}
+
 SHAPES = {
     "spheres": ShapeSection(
-        {"center": (vec3, (0.0, 0.0, 0.0)), "radius": (positive, 1.0)},
+        {"center": (vec3, (0.0, 0.0, 0.0)), "radius": (positive, 1.0),
+         "tessellate": (positive_int, None), "smooth": (boolean, False)},
         build_sphere),
     "meshes": ShapeSection(
         {"vertices": (points, None), "faces": (triangles, None), "file": (string, None),
@@ -406,6 +426,21 @@ SHAPES = {
         {"center": (vec3, (0.0, 0.0, 0.0)), "normal": (direction, (0.0, 1.0, 0.0)),
          "size": (size2, (1.0, 1.0))},
         build_plane),
+    "superellipsoids": ShapeSection(
+        {"center": (vec3, (0.0, 0.0, 0.0)), "radii": (scale3, (1.0, 1.0, 1.0)),
+         "e1": (positive, 1.0), "e2": (positive, 1.0), **_SHAPE_COMMON},
+        build_shape("add_superellipsoid")),
+    "conoids": ShapeSection(
+        {"center": (vec3, (0.0, 0.0, 0.0)), "width": (positive, 2.0), "depth": (positive, 2.0),
+         "height": (number, 1.0), "curve": (choice(CURVES), "ellipse"),
+         "line_height": (number, None), "arc_angle": (positive, 90.0), **_SHAPE_COMMON},
+        build_shape("add_conoid")),
+    "cylindroids": ShapeSection(
+        {"center": (vec3, (0.0, 0.0, 0.0)), "width": (positive, 2.0), "depth": (positive, 2.0),
+         "height": (number, 1.0), "curve": (choice(CURVES), "ellipse"),
+         "height2": (number, 0.5), "curve2": (choice(CURVES), "parabola"),
+         "arc_angle": (positive, 90.0), **_SHAPE_COMMON},
+        build_shape("add_cylindroid")),
 }
 
 SECTIONS = ["render", "camera", "materials", "lights", *SHAPES]
@@ -419,9 +454,14 @@ def _array_of_tables(raw, where: Where) -> list:
     return raw
 
 
-def load_scene(path) -> tuple[Scene, _camera.Camera, dict]:
+def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Camera, dict]:
     """Read a TOML scene file: (tr.Scene, tr.Camera, settings). settings has width, height,
-    spp, max_depth, accel and precision (DEFAULT_SETTINGS for what the file leaves out)."""
+    spp, max_depth, accel and precision (DEFAULT_SETTINGS for what the file leaves out).
+
+    tessellate: the one switch between analytic and polygon scenes. An integer N makes every
+    analytic shape that does not give its own `tessellate` a mesh of about N triangles."""
+    if tessellate is not None and (int(tessellate) != tessellate or tessellate < 1):
+        raise ValueError(f"tessellate must be a positive integer or None, got {tessellate!r}")
     path = Path(path)
     top = Where(path)
     try:
@@ -469,6 +509,8 @@ def load_scene(path) -> tuple[Scene, _camera.Camera, dict]:
         for i, raw in enumerate(_array_of_tables(data[section], section_where)):
             where = section_where.index(i)
             values = read_table(raw, keys, where)
+            if tessellate is not None and values.get("tessellate", 0) is None:
+                values["tessellate"] = int(tessellate)
             material = _material(values.pop("material"), materials, where.at("material"))
             shape.build(scene, values, material, where)
     return scene, camera, settings

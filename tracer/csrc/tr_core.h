@@ -22,7 +22,9 @@ typedef enum {
 #define TR_ERRLEN 512
 
 /* ---- geometry kinds and materials (same codes as tracer/scene.py, tracer/materials.py) -- */
-enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1, TR_GEOM_KINDS };
+enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1,
+       TR_GEOM_SUPERELLIPSOID = 2, TR_GEOM_CONOID = 3, TR_GEOM_CYLINDROID = 4,  /* tracer/shapes.py */
+       TR_GEOM_KINDS };
 enum { TR_MAT_DIFFUSE = 0, TR_MAT_MIRROR = 1, TR_MAT_GLASS = 2 };
 
 #define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */

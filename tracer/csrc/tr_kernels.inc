@@ -7,6 +7,8 @@
 
 #include "tr_triangle.c"
 #include "tr_sphere.c"
+#include "tr_superellipsoid.c"
+#include "tr_ruled.c"
 #include "tr_prims.c"
 #include "tr_scene.c"
 

@@ -6,6 +6,8 @@ static int64_t prim_kind_nreals(int kind) {
     switch (kind) {
     case TR_GEOM_MESH: return 9;       /* v0, v1, v2 */
     case TR_GEOM_SPHERE: return 4;     /* centre, radius */
+    case TR_GEOM_SUPERELLIPSOID: return SE_NREALS;
+    case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID: return RULED_NREALS;
     default: return 0;
     }
 }
@@ -14,6 +16,8 @@ TR_HOT int prim_intersect_data(int kind, const real *p, int32_t i, const tr_ray 
     switch (kind) {
     case TR_GEOM_MESH: return triangle_intersect(p, r, h, i);
     case TR_GEOM_SPHERE: return sphere_intersect(p, r, h, i);
+    case TR_GEOM_SUPERELLIPSOID: return superellipsoid_intersect(p, r, h, i);
+    case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID: return ruled_intersect(p, r, h, i);
     default: return 0;
     }
 }
@@ -53,6 +57,8 @@ static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {
     switch (s->kind[i]) {
     case TR_GEOM_MESH: triangle_bounds(p, b); break;
     case TR_GEOM_SPHERE: sphere_bounds(p, b); break;
+    case TR_GEOM_SUPERELLIPSOID: superellipsoid_bounds(p, b); break;
+    case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID: ruled_bounds(p, b); break;
     default: box_empty(b);
     }
 }
@@ -76,6 +82,10 @@ static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h,
     const real *p = s->data + s->off[h->prim];
     if (s->kind[h->prim] == TR_GEOM_MESH) { triangle_normal(p, ng); return; }
     real P[3], err[3];
+    switch (s->kind[h->prim]) {
+    case TR_GEOM_SUPERELLIPSOID: superellipsoid_point(p, r, h, P, err, ng); return;
+    case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID: ruled_point(p, r, h, P, err, ng); return;
+    }
     sphere_point(p, r, h, P, err, ng);
 }
 
@@ -103,6 +113,14 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
     }
     case TR_GEOM_SPHERE:
         sphere_point(p, r, h, sf->P, sf->err, sf->ng);
+        memcpy(sf->ns, sf->ng, sizeof sf->ng);
+        break;
+    case TR_GEOM_SUPERELLIPSOID:
+        superellipsoid_point(p, r, h, sf->P, sf->err, sf->ng);
+        memcpy(sf->ns, sf->ng, sizeof sf->ng);
+        break;
+    case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID:
+        ruled_point(p, r, h, sf->P, sf->err, sf->ng);
         memcpy(sf->ns, sf->ng, sizeof sf->ng);
         break;
     }
