@@ -20,8 +20,13 @@ EXPERIMENTS = {
     "shapes_figure": "experiments.shapes_figure",
     "shapes_convergence": "experiments.shapes_convergence",
     "shapes_render_times": "experiments.shapes_render_times",
+    "speedup": "experiments.speedup",
+    "primitives": "experiments.primitives",
+    "claims": "experiments.claims",
+    "tradeoffs": "experiments.tradeoffs",
     "bench_core": "experiments.bench_core",
     "validation": "experiments.validation",
+    "index": "experiments.index",          # results/README.md, from what the others wrote: last
 }
 
 

@@ -18,6 +18,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
 SCENES = Path(__file__).resolve().parent / "scenes"
+HEADLINE = "**Headline:** "     # the line of a results file that results/README.md quotes
 
 
 def commit() -> str:
@@ -77,12 +78,16 @@ def markdown_table(rows: list[dict], columns: list[str]) -> str:
 
 
 def write_results(name: str, title: str, params: dict, sections: list[tuple[str, list[dict], list[str]]],
-                  text: str = "", out_dir: Path | None = None, csv_rows: list[dict] | None = None) -> Path:
-    """results/NAME.md (header, text, one table per section) and results/NAME.csv (the rows of
-    all sections, or csv_rows), each headed by the command, commit, machine, date, parameters."""
+                  text: str = "", out_dir: Path | None = None, csv_rows: list[dict] | None = None,
+                  headline: str = "") -> Path:
+    """results/NAME.md (header, headline, text, one table per section) and results/NAME.csv (the
+    rows of all sections, or csv_rows), each headed by the command, commit, machine, date,
+    parameters. The headline is the line results/README.md (experiments/index.py) quotes."""
     out_dir = Path(out_dir or RESULTS)
     out_dir.mkdir(parents=True, exist_ok=True)
     md = [header(title, params)]
+    if headline:
+        md.append(f"{HEADLINE}{headline}\n")
     if text:
         md.append(text.strip() + "\n")
     for heading, rows, columns in sections:
@@ -116,16 +121,20 @@ def median_time(fn, repeats: int = 3, warmup: int = 1) -> float:
     return float(np.median(times))
 
 
-def hit_disagreements(scene, origins, directions, accel, precision="float64", rtol=1e-9, **params) -> int:
+def hit_disagreements(scene, origins, directions, accel, precision="float64", rtol=1e-9, ref=None,
+                      **params) -> int:
     """Rays whose closest hit differs from brute force's: hit/miss, or another primitive at
-    another distance (a tie at one point on a shared edge is not a disagreement)."""
-    ref = scene.intersect(origins, directions, accel="brute", precision=precision)
+    another distance (a tie at one point on a shared edge is not a disagreement). `ref`: brute
+    force's hits on these rays, when the caller already has them."""
+    if ref is None:
+        ref = scene.intersect(origins, directions, accel="brute", precision=precision)
     got = scene.intersect(origins, directions, accel=accel, precision=precision, **params)
     hit_r, hit_g = ref.geom_id >= 0, got.geom_id >= 0
     differ = hit_r != hit_g
     both = hit_r & hit_g
     other = both & ((ref.geom_id != got.geom_id) | (ref.prim_id != got.prim_id))
-    gap = np.abs(got.t - ref.t) > rtol * np.maximum(np.abs(ref.t), 1e-300)
+    with np.errstate(invalid="ignore"):      # inf - inf on rays both sides miss
+        gap = np.abs(got.t - ref.t) > rtol * np.maximum(np.abs(ref.t), 1e-300)
     return int(np.count_nonzero(differ | (other & gap)))
 
 
@@ -136,3 +145,295 @@ def progress(iterable, **kw):
     except ImportError:
         return iterable
     return tqdm(iterable, leave=False, **kw)
+
+
+# ---- timing side by side ---------------------------------------------------------------------
+TIMING_THREADS = 1      # timed renders and queries run on one thread: the machine is shared
+TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of single-threaded runs: "
+               "on this shared machine wall time also counts the other jobs' use of the cores.")
+
+
+class Timings(dict):
+    """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
+    `.loops` the calls per round."""
+    wall: dict
+    loops: dict
+
+
+def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
+                        min_time: float = 0.0, first: dict | None = None) -> Timings:
+    """Median time of one call of each fn() in `fns` (name -> callable), measured side by side:
+    after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
+    of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
+    runs several times per round (as many as fit in min_time, judged from the warm-up or from
+    `first`, name -> seconds of a call the caller already timed) and the round counts the mean.
+    The times are the process's CPU time (time.process_time: the work done, whatever else the
+    shared machine runs; with one thread it is the wall time of an idle machine); the
+    wall-clock medians are in `.wall`."""
+    names = list(fns)
+    first = dict(first or {})
+    for _ in range(warmup):
+        for n in names:
+            c0 = time.process_time()
+            fns[n]()
+            first.setdefault(n, time.process_time() - c0)
+    loops = {n: max(1, int(np.ceil(min_time / max(first.get(n, min_time), 1e-6)))) if min_time > 0 else 1
+             for n in names}
+    cpu = {n: [] for n in names}
+    wall = {n: [] for n in names}
+    for _ in progress(range(repeats), desc=desc, unit="round"):
+        for n in names:
+            w0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(loops[n]):
+                fns[n]()
+            cpu[n].append((time.process_time() - c0) / loops[n])
+            wall[n].append((time.perf_counter() - w0) / loops[n])
+    out = Timings({n: float(np.median(v)) for n, v in cpu.items()})
+    out.wall = {n: float(np.median(v)) for n, v in wall.items()}
+    out.loops = loops
+    return out
+
+
+# ---- rays ------------------------------------------------------------------------------------
+def whitted_rays(scene, camera, width: int, height: int, accel: str = "bvh", precision: str = "float64"):
+    """The first two generations of a Whitted render's rays, for hit checks and query timing:
+    the camera's pixel-centre rays, then from every hit a shadow ray toward each light (the
+    direction is the light's offset, so t <= 1 is the segment) and the mirror reflection,
+    both starting at the renderer's offset origin (scene.spawn). Returns (O, D, kinds)."""
+    O0, D0 = (a.reshape(-1, 3) for a in camera.rays(width, height, 1))
+    h = scene.intersect(O0, D0, accel=accel, precision=precision)
+    hit = np.flatnonzero(h.geom_id >= 0)
+    parts = [(O0, D0, "primary")]
+    if len(hit):
+        Oh, Dh = O0[hit], D0[hit]
+        P = Oh + h.t[hit, None] * Dh
+        n = h.ng[hit] / np.linalg.norm(h.ng[hit], axis=1, keepdims=True)
+        R = Dh - 2 * np.einsum("ij,ij->i", Dh, n)[:, None] * n
+        for pos, _ in scene.lights:
+            L = np.asarray(pos)[None, :] - P
+            S = scene.spawn(Oh, Dh, L, accel=accel, precision=precision)
+            parts.append((S, L, "shadow"))
+        S = scene.spawn(Oh, Dh, R, accel=accel, precision=precision)
+        parts.append((S, R, "reflected"))
+    O = np.concatenate([p[0] for p in parts])
+    D = np.concatenate([p[1] for p in parts])
+    kinds = np.concatenate([np.full(len(p[0]), p[2]) for p in parts])
+    ok = np.all(np.isfinite(O), axis=1)
+    return O[ok], D[ok], kinds[ok]
+
+
+def subset(n_total: int, n: int, seed: int = 0) -> np.ndarray:
+    """Sorted indices of a fixed random subset of n of n_total items (all when n >= n_total)."""
+    if n >= n_total:
+        return np.arange(n_total)
+    return np.sort(np.random.default_rng(seed).choice(n_total, size=n, replace=False))
+
+
+class BruteCheck:
+    """The check every timed configuration passes first: its closest hits on a fixed ray set
+    against brute force's (computed once per precision). `count(...)` returns the number of
+    disagreeing rays (hit_disagreements); `label(...)` "k/n" for a table."""
+
+    def __init__(self, scene, origins, directions):
+        self.scene, self.O, self.D = scene, origins, directions
+        self._ref = {}
+
+    def count(self, accel: str, precision: str = "float64", **params) -> int:
+        if precision not in self._ref:
+            self._ref[precision] = self.scene.intersect(self.O, self.D, accel="brute", precision=precision)
+        if accel == "brute":
+            return 0
+        return hit_disagreements(self.scene, self.O, self.D, accel, precision,
+                                 ref=self._ref[precision], **params)
+
+    def label(self, accel: str, precision: str = "float64", **params) -> str:
+        return f"{self.count(accel, precision, **params)}/{len(self.O)}"
+
+
+def ray_columns(stats: dict) -> dict:
+    """Ray counts by type and the traversal counters per ray of a tr.render stats dict."""
+    rays = sum(int(stats.get(k, 0)) for k in ("primary", "shadow", "reflected", "refracted"))
+    out = {k: int(stats.get(k, 0)) for k in ("primary", "shadow", "reflected", "refracted")}
+    out["rays"] = rays
+    for k in ("prims_tested", "cells_visited", "nodes_visited"):
+        out[f"{k}_per_ray"] = stats.get(k, 0) / max(rays, 1)
+    return out
+
+
+def wrong_pixels(image, reference, atol: float = 1e-6) -> int:
+    """Pixels where some channel differs from the reference by more than atol."""
+    return int(np.count_nonzero(np.any(np.abs(np.asarray(image, np.float64) -
+                                              np.asarray(reference, np.float64)) > atol, axis=-1)))
+
+
+# ---- scenes ----------------------------------------------------------------------------------
+def primitive_count(scene) -> int:
+    """Triangles of the meshes plus one per analytic shape."""
+    return sum(len(g.faces) if g.kind == "mesh" else 1 for g in scene.geometries)
+
+
+def paper_scene(tessellate: int | None = None):
+    """(scene, camera, label): the paper's kind of scene (tracer.shapes.paper_scene:
+    superellipsoids of varied exponents, a conoid and a cylindroid on a floor), analytic or
+    with each shape a mesh of about `tessellate` triangles."""
+    from tracer.shapes import paper_scene as make
+    scene, camera = make(tessellate=tessellate)
+    return scene, camera, "tracer.shapes.paper_scene" + (f"(tessellate={tessellate})" if tessellate else "()")
+
+
+def six_spheres(tessellate: int | None = None, smooth: bool = False):
+    """(scene, camera, settings) of experiments/scenes/six_spheres.toml: the six analytic
+    spheres on their floor, or each sphere a mesh of about `tessellate` triangles
+    (add_sphere(tessellate=...); smooth=True: with the sphere's own vertex normals)."""
+    import tracer as tr
+    from tracer.sceneio import load_scene
+
+    scene, camera, settings = load_scene(SCENES / "six_spheres.toml")
+    if tessellate is None:
+        return scene, camera, settings
+    out = tr.Scene()
+    for g in scene.geometries:
+        if g.kind == "sphere":
+            out.add_sphere(g.center, g.radius, material=g.material, tessellate=int(tessellate), smooth=smooth)
+        else:
+            out.add_mesh(g.vertices, g.faces, material=g.material, smooth=g.smooth)
+    for p, i in scene.lights:
+        out.add_point_light(p, i)
+    return out, camera, settings
+
+
+def describe_scene(scene) -> str:
+    kinds = {}
+    for g in scene.geometries:
+        kinds[g.kind] = kinds.get(g.kind, 0) + 1
+    return ", ".join(f"{n} {k}{'es' if k == 'mesh' and n > 1 else 's' if n > 1 else ''}"
+                     for k, n in kinds.items()) + f"; {primitive_count(scene)} primitives"
+
+
+# ---- plots -----------------------------------------------------------------------------------
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def pareto_mask(x, y) -> np.ndarray:
+    """True for the points no other point beats on both x and y (both minimised)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    keep = np.ones(len(x), bool)
+    for i in range(len(x)):
+        dominated = (x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i]))
+        keep[i] = not dominated.any()
+    return keep
+
+
+def plot_pareto_series(ax, series, front_label="Pareto front"):
+    """Several series [(x, y, labels, color, legend label)] on one axes, with the Pareto front
+    (both minimised) of all their points together: a step line, its points ringed. Returns the
+    front's mask over the concatenated points."""
+    xs = np.concatenate([np.asarray(s[0], float) for s in series])
+    ys = np.concatenate([np.asarray(s[1], float) for s in series])
+    mask = pareto_mask(xs, ys)
+    for x, y, labels, color, label in series:
+        ax.scatter(x, y, color=color, s=22, label=label, zorder=3)
+        if labels is not None:
+            for xi, yi, t in zip(x, y, labels):
+                ax.annotate(str(t), (xi, yi), textcoords="offset points", xytext=(4, 3), fontsize=7)
+    order = np.argsort(xs[mask])
+    fx, fy = xs[mask][order], ys[mask][order]
+    ax.step(fx, fy, where="post", color="k", lw=1.0, alpha=0.6, zorder=2)
+    ax.scatter(fx, fy, facecolors="none", edgecolors="k", s=90, lw=1.0, zorder=4, label=front_label)
+    return mask
+
+
+# ---- configuration and reading back -----------------------------------------------------------
+def config(quick: bool, quick_cfg: dict, full_cfg: dict, overrides: dict) -> dict:
+    """The experiment's parameters: the quick or full set, updated with overrides (tests pass
+    tiny sizes); an unknown override is an error naming the valid keys."""
+    cfg = dict(quick_cfg if quick else full_cfg)
+    bad = sorted(set(overrides) - set(cfg))
+    if bad:
+        raise ValueError(f"unknown parameter(s) {', '.join(bad)}; valid: {', '.join(cfg)}")
+    cfg.update(overrides)
+    return cfg
+
+
+def read_results_csv(name: str, out_dir: Path | None = None) -> list[dict] | None:
+    """The rows of results/NAME.csv (header lines skipped), or None when it does not exist."""
+    path = Path(out_dir or RESULTS) / f"{name}.csv"
+    if not path.exists():
+        return None
+    with open(path, newline="") as f:
+        lines = [line for line in f if not line.startswith("#")]
+    return list(csv.DictReader(lines))
+
+
+def quadrant_plane(camera) -> str:
+    """The quadrant scheme's projection plane for a camera: the coordinate plane most nearly
+    facing it (the paper splits the area the objects occupy on the projection plane)."""
+    f, _, _ = camera.frame()
+    return {0: "yz", 1: "zx", 2: "xy"}[int(np.argmax(np.abs(f)))]
+
+
+def config_label(accel: str, params: dict) -> str:
+    """'octree (paper, graph)' style names for tables and plots."""
+    shown = [str(v) for k, v in params.items() if k not in ("plane",)]
+    return accel + (f" ({', '.join(shown)})" if shown else "")
+
+
+def project(camera, width: int, height: int, point) -> tuple[float, float]:
+    """(column, row) in pixels where a world point appears (tr.Camera's pinhole model)."""
+    import math
+    f, r, u = camera.frame()
+    d = np.asarray(point, float) - np.asarray(camera.origin)
+    z = d @ f
+    th = math.tan(math.radians(camera.fov) / 2.0)
+    x, y = (d @ r) / (z * th * width / height), (d @ u) / (z * th)
+    return (x + 1) * width / 2, (1 - y) * height / 2
+
+
+def reference_renderer():
+    """reference.mitsuba and reference.compare, or (None, reason) when the reference extra or a
+    working Mitsuba is missing (the experiments then skip their image-quality parts)."""
+    try:
+        from reference import compare, mitsuba
+        mitsuba.variant()
+        compare.delta_e_2000(np.zeros((1, 1, 3)), np.zeros((1, 1, 3)))
+    except Exception as exc:  # noqa: BLE001 - any failure means: no reference images
+        return None, f"{type(exc).__name__}: {exc}"
+    return (mitsuba, compare), ""
+
+
+def image_error(image, reference) -> dict:
+    """de2000_mean and de2000_p99 (reference.compare, colour-science; NaN without it) and the
+    RMS error of linear radiance of an image against a reference."""
+    out = dict(rmse=float(np.sqrt(np.mean((np.asarray(image, np.float64) - np.asarray(reference, np.float64)) ** 2))))
+    try:
+        from reference import compare
+        m = compare.images(image, reference)
+        out.update(de2000_mean=m["de2000_mean"], de2000_p99=m["de2000_p99"], pixels_over_1=m["n_over"])
+    except ImportError:
+        out.update(de2000_mean=float("nan"), de2000_p99=float("nan"), pixels_over_1=-1)
+    return out
+
+
+def analytic_scene():
+    """(scene, camera, label, tessellate) for the image trade-offs: the analytic paper scene,
+    and tessellate(n) -> the same scene with each shape a mesh of about n triangles."""
+    scene, camera, label = paper_scene(None)
+    return scene, camera, label, lambda n: paper_scene(n)[0]
+
+
+def log_axes(ax, x: bool = True, y: bool = True):
+    """Log scales, without the crowded minor tick labels when an axis spans more than a
+    decade (call after plotting)."""
+    from matplotlib.ticker import NullFormatter
+    for on, axis, scale, lim in ((x, ax.xaxis, ax.set_xscale, ax.get_xlim),
+                                 (y, ax.yaxis, ax.set_yscale, ax.get_ylim)):
+        if on:
+            scale("log")
+            lo, hi = lim()
+            if lo > 0 and hi / lo > 10:
+                axis.set_minor_formatter(NullFormatter())

@@ -1,0 +1,514 @@
+"""Every quantitative or testable statement of the paper, one row each: what the paper says,
+what we measured (the experiment and its numbers) and a verdict computed from the numbers.
+
+    python -m experiments claims [--quick]
+
+Reads results/speedup.csv, results/primitives.csv and results/quadrant_table.md (running those
+experiments first when a file is missing) and measures the rest here: the octants a ray
+crosses, the paper's stop rule, the children's object counts, the cost's growth with
+resolution and depth, and path finding over analytic primitives.
+
+Verdicts follow fixed rules written beside each claim in `CLAIMS` below: "holds", "does not
+hold", or "holds only when ...", never chosen by hand.
+"""
+from __future__ import annotations
+
+import importlib
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tracer as tr
+
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
+                     paper_scene, primitive_count, progress, pyplot, read_results_csv,
+                     six_spheres, whitted_rays, write_results, wrong_pixels)
+
+NAME = "claims"
+QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
+             min_time=0.1, res_size=(48, 36), depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000],
+             literal_max_depth=8)
+FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
+            min_time=0.3, res_size=(64, 48), depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000],
+            literal_max_depth=10)
+
+
+# ---- inputs from the other experiments ------------------------------------------------------
+def _needed(name, out_dir, quick):
+    """Rows of results/NAME.csv, running the experiment first if the file is missing."""
+    rows = read_results_csv(name, out_dir)
+    if rows is None:
+        importlib.import_module(f"experiments.{name}").run(quick=quick, out_dir=out_dir)
+        rows = read_results_csv(name, out_dir)
+    return rows
+
+
+def _source(name, out_dir) -> str:
+    """'results/NAME.md (commit X, date Y)' from the file's header."""
+    path = Path(out_dir) / name
+    if not path.exists():
+        return f"{name} (missing)"
+    head = path.read_text().splitlines()[:8]
+    commit = next((ln.split(":", 1)[1].strip() for ln in head if ln.startswith("- commit")), "?")
+    date = next((ln.split(":", 1)[1].strip() for ln in head if ln.startswith("- date")), "?")
+    return f"[{name}]({name}) (commit {commit}, {date})"
+
+
+def quadrant_table_counts(out_dir, quick):
+    """The Results table of results/quadrant_table.md: {(finder, reading, pretest): counts}."""
+    path = Path(out_dir) / "quadrant_table.md"
+    if not path.exists():
+        importlib.import_module("experiments.quadrant_table").run(quick=quick, out_dir=out_dir)
+    lines = path.read_text().splitlines()
+    start = lines.index("## Results")
+    table = [ln for ln in lines[start + 1:] if ln.startswith("|")]
+    head = [c.strip() for c in table[0].strip("|").split("|")]
+    out = {}
+    for ln in table[2:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if len(cells) != len(head):
+            break
+        out[tuple(cells[:3])] = {h: int(c) for h, c in zip(head[3:], cells[3:])}
+    return out
+
+
+def _f(row, key):
+    return float(row[key])
+
+
+# ---- measurements here ----------------------------------------------------------------------
+def octants(cfg):
+    """Sibling octants entered per parent and leaves per ray, on the render's rays (the walk
+    stops at the hit) and on the build-time probe (whole lines through the tree)."""
+    scene, camera, label = paper_scene(cfg["tessellate"])
+    O, D, _ = whitted_rays(scene, camera, cfg["width"], cfg["height"])
+    out = {}
+    for name, params in (("octree (defaults)", {}), ("octree, one level (max_depth=1)", {"max_depth": 1})):
+        h = scene.intersect(O, D, accel="octree", stats=True, **params)
+        st = scene.build("octree", probe_rays=cfg["probe_rays"], **params)
+        out[name] = dict(max_siblings=np.bincount(h.max_siblings, minlength=5),
+                         leaves=h.cells_visited.copy(), probe=st, rays=len(O))
+    return out, label, scene
+
+
+def stop_rule(cfg):
+    """Rays that get another object than brute force's, and pixels that change, under
+    stop_rule="paper" (octree and quadrant), on three scenes."""
+    scenes = {"paper scene, polygons": paper_scene(cfg["tessellate"])[:2],
+              "six spheres, analytic": six_spheres(None)[:2],
+              "six spheres, polygons": six_spheres(cfg["tessellate"])[:2]}
+    rows = []
+    w, h = cfg["width"], cfg["height"]
+    for sname, (scene, camera) in progress(scenes.items(), desc="claims: stop rule", unit="scene"):
+        O, D, _ = whitted_rays(scene, camera, w, h)
+        check = BruteCheck(scene, O, D)
+        for accel in ("octree", "quadrant"):
+            imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
+                                    stop_rule=rule, progress=False) for rule in ("exact", "paper")}
+            rows.append(dict(scene=sname, accel=accel, rays=len(O),
+                             wrong_rays_exact=check.count(accel, stop_rule="exact"),
+                             wrong_rays_paper=check.count(accel, stop_rule="paper"),
+                             pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
+    return rows
+
+
+def literal_octree(scene, max_objects=8, max_depth=8, node_cap=400_000):
+    """The paper's octree rule taken literally ("a leaf over max_objects splits into eight and
+    its objects go to every child they overlap"; no refusals), on the bounding boxes of the
+    scene's triangles, as the tracer's build tests overlap (closed, boxes padded by 64 ulps).
+    Returns counts over all splits: how many, and in how many some child holds as many objects
+    as its parent (the paper: 'each child necessarily holds fewer')."""
+    lo, hi = [], []
+    for g in scene.geometries:
+        if g.kind != "mesh":
+            raise ValueError("literal_octree needs a scene of triangle meshes")
+        T = g.vertices[g.faces]
+        lo.append(T.min(axis=1))
+        hi.append(T.max(axis=1))
+    lo, hi = np.concatenate(lo), np.concatenate(hi)
+    pad = 64 * np.finfo(float).eps * max(np.abs(lo).max(), np.abs(hi).max())
+    lo, hi = lo - pad, hi + pad
+    stack = [(lo.min(axis=0) - pad, hi.max(axis=0) + pad, np.arange(len(lo)), 0)]
+    splits = same = children = same_children = zooms = nodes = 0
+    truncated = False
+    while stack:
+        blo, bhi, idx, depth = stack.pop()
+        nodes += 1
+        if len(idx) <= max_objects or depth >= max_depth:
+            continue
+        if nodes > node_cap:
+            truncated = True
+            break
+        mid = 0.5 * (blo + bhi)
+        counts = []
+        for o in range(8):
+            bits = np.array([(o >> k) & 1 for k in range(3)], bool)
+            clo, chi = np.where(bits, mid, blo), np.where(bits, bhi, mid)
+            inside = idx[np.all(lo[idx] <= chi, axis=1) & np.all(hi[idx] >= clo, axis=1)]
+            counts.append(len(inside))
+            if len(inside):
+                stack.append((clo, chi, inside, depth + 1))
+        splits += 1
+        nonempty = [c for c in counts if c]
+        children += len(nonempty)
+        same_children += sum(c == len(idx) for c in nonempty)
+        same += any(c == len(idx) for c in counts)
+        zooms += len(nonempty) == 1
+    return dict(splits=splits, splits_with_a_child_as_full=same, zooms=zooms, children=children,
+                children_as_full=same_children, nodes=nodes, truncated=truncated)
+
+
+def children(cfg):
+    out = {}
+    for name, scene in (("paper scene, polygons", paper_scene(cfg["tessellate"])[0]),
+                        ("six spheres, polygons", six_spheres(cfg["tessellate"])[0])):
+        lit = literal_octree(scene, max_objects=8, max_depth=cfg["literal_max_depth"])
+        st = scene.build("octree")
+        out[name] = dict(literal=lit, build=st, primitives=primitive_count(scene))
+    return out
+
+
+def growth(cfg):
+    """Brute force's render time against resolution and against max_depth (the paper:
+    'time proportional to the resolution, the number of objects and the tree's depth'), on the
+    six spheres as polygons."""
+    scene, camera, _ = six_spheres(100)      # a mirror and a glass sphere: the ray tree can grow
+    w, h = cfg["res_size"]
+    sizes = [(w, h), (2 * w, 2 * h)]
+    fns = {f"{a}x{b}": (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
+                                                   accel="brute", threads=TIMING_THREADS, progress=False))
+           for a, b in sizes}
+    for d in cfg["depths"]:
+        fns[f"depth {d}"] = (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute",
+                                                   threads=TIMING_THREADS, progress=False, min_weight=0.0))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="claims: growth",
+                                min_time=cfg["min_time"])
+    rays = {}
+    for d in cfg["depths"]:
+        st = {}
+        tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
+        rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
+    return times, rays, sizes, primitive_count(scene)
+
+
+def analytic_paths(cfg):
+    """Path finding over analytic primitives (the paper's conclusion): brute force, the octree
+    and the BVH on N random analytic spheres."""
+    rows = []
+    for n in progress(cfg["n_spheres"], desc="claims: analytic spheres", unit="scene"):
+        if n == 8:
+            scene, camera, _ = six_spheres(None)
+        else:
+            rng = np.random.default_rng(n)
+            scene = tr.Scene()
+            r = 0.6 / n ** (1 / 3)
+            for c in rng.uniform(-2, 2, (n, 3)):
+                scene.add_sphere(c, r * rng.uniform(0.5, 1.5))
+            scene.add_point_light((4, 6, 5), 110)
+            camera = tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
+        w, h = cfg["res_size"]
+        O, D, _ = whitted_rays(scene, camera, w, h)
+        check = BruteCheck(scene, O, D)
+        fns = {a: (lambda a=a: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=a,
+                                         threads=TIMING_THREADS, progress=False))
+               for a in ("brute", "octree", "bvh")}
+        times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n} spheres",
+                                    min_time=cfg["min_time"])
+        rows.append(dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
+                         bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
+                         bvh_speedup=times["brute"] / times["bvh"],
+                         hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}"))
+    return rows
+
+
+# ---- verdicts -------------------------------------------------------------------------------
+def speedup_verdict(ours, paper):
+    """Within a factor 1.5 of the paper's figure: holds; faster than brute force by more: holds
+    only as a lower bound; otherwise does not hold."""
+    if paper / 1.5 <= ours <= paper * 1.5:
+        return "holds"
+    if ours > paper * 1.5:
+        return f"holds only as a lower bound: ours is {ours / paper:.1f}x the paper's figure"
+    return "does not hold" if ours < 1 else f"does not hold: only {ours:.2f}x"
+
+
+def plot_octants(oct_data, path):
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for i, (name, d) in enumerate(oct_data.items()):
+        ms = d["max_siblings"]
+        axes[0].bar(np.arange(5) + (i - 0.5) * 0.38, ms / ms.sum(), width=0.38, label=name, color=f"C{i}")
+        leaves = d["leaves"]
+        bins = np.arange(0, max(leaves.max(), 4) + 2) - 0.5
+        axes[1].hist(leaves, bins=bins, density=True, histtype="step", lw=1.5, color=f"C{i}", label=name)
+    axes[0].axvline(3.5, color="k", ls="--", lw=1)
+    axes[0].annotate("paper: at most 3", (3.45, axes[0].get_ylim()[1] * 0.9), ha="right", fontsize=8)
+    axes[0].set_xlabel("most sibling octants entered under one parent, per ray")
+    axes[0].set_ylabel("fraction of rays")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("leaf octants entered per ray")
+    axes[1].set_ylabel("fraction of rays")
+    axes[1].set_yscale("log")
+    axes[1].axvline(3, color="k", ls="--", lw=1)
+    axes[1].legend(fontsize=8)
+    fig.suptitle("'At most three octants are crossed by a ray' (paper 2.2), measured on a render's rays",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(quick: bool, out_dir: Path, **overrides) -> None:
+    cfg = config(quick, QUICK, FULL, overrides)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sp = _needed("speedup", out_dir, quick)
+    pr = _needed("primitives", out_dir, quick)
+    qt = quadrant_table_counts(out_dir, quick)
+    oct_data, scene_label, _ = octants(cfg)
+    stops = stop_rule(cfg)
+    kids = children(cfg)
+    times, rays_by_depth, sizes, n_growth = growth(cfg)
+    spheres = analytic_paths(cfg)
+    plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
+
+    src_sp, src_pr = _source("speedup.md", out_dir), _source("primitives.md", out_dir)
+    src_qt = _source("quadrant_table.md", out_dir)
+    rows = []
+
+    def claim(section, paper, measured, verdict, source):
+        rows.append(dict(paper_section=section, paper_says=paper, measured=measured, verdict=verdict,
+                         source=source))
+
+    # 1, 2. The speedups of section 2.3.
+    table = [r for r in sp if r["section"].startswith("Schemes")]
+    scale = [r for r in sp if r["section"].startswith("Scaling")]
+    by = {r["scheme"]: r for r in table}
+    from .speedup import crossover
+    scale_f = [dict(primitives=float(r["primitives"]), speedup=float(r["speedup"]), scheme=r["scheme"],
+                    us_per_ray=float(r["us_per_ray"])) for r in scale]
+    for accel, scheme, paper in (("quadrant", "quadrant (exact)", 1.5), ("octree", "octree (exact, graph)", 4.5)):
+        r = by[scheme]
+        ours = _f(r, "speedup")
+        others = ", ".join(f"{n} {_f(x, 'speedup'):.2f}x" for n, x in by.items()
+                           if n.startswith(accel) and n != scheme)
+        n_at = crossover(scale_f, scheme, paper)
+        at = f"; the ratio equals {paper}x at N ~ {n_at:.0f} primitives" if n_at else ""
+        claim("2.3", f"the {'quadrant' if accel == 'quadrant' else 'octant'} scheme makes the tracer about "
+              f"{paper}x faster than the canonical method",
+              f"{ours:.2f}x on {r['primitives']} polygons (render, same run; {others}); hit disagreements "
+              f"{r['hit_disagreements']}{at}",
+              speedup_verdict(ours, paper) + (f" (the figure depends on N{at})" if n_at else ""), src_sp)
+
+    # 3. The 54x of section 3.
+    ratios = [r for r in pr if r["section"].startswith("The paper's comparison")]
+    ours54 = float(ratios[0]["ours"])
+    predicted = next((float(r["ours"]) for r in ratios if "predicted" in r["comparison"]), float("nan"))
+    claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
+          "octree 3800 min: about 54x less",
+          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x; brute force's "
+          f"polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x",
+          speedup_verdict(ours54, 3800 / 70) + (
+              f"; it holds only for an octree as slow as the paper's ({predicted:.0f}x predicted)"
+              if speedup_verdict(predicted, 3800 / 70) == "holds" else ""), src_pr)
+
+    # 4. At most three octants.
+    d = oct_data["octree (defaults)"]
+    d1 = oct_data["octree, one level (max_depth=1)"]
+    ms, ms1 = d["max_siblings"], d1["max_siblings"]
+    frac4, frac4_1 = ms[4] / ms.sum(), ms1[4] / ms1.sum()
+    probe = d["probe"]
+    leaves = d["leaves"]
+    over3 = np.count_nonzero(leaves > 3) / len(leaves)
+    holds = ms[4] == 0 and probe.get("probe_max_siblings", 0) <= 3
+    claim("2.2", "the octant/face graph means a ray crosses at most three octants",
+          f"render rays ({d['rays']}): {100 * frac4:.1f}% enter 4 sibling octants under some parent "
+          f"(one-level octree: {100 * frac4_1:.1f}%); build probe of {int(probe['probe_rays'])} lines: "
+          f"max {int(probe['probe_max_siblings'])} siblings, {int(probe['probe_rays_4_siblings'])} lines cross 4; "
+          f"leaves per ray: mean {leaves.mean():.1f}, max {leaves.max()}, {100 * over3:.0f}% of rays enter more than 3",
+          "holds" if holds else "does not hold: a line crosses each of the 3 mid-planes at most once, so up to "
+                                "4 of the 8 children of one node, and many leaves over the whole tree",
+          "here; [claims_octants.png](claims_octants.png)")
+
+    # 5. Stop at the first octant (and quadrant) with a hit.
+    for accel in ("octree", "quadrant"):
+        rs = [r for r in stops if r["accel"] == accel]
+        wrong = sum(r["wrong_rays_paper"] for r in rs)
+        parts = "; ".join(f"{r['scene']}: {r['wrong_rays_paper']}/{r['rays']} rays, "
+                          f"{r['wrong_pixels_paper']}/{r['pixels']} pixels" for r in rs)
+        exact_wrong = sum(r["wrong_rays_exact"] for r in rs)
+        wrong_px = sum(r["wrong_pixels_paper"] for r in rs)
+        verdict = ("holds" if wrong == 0 and wrong_px == 0 else
+                   "holds only when no object stored in an earlier cell is hit beyond that cell, "
+                   "ahead of a nearer object of a later cell: otherwise it returns the farther object "
+                   f"({wrong} rays, {wrong_px} pixels here)")
+        claim("2.1, 2.2", f"once an object in one {accel == 'octree' and 'octant' or 'quadrant'} of the list "
+              "is hit, the remaining ones need not be tested",
+              f"stop_rule='paper' against brute force: {parts} (stop_rule='exact': {exact_wrong} wrong rays)",
+              verdict, "here")
+
+    # 6. Each child octant holds fewer objects than its parent.
+    parts, fails = [], 0
+    for name, k in kids.items():
+        lit, st = k["literal"], k["build"]
+        fails += lit["splits_with_a_child_as_full"]
+        parts.append(f"{name} ({k['primitives']} triangles): the literal rule (max_objects=8, "
+                     f"max_depth={cfg['literal_max_depth']}) makes {lit['splits']} splits, in "
+                     f"{lit['splits_with_a_child_as_full']} of them a child holds all of the parent's "
+                     f"objects ({lit['zooms']} of these put everything in one child); the tracer's build "
+                     f"refused {int(st.get('splits_rejected', 0))} split attempts for this reason")
+    claim("2.2", "the subdivision and the per-octant maximum ensure each child octant holds fewer "
+          "objects than its parent", "; ".join(parts),
+          "holds" if fails == 0 else "does not hold: objects that overlap a child entirely (or meet "
+          "at a point, as at a mesh vertex or pole) all go to that child; only max_depth stops it",
+          "here")
+
+    # 7. Few objects per octant with a maximum far below the scene's count.
+    st = kids["paper scene, polygons"]["build"]
+    mean_leaf = st["refs"] / max(st["leaves"], 1)
+    claim("2.2", "with a maximum per octant far below the scene's object count, each octant holds few objects",
+          f"paper scene ({kids['paper scene, polygons']['primitives']} triangles), max_objects=8: "
+          f"{mean_leaf:.1f} objects per leaf on average, the fullest leaf {int(st['max_leaf_objects'])}, "
+          f"{int(st['leaves'])} leaves, {st['refs'] / kids['paper scene, polygons']['primitives']:.1f} "
+          "references per object",
+          "holds" if mean_leaf <= 8 and st["max_leaf_objects"] <= 8 else
+          "holds only on average: leaves whose split is refused (objects meeting at a point) keep more "
+          "than the maximum", "here")
+
+    # 8. Time proportional to the number of objects (canonical method).
+    brute_pts = [r for r in scale_f if r["scheme"] == "brute"]
+    xs, ys = np.log([r["primitives"] for r in brute_pts]), np.log([r["us_per_ray"] for r in brute_pts])
+    slope = float(np.polyfit(xs, ys, 1)[0]) if len(brute_pts) >= 2 else float("nan")
+    claim("2, 3", "the canonical method's time is proportional to the number of objects",
+          f"brute force, time per ray ~ N^{slope:.2f} over N = {int(min(r['primitives'] for r in brute_pts))}.."
+          f"{int(max(r['primitives'] for r in brute_pts))} (fitted on log-log axes)",
+          "holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}", src_sp)
+
+    # 9. Proportional to resolution and to the depth of the ray tree.
+    (w0, h0), (w1, h1) = sizes
+    t_res = times[f"{w1}x{h1}"] / times[f"{w0}x{h0}"]
+    px = (w1 * h1) / (w0 * h0)
+    claim("2", "the method's time is proportional to the resolution",
+          f"brute force, six spheres as {n_growth} polygons: {w1}x{h1} takes {t_res:.2f}x the time of {w0}x{h0} "
+          f"({px:.0f}x the pixels)",
+          "holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels",
+          "here")
+    d0, d1_ = min(cfg["depths"]), max(cfg["depths"])
+    t_depth = times[f"depth {d1_}"] / times[f"depth {d0}"]
+    r_depth = rays_by_depth[d1_] / rays_by_depth[d0]
+    claim("2", "the method's time is proportional to the depth of the ray tree",
+          f"brute force: max_depth {d1_} takes {t_depth:.2f}x the time of max_depth {d0} "
+          f"({r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
+          + ", ".join(f"{k}: {times[f'depth {k}'] * 1e3:.0f} ms" for k in cfg["depths"]),
+          "holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
+          "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
+          "surfaces (a factor set by the scene's mirrors and glass, not by the depth)", "here")
+
+    # 10. Analytic primitives give better images.
+    q = [r for r in pr if r["section"].startswith("Image quality")]
+    if q:
+        a = next(r for r in q if r["image"] == "tracer, analytic")
+        p = next(r for r in q if r["image"].startswith("tracer") and r["image"].endswith("flat"))
+        s = next((r for r in q if r["image"].endswith("smooth normals")), None)
+        ea, ep = float(a["de2000_mean"]), float(p["de2000_mean"])
+        claim("3", "images are much better with the analytic primitive: polygons show intensity "
+              "differences at vertices and edges",
+              f"CIEDE2000 against Mitsuba's analytic render: analytic mean {ea:.3f} / p99 {float(a['de2000_p99']):.3f}; "
+              f"{p['image'][len('tracer, '):]} mean {ep:.2f} / p99 {float(p['de2000_p99']):.1f}"
+              + (f"; with smooth normals mean {float(s['de2000_mean']):.2f} / p99 {float(s['de2000_p99']):.1f}"
+                 if s else ""),
+              "holds" if ea < ep else "does not hold", src_pr + "; [primitives_faceting.png](primitives_faceting.png)")
+        sweep = [r for r in pr if r["section"].startswith("Polygons per sphere")
+                 and r["polygons_per_sphere"] != "analytic"]
+        seen = {}
+        for r in sweep:
+            seen.setdefault(int(r["polygons_per_sphere"]), r)
+        pts = sorted(seen.items())
+        good = [n for n, r in pts if float(r["de2000_mean"]) <= 1.0]
+        good99 = [n for n, r in pts if float(r["de2000_p99"]) <= 1.0]
+        near = min(pts, key=lambda kv: abs(kv[0] - 400))
+        claim("3", "about 400 polygons give a reasonable description of a sphere",
+              f"at {near[0]} polygons per sphere: CIEDE2000 mean {float(near[1]['de2000_mean']):.2f}, p99 "
+              f"{float(near[1]['de2000_p99']):.1f}; mean <= 1 (about one just-noticeable difference) from "
+              f"{min(good) if good else 'none'} polygons; p99 <= 1 from {min(good99) if good99 else 'none of'} "
+              f"(sweep {pts[0][0]}..{pts[-1][0]})",
+              ("holds on average only: the image is within a just-noticeable difference on average, "
+               "but silhouettes and highlights stay visibly wrong" if float(near[1]["de2000_mean"]) <= 1 and
+               float(near[1]["de2000_p99"]) > 1 else
+               "holds" if float(near[1]["de2000_p99"]) <= 1 else "does not hold: the mean error exceeds 1"),
+              src_pr + "; [primitives_sweep.png](primitives_sweep.png)")
+
+    # 11. The quadrant decision table of 2.1.1.
+    printed = {k: v for k, v in qt.items() if k[0].startswith("paper")}
+    done = qt.get(next(k for k in qt if k[0].startswith("completed")))
+    total = sum(next(iter(printed.values())).values())
+    harmful = {k: v["wrong order"] + v["missing quadrant"] for k, v in printed.items()}
+    no_answer = {k: v["no answer"] for k, v in printed.items()}
+    extra = {k: v["extra quadrant"] for k, v in printed.items()}
+    best = min(printed, key=lambda k: (harmful[k], no_answer[k], extra[k]))
+    claim("2.1.1", "the decision table gives the quadrants a ray from quadrant 0 crosses, in order of proximity",
+          f"{total} rays in exact arithmetic, 4 readings of the printed table: wrong order or missing quadrant "
+          f"{max(harmful.values())}; no answer (empty rows) {min(no_answer.values())}..{max(no_answer.values())}; "
+          f"extra quadrant never reached {min(extra.values())}..{max(extra.values())} (least with t, q = "
+          f"crossings {best[1]!r} reading, pre-test {best[2]!r}); the completed table: "
+          f"{done['exact']} exact, {done['no answer']} no answer",
+          ("holds only when t and q are read as crossings ahead of the ray and rays parallel to NS or WE get "
+           "the rows the printed table leaves empty" if max(harmful.values()) == 0 and max(no_answer.values()) > 0
+           else "holds" if max(harmful.values()) == 0 else "does not hold: it loses quadrants"), src_qt)
+
+    # 12. Path finding over analytic primitives (the conclusion's future work).
+    small, large = spheres[0], spheres[-1]
+    claim("4", "combining path finding with analytic primitives should accelerate the method further",
+          "; ".join(f"{r['primitives']} analytic primitives: octree {r['octree_speedup']:.2f}x, BVH "
+                    f"{r['bvh_speedup']:.2f}x over brute force" for r in spheres),
+          ("holds" if small["octree_speedup"] > 1 else
+           f"holds only when there are many objects: with {small['primitives']} primitives brute force is "
+           f"fastest; with {large['primitives']} the octree is {large['octree_speedup']:.0f}x faster")
+          if large["octree_speedup"] > 1 else "does not hold", "here")
+
+    n_hold = sum(r["verdict"] == "holds" for r in rows)
+    n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
+    headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not} hold only under conditions, "
+                f"{n_not} do not hold; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
+    text = f"""
+Scene for the measurements made here: {scene_label} (octants, stop rule, children), plus the
+six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons; rays = the first
+two generations of a {cfg['width']}x{cfg['height']} render (camera rays, shadow rays, mirror
+reflections from every hit). {TIMING_NOTE}
+
+Verdict rules. Speedups: *holds* within a factor 1.5 of the paper's figure, *holds only as a
+lower bound* when ours is larger still, else *does not hold*. Counts that the paper says are
+bounded or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
+Proportionality: *holds* when the exponent is within 0.15 of 1 or the ratio within 20% of the
+proportional one. Images: *holds* when the analytic render's CIEDE2000 to the reference is the
+smaller.
+
+Sources: {src_sp}, {src_pr}, {src_qt}.
+
+![octants](claims_octants.png)
+"""
+    stop_cols = ["scene", "accel", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
+    oct_rows = []
+    for name, dd in oct_data.items():
+        ms_ = dd["max_siblings"]
+        lv = dd["leaves"]
+        oct_rows.append(dict(tree=name, rays=dd["rays"], **{f"siblings_{k}": int(ms_[k]) for k in range(5)},
+                             leaves_mean=float(lv.mean()), leaves_p99=float(np.percentile(lv, 99)),
+                             leaves_max=int(lv.max()), probe_lines=int(dd["probe"]["probe_rays"]),
+                             probe_max_siblings=int(dd["probe"]["probe_max_siblings"]),
+                             probe_lines_4_siblings=int(dd["probe"]["probe_rays_4_siblings"]),
+                             probe_leaves_mean=dd["probe"]["probe_mean_leaves"],
+                             probe_leaves_max=int(dd["probe"]["probe_max_leaves"])))
+    kid_rows = [dict(scene=n, primitives=k["primitives"], **k["literal"],
+                     tracer_splits_rejected=int(k["build"].get("splits_rejected", 0)),
+                     tracer_nodes=int(k["build"]["nodes"])) for n, k in kids.items()]
+    params = dict(quick=quick, **cfg)
+    write_results(NAME, "The paper's claims, measured", params,
+                  [("Claims", rows, ["paper_section", "paper_says", "measured", "verdict", "source"]),
+                   ("Octants per ray (claim 'at most three')", oct_rows, list(oct_rows[0])),
+                   ("The paper's stop rule", stops, stop_cols),
+                   ("Children against parents (the literal rule, and the tracer's build)", kid_rows, list(kid_rows[0])),
+                   ("Path finding over analytic spheres", spheres, list(spheres[0]))],
+                  text=text, out_dir=out_dir, headline=headline)

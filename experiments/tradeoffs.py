@@ -1,0 +1,474 @@
+"""What a user trades for speed, each as a table and a plot with the Pareto front marked:
+float32 against float64; the octree's max_objects and max_depth; the paper's stop rule against
+the exact one; the tessellation level; samples per pixel; and the ray tree's depth with the
+renderer's adaptive depth control (min_weight).
+
+    python -m experiments tradeoffs [--quick]
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tracer as tr
+
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
+                     image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series, primitive_count,
+                     progress, pyplot, six_spheres, subset, whitted_rays, write_results, wrong_pixels)
+
+NAME = "tradeoffs"
+QUICK = dict(tessellate=400, ray_size=(64, 48), repeats=3, min_time=0.05, check_rays=1000,
+             brute_rays=1000,
+             max_objects=[1, 4, 8, 16, 64], max_depths=[4, 6, 8, 10],
+             stop_max_objects=[1, 8, 32], render_size=(80, 60), stop_min_time=0.05, stop_repeats=7,
+             tess_levels=[20, 100, 400, 2000, 10000], image_size=(96, 72), image_spp=4,
+             spp=[1, 4, 9, 16, 25], spp_reference=144, depths=[1, 2, 3, 5, 8],
+             min_weights=[0.0, 1e-4, 1e-2, 0.1], depth_reference=16)
+FULL = dict(tessellate=400, ray_size=(160, 120), repeats=5, min_time=0.2, check_rays=4000,
+            brute_rays=4000,
+            max_objects=[1, 2, 4, 8, 16, 32, 64, 128], max_depths=[3, 4, 6, 8, 10, 12, 14],
+            stop_max_objects=[1, 2, 8, 32, 128], render_size=(160, 120), stop_min_time=0.15, stop_repeats=9,
+            tess_levels=[20, 50, 100, 200, 400, 1000, 2000, 5000, 20000], image_size=(200, 150),
+            image_spp=4, spp=[1, 4, 9, 16, 25, 36, 64], spp_reference=400,
+            depths=[1, 2, 3, 4, 5, 6, 8, 10], min_weights=[0.0, 1e-4, 1e-3, 1e-2, 0.1, 0.3],
+            depth_reference=20)
+
+
+def _render(scene, camera, size, **kw):
+    return tr.render(scene, camera, size[0], size[1], threads=TIMING_THREADS, progress=False, **kw)
+
+
+# ---- float32 against float64 ----------------------------------------------------------------
+def precision(cfg):
+    """Query time and hit error of each accelerator in both precisions, against Embree (same
+    float32 triangles and rays) and against float64 brute force."""
+    from reference import compare, embree
+    from reference.check import probe_rays
+    base, camera, label = paper_scene(cfg["tessellate"])
+    scene, _ = embree.triangle_scene(base)          # float32-rounded vertices: what Embree sees
+    # The validation's rays (float32-rounded): camera rays, rays leaving hit points (offset by
+    # 1e-4 of the scene, so that neither precision's offset rule is favoured), rays inside the
+    # scene's box and rays aimed at triangle edges and vertices.
+    w, h = cfg["ray_size"]
+    O, D, _ = probe_rays(scene, camera, w, h, n_secondary=2 * w * h, seed=0)
+    ref_embree = embree.intersect(scene, O, D)
+    sub = subset(len(O), cfg["brute_rays"], seed=4)
+    ref64 = scene.intersect(O, D, accel="brute", precision="float64")
+    rows, fns = [], {}
+    for accel in ("brute", "bvh", "octree", "grid"):
+        for prec in ("float32", "float64"):
+            o, d = (O[sub], D[sub]) if accel == "brute" else (O, D)
+            got = scene.intersect(o, d, accel=accel, precision=prec)
+            idx = sub if accel == "brute" else slice(None)
+            e = compare.hits(got, _take(ref_embree, idx), o, d, scene=scene)
+            f = compare.hits(got, _take(ref64, idx), o, d, scene=scene)
+            same = (got.geom_id == ref64.geom_id[idx]) & (got.prim_id == ref64.prim_id[idx]) & (got.geom_id >= 0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.abs(got.t[same] - ref64.t[idx][same]) / ref64.t[idx][same]
+            rel = rel[np.isfinite(rel)]
+            key = f"{accel} {prec}"
+            fns[key] = (lambda a=accel, p=prec, o=o, d=d: scene.intersect(o, d, accel=a, precision=p,
+                                                                          threads=TIMING_THREADS))
+            rows.append(dict(accel=accel, precision=prec, rays=len(o),
+                             vs_embree_hit_miss=e["hit_miss"], vs_embree_prim=e["prim"],
+                             vs_embree_ties=e["hit_miss_ties"] + e["prim_ties"],
+                             vs_embree_t_err_max=e["t_err_max"],
+                             vs_float64_hit_miss=f["hit_miss"], vs_float64_prim=f["prim"],
+                             vs_float64_ties=f["hit_miss_ties"] + f["prim_ties"],
+                             vs_float64_t_rel_median=float(np.median(rel)) if len(rel) else 0.0,
+                             vs_float64_t_rel_max=float(rel.max()) if len(rel) else 0.0))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="tradeoffs: precision",
+                                min_time=cfg["min_time"])
+    for r in rows:
+        r["us_per_ray"] = times[f"{r['accel']} {r['precision']}"] / r["rays"] * 1e6
+    for accel in ("brute", "bvh", "octree", "grid"):
+        t32 = next(r for r in rows if r["accel"] == accel and r["precision"] == "float32")["us_per_ray"]
+        t64 = next(r for r in rows if r["accel"] == accel and r["precision"] == "float64")["us_per_ray"]
+        for r in rows:
+            if r["accel"] == accel:
+                r["float64_over_float32_time"] = t64 / t32
+    # Whole renders in both precisions: time and the image difference.
+    imgs, rfns = {}, {}
+    for prec in ("float32", "float64"):
+        imgs[prec] = _render(base, camera, cfg["render_size"], precision=prec)
+        rfns[prec] = (lambda p=prec: _render(base, camera, cfg["render_size"], precision=p))
+    rt = interleaved_medians(rfns, repeats=cfg["repeats"], warmup=0, desc="tradeoffs: precision renders",
+                             min_time=cfg["min_time"])
+    err = image_error(imgs["float32"], imgs["float64"])
+    render_rows = [dict(precision=p, render_s=rt[p], wrong_pixels_vs_float64=wrong_pixels(imgs[p], imgs["float64"]),
+                        de2000_mean_vs_float64=err["de2000_mean"] if p == "float32" else 0.0,
+                        de2000_p99_vs_float64=err["de2000_p99"] if p == "float32" else 0.0)
+                   for p in ("float32", "float64")]
+    return rows, render_rows, label
+
+
+def _take(h, idx):
+    class H:
+        pass
+    out = H()
+    for k in ("t", "geom_id", "prim_id", "u", "v", "ng"):
+        setattr(out, k, getattr(h, k)[idx])
+    return out
+
+
+def plot_precision(rows, path):
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, key, ylabel, floor in (
+            (axes[0], "vs_embree_t_err_max", "largest hit-point error against Embree\n"
+             "(across the surface, relative to the coordinates)", 1e-17),
+            (axes[1], "vs_float64_t_rel_max", "largest relative t error against float64 brute force\n"
+             "(rays hitting the same triangle; float64 rows: 0, drawn at 1e-16)", 1e-16)):
+        series = []
+        for i, prec in enumerate(("float32", "float64")):
+            pts = [r for r in rows if r["precision"] == prec]
+            series.append(([r["us_per_ray"] for r in pts], [max(r[key], floor) for r in pts],
+                           [r["accel"] for r in pts], f"C{i}", prec))
+        plot_pareto_series(ax, series)
+        log_axes(ax)
+        ax.set_xlabel("time per closest-hit query (us, one thread)")
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title("against Embree (float32 itself: it bounds the error from below)", fontsize=9)
+    axes[1].set_title("against the tracer's float64", fontsize=9)
+    fig.suptitle("float32 against float64 (ringed: Pareto front)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- octree max_objects and max_depth ---------------------------------------------------------
+def octree_params(cfg):
+    scene, camera, _ = paper_scene(cfg["tessellate"])
+    O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
+    pick = subset(len(O), cfg["check_rays"], seed=5)
+    check = BruteCheck(scene, O[pick], D[pick])
+    rows, fns = [], {}
+    combos = [(m, d) for d in cfg["max_depths"] for m in cfg["max_objects"]]
+    for m, d in progress(combos, desc="tradeoffs: octree builds", unit="tree"):
+        builds = [scene.build("octree", max_objects=m, max_depth=d) for _ in range(3)]
+        st = builds[-1]
+        h = scene.intersect(O, D, accel="octree", max_objects=m, max_depth=d, stats=True)
+        key = f"{m}/{d}"
+        fns[key] = (lambda m=m, d=d: scene.intersect(O, D, accel="octree", max_objects=m, max_depth=d,
+                                                     threads=TIMING_THREADS))
+        rows.append(dict(max_objects=m, max_depth=d, build_s=float(np.median([b["time"] for b in builds])),
+                         memory_KB=st["memory"] / 1024, nodes=int(st["nodes"]), leaves=int(st["leaves"]),
+                         deepest_leaf=int(st["max_depth"]), refs_per_object=st["refs"] / primitive_count(scene),
+                         splits_rejected=int(st.get("splits_rejected", 0)),
+                         budget_exhausted=int(st.get("budget_exhausted", 0)),
+                         prims_tested_per_ray=float(h.prims_tested.mean()),
+                         cells_visited_per_ray=float(h.cells_visited.mean()),
+                         hit_disagreements=check.label("octree", max_objects=m, max_depth=d)))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc="tradeoffs: octree queries",
+                                min_time=cfg["min_time"])
+    for r in rows:
+        r["us_per_ray"] = times[f"{r['max_objects']}/{r['max_depth']}"] / len(O) * 1e6
+    return rows, len(O), primitive_count(scene)
+
+
+def plot_octree(rows, path):
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    depths = sorted(set(r["max_depth"] for r in rows))
+    for ax, xkey, xlabel in ((axes[0], "memory_KB", "memory (KB)"), (axes[1], "build_s", "build time (s)")):
+        series = []
+        for i, d in enumerate(depths):
+            pts = [r for r in rows if r["max_depth"] == d]
+            series.append(([r[xkey] for r in pts], [r["us_per_ray"] for r in pts],
+                           [r["max_objects"] for r in pts], f"C{i}", f"max_depth={d}"))
+        plot_pareto_series(ax, series)
+        log_axes(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("time per closest-hit query (us)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Octree: max_objects (labels) and max_depth (colours); ringed: Pareto front", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- stop rule --------------------------------------------------------------------------------
+def stop_rules(cfg):
+    scenes = {"paper scene, polygons": paper_scene(cfg["tessellate"])[:2],
+              "six spheres, polygons": six_spheres(cfg["tessellate"])[:2],
+              "six spheres, analytic": six_spheres(None)[:2]}
+    configs = [("octree", dict(max_objects=m)) for m in cfg["stop_max_objects"]] + [("quadrant", {})]
+    rows = []
+    for sname, (scene, camera) in progress(scenes.items(), desc="tradeoffs: stop rule", unit="scene"):
+        O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
+        check = BruteCheck(scene, O, D)
+        fns, imgs = {}, {}
+        for accel, p in configs:
+            for rule in ("exact", "paper"):
+                key = (accel, tuple(p.items()), rule)
+                imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, **p)
+                fns[key] = (lambda a=accel, p=p, rule=rule:
+                            _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
+        times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
+                                    min_time=cfg["stop_min_time"])
+        for accel, p in configs:
+            k = tuple(p.items())
+            te, tp = times[(accel, k, "exact")], times[(accel, k, "paper")]
+            rows.append(dict(scene=sname, accel=accel, max_objects=p.get("max_objects", ""),
+                             exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - tp / te),
+                             wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
+                             wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
+                             pixels=cfg["render_size"][0] * cfg["render_size"][1],
+                             exact_wrong_rays=check.count(accel, stop_rule="exact", **p)))
+    return rows
+
+
+def plot_stop(rows, path):
+    plt = pyplot()
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.6), squeeze=False)
+    for ax, sname in zip(axes[0], scenes):
+        pts = [r for r in rows if r["scene"] == sname]
+        name = [f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}" for r in pts]
+        plot_pareto_series(ax, [([r["exact_s"] for r in pts], [0.5] * len(pts), [n + " exact" for n in name],
+                                 "C0", "stop_rule='exact'"),
+                                ([r["paper_s"] for r in pts], [r["wrong_pixels"] + 0.5 for r in pts],
+                                 [n + " paper" for n in name], "C3", "stop_rule='paper'")])
+        log_axes(ax)
+        ax.set_xlabel("render time (CPU s, one thread)")
+        ax.set_ylabel("wrong pixels + 0.5")
+        ax.set_title(sname, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("The paper's stop rule: time against wrong pixels (labels: structure, max_objects; "
+                 "ringed: Pareto front)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- tessellation, spp, depth ------------------------------------------------------------------
+def _check(scene, camera):
+    """Brute force's hits on the first two ray generations of a 16x12 render of the scene."""
+    O, D, _ = whitted_rays(scene, camera, 16, 12)
+    return BruteCheck(scene, O, D)
+
+
+def tessellation(cfg):
+    analytic, camera, label, tessellate = analytic_scene()
+    size, spp = cfg["image_size"], cfg["image_spp"]
+    ref = _render(analytic, camera, size, spp=spp, accel="bvh")
+    rows = []
+    fns_a = {a: (lambda a=a: _render(analytic, camera, size, spp=spp, accel=a)) for a in ("brute", "bvh", "octree")}
+    ta = interleaved_medians(fns_a, repeats=cfg["repeats"], warmup=1, desc="analytic", min_time=cfg["min_time"])
+    for a, t in ta.items():
+        rows.append(dict(triangles_per_shape="analytic", primitives=primitive_count(analytic), accel=a,
+                         render_s=t, de2000_mean=0.0, de2000_p99=0.0, rmse=0.0))
+    check = _check(analytic, camera)
+    for r in rows:
+        r["hit_disagreements"] = check.label(r["accel"])
+    for n in progress(cfg["tess_levels"], desc="tradeoffs: tessellation", unit="level"):
+        scene = tessellate(n)
+        check = _check(scene, camera)
+        err = image_error(_render(scene, camera, size, spp=spp, accel="bvh"), ref)
+        fns = {a: (lambda a=a: _render(scene, camera, size, spp=spp, accel=a)) for a in ("bvh", "octree")}
+        t = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n}/shape", min_time=cfg["min_time"])
+        for a in ("bvh", "octree"):
+            rows.append(dict(triangles_per_shape=n, primitives=primitive_count(scene), accel=a, render_s=t[a],
+                             de2000_mean=err["de2000_mean"], de2000_p99=err["de2000_p99"], rmse=err["rmse"],
+                             hit_disagreements=check.label(a)))
+    return rows, label
+
+
+def spp_sweep(cfg):
+    scene, camera, label, _ = analytic_scene()
+    size = cfg["image_size"]
+    ref = _render(scene, camera, size, spp=cfg["spp_reference"], accel="bvh")
+    fns = {s: (lambda s=s: _render(scene, camera, size, spp=s, accel="bvh")) for s in cfg["spp"]}
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="tradeoffs: spp", min_time=cfg["min_time"])
+    rows = []
+    check = _check(scene, camera).label("bvh")
+    for s in cfg["spp"]:
+        err = image_error(_render(scene, camera, size, spp=s, accel="bvh"), ref)
+        rows.append(dict(spp=s, render_s=times[s], **err, hit_disagreements=check))
+    return rows, label
+
+
+def depth_sweep(cfg):
+    """max_depth and min_weight (adaptive depth control) against a deep, unpruned reference,
+    on the six spheres (a mirror and a glass sphere make the ray tree branch)."""
+    scene, camera, _ = six_spheres(None)
+    size = cfg["image_size"]
+    ref = _render(scene, camera, size, max_depth=cfg["depth_reference"], min_weight=0.0, accel="bvh")
+    fns, stats = {}, {}
+    for d in cfg["depths"]:
+        for w in cfg["min_weights"]:
+            fns[(d, w)] = (lambda d=d, w=w: _render(scene, camera, size, max_depth=d, min_weight=w, accel="bvh"))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="tradeoffs: depth",
+                                min_time=cfg["min_time"])
+    rows = []
+    check = _check(scene, camera).label("bvh")
+    for (d, w), t in times.items():
+        st = {}
+        img = _render(scene, camera, size, max_depth=d, min_weight=w, accel="bvh", stats=st)
+        rays = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
+        rows.append(dict(max_depth=d, min_weight=w, render_s=t, rays=rays, pruned=int(st.get("pruned", 0)),
+                         **image_error(img, ref), hit_disagreements=check))
+    return rows
+
+
+def plot_images(sets, path):
+    """Three panels of time against CIEDE2000 mean, each with its Pareto front."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    tess, spp, depth = sets
+    series = []
+    for i, a in enumerate(("bvh", "octree")):
+        pts = [r for r in tess if r["accel"] == a and r["triangles_per_shape"] != "analytic"]
+        series.append(([r["render_s"] for r in pts], [r["de2000_mean"] for r in pts],
+                       [r["triangles_per_shape"] for r in pts], f"C{i}", f"{a}, triangles per shape"))
+    plot_pareto_series(axes[0], series)
+    for k, r in enumerate(r for r in tess if r["triangles_per_shape"] == "analytic"):
+        axes[0].axvline(r["render_s"], color=f"C{k + 2}", ls=":", lw=1.2,
+                        label=f"analytic, {r['accel']} (error 0)")
+    axes[0].set_title("tessellation level (reference: the analytic render)", fontsize=9)
+    plot_pareto_series(axes[1], [([r["render_s"] for r in spp], [r["de2000_mean"] for r in spp],
+                                  [r["spp"] for r in spp], "C0", "spp")])
+    axes[1].set_title("samples per pixel (reference: a high-spp render)", fontsize=9)
+    series = []
+    for i, w in enumerate(sorted(set(r["min_weight"] for r in depth))):
+        pts = [r for r in depth if r["min_weight"] == w]
+        series.append(([r["render_s"] for r in pts], [max(r["de2000_mean"], 1e-6) for r in pts],
+                       [r["max_depth"] for r in pts], f"C{i}", f"min_weight={w:g}"))
+    plot_pareto_series(axes[2], series)
+    axes[2].set_title("max_depth (labels) and min_weight (reference: depth 16+, no pruning)", fontsize=9)
+    for ax in axes:
+        log_axes(ax)
+        ax.set_xlabel("render time (CPU s, one thread)")
+        ax.set_ylabel("CIEDE2000 mean against the reference")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _front(rows, x, y):
+    from .common import pareto_mask
+    mask = pareto_mask([r[x] for r in rows], [r[y] for r in rows])
+    for r, m in zip(rows, mask):
+        r["pareto"] = "yes" if m else ""
+
+
+def _stop_front(rows):
+    """Per scene, the Pareto front of (time, wrong pixels) over every structure under both
+    rules: `pareto` names the rules whose point is on it."""
+    from .common import pareto_mask
+    for sname in dict.fromkeys(r["scene"] for r in rows):
+        pts = [r for r in rows if r["scene"] == sname]
+        x = [r["exact_s"] for r in pts] + [r["paper_s"] for r in pts]
+        y = [0] * len(pts) + [r["wrong_pixels"] for r in pts]
+        mask = pareto_mask(x, y)
+        for i, r in enumerate(pts):
+            r["pareto"] = " ".join(rule for rule, m in (("exact", mask[i]), ("paper", mask[len(pts) + i])) if m)
+
+
+def run(quick: bool, out_dir: Path, **overrides) -> None:
+    cfg = config(quick, QUICK, FULL, overrides)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sections, notes = [], []
+    try:
+        prec, prec_render, plabel = precision(cfg)
+    except ImportError as exc:
+        prec, prec_render, plabel = [], [], ""
+        notes.append(f"float32 against float64 skipped: {exc}")
+    if prec:
+        _front(prec, "us_per_ray", "vs_embree_t_err_max")
+        plot_precision(prec, out_dir / f"{NAME}_precision.png")
+        sections.append(("float32 against float64: queries", prec, list(prec[0])))
+        sections.append(("float32 against float64: renders", prec_render, list(prec_render[0])))
+    octs, n_rays, n_prims = octree_params(cfg)
+    _front(octs, "memory_KB", "us_per_ray")
+    plot_octree(octs, out_dir / f"{NAME}_octree.png")
+    sections.append(("Octree max_objects and max_depth", octs, list(octs[0])))
+    stops = stop_rules(cfg)
+    _stop_front(stops)
+    plot_stop(stops, out_dir / f"{NAME}_stop_rule.png")
+    sections.append(("Stop rule: paper against exact", stops, list(stops[0])))
+    tess, tlabel = tessellation(cfg)
+    _front(tess, "render_s", "de2000_mean")
+    spp, slabel = spp_sweep(cfg)
+    _front(spp, "render_s", "de2000_mean")
+    depth = depth_sweep(cfg)
+    _front(depth, "render_s", "de2000_mean")
+    plot_images((tess, spp, depth), out_dir / f"{NAME}_images.png")
+    sections += [("Tessellation level", tess, list(tess[0])), ("Samples per pixel", spp, list(spp[0])),
+                 ("Depth of the ray tree and adaptive depth control (min_weight)", depth, list(depth[0]))]
+
+    best_oct = min(octs, key=lambda r: r["us_per_ray"])
+    default = next((r for r in octs if r["max_objects"] == 8 and r["max_depth"] == 10), None)
+    saved = [r["time_saved_pct"] for r in stops]
+    p32 = {r["accel"]: r for r in prec if r["precision"] == "float32"}
+    headline = ""
+    if p32:
+        headline += f"float64 costs {p32['bvh']['float64_over_float32_time']:.2f}x float32 (BVH queries); "
+    if default is None or default is best_oct:
+        headline += (f"octree fastest at max_objects={best_oct['max_objects']}, "
+                     f"max_depth={best_oct['max_depth']}{' (the defaults)' if default is best_oct else ''}; ")
+    else:
+        headline += (f"octree fastest at max_objects={best_oct['max_objects']}, max_depth={best_oct['max_depth']} "
+                     f"({default['us_per_ray'] / best_oct['us_per_ray']:.2f}x faster than the defaults, "
+                     f"{best_oct['memory_KB'] / default['memory_KB']:.1f}x their memory); ")
+    headline += (f"the paper's stop rule saves {np.median(saved):.0f}% of the time (median) for up to "
+                 f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}")
+    text = f"""
+Every table marks its Pareto front (`pareto` = yes: no other row is both faster and better;
+the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds
+({cfg['stop_repeats']} for the stop rule, whose differences are small).
+
+- **float32 against float64** ({plabel}; the scene's triangles rounded to float32 and the
+  rays rounded to float32, so that
+  Embree, which is float32 only, sees exactly what the tracer sees). `vs_embree_*`: hit/miss and
+  primitive disagreements that are not ties on shared edges (reference.compare.hits), and the
+  largest hit-point distance across the surface relative to the coordinates; `vs_float64_*`:
+  the same against the tracer's float64 brute force, with the relative t error of rays that
+  hit the same primitive. Rays: those of the validation (reference.check.probe_rays: camera
+  rays, rays leaving hit points from 1e-4 of the scene's size off the surface, rays inside
+  the scene's box, rays aimed at edges and vertices), not the renderer's own secondary rays,
+  whose offset is sized for the precision that spawned them. Brute force runs
+  {cfg['brute_rays']} of the rays. Then whole renders in
+  both precisions ({cfg['render_size'][0]}x{cfg['render_size'][1]}): time and the image difference.
+  [plot](tradeoffs_precision.png)
+- **Octree max_objects and max_depth** ({n_prims} triangles, {n_rays} rays): build time (median
+  of 3 builds), memory (the tracer's count: nodes and references), query time, tests and leaves
+  per ray; every tree is checked against brute force on {cfg['check_rays']} rays.
+  [plot](tradeoffs_octree.png)
+- **Stop rule**: the same structure rendered ({cfg['render_size'][0]}x{cfg['render_size'][1]}) with
+  stop_rule="exact" and "paper"; `wrong_rays` = rays of the render's first two generations whose
+  hit differs from brute force's under the paper's rule, `wrong_pixels` = pixels that differ
+  from the exact rule's image; `pareto` = the rules whose (time, wrong pixels) point is on the
+  scene's Pareto front. Savings of a few percent either way are this machine's noise: the
+  octrees of 32 and 128 objects per leaf over the 8 analytic primitives are the same single
+  leaf, and both rules do the same work there. [plot](tradeoffs_stop_rule.png)
+- **Tessellation level** ({tlabel}): each shape as a mesh of about N triangles, rendered
+  ({cfg['image_size'][0]}x{cfg['image_size'][1]}, {cfg['image_spp']} spp) against the tracer's analytic render
+  with the same samples (Mitsuba has no superellipsoids; primitives.md compares the spheres
+  against Mitsuba). [plot](tradeoffs_images.png)
+- **Samples per pixel** ({slabel}): against a {cfg['spp_reference']}-spp render of the tracer.
+- **Depth and min_weight**: the six spheres (a mirror and a glass sphere), max_depth and the
+  adaptive depth control min_weight (a specular branch whose throughput falls below it is not
+  traced; default 1e-4) against a max_depth={cfg['depth_reference']}, min_weight=0 render.
+- The scenes of the last three are first checked against brute force on the first two ray
+  generations of a 16x12 render (`hit_disagreements`).
+
+{chr(10).join('- ' + n for n in notes)}
+
+![precision](tradeoffs_precision.png)
+![octree](tradeoffs_octree.png)
+![stop rule](tradeoffs_stop_rule.png)
+![images](tradeoffs_images.png)
+"""
+    params = dict(quick=quick, **cfg)
+    write_results(NAME, "Trade-offs: what the user gives up for speed", params, sections,
+                  text=text, out_dir=out_dir, headline=headline)

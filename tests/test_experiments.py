@@ -1,0 +1,234 @@
+"""Smoke tests of the reproduction experiments (experiments/: speedup, primitives, claims,
+tradeoffs, index): each runs at a tiny size into a temporary folder, and its tables must have
+the promised columns and sane values (times positive, speedups finite, every check against
+brute force counted, and zero disagreements for the schemes that are exact by design). A broken
+experiment then fails here rather than in the next reproduction.
+
+The sizes are far too small for the numbers to mean anything; only their form is checked.
+"""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from experiments import claims, common, index, primitives, speedup, tradeoffs
+from experiments.__main__ import EXPERIMENTS
+
+TINY = {
+    "speedup": dict(tessellate=30, width=12, height=9, repeats=1, check_rays=150, min_time=0.0,
+                    scaling_n=[100, 1000], scaling_size=(10, 8), scaling_budget=2e4, scaling_repeats=1,
+                    scaling_check=40),
+    "primitives": dict(tessellate=40, width=12, height=9, repeats=1, min_time=0.0, check_rays=150,
+                       quality=False),
+    "claims": dict(tessellate=30, width=12, height=9, probe_rays=500, repeats=1, min_time=0.0,
+                   res_size=(8, 6), depths=[1, 3], n_spheres=[8, 50], literal_max_depth=4),
+    "tradeoffs": dict(tessellate=30, ray_size=(10, 8), repeats=1, min_time=0.0, check_rays=100,
+                      brute_rays=100, max_objects=[2, 8], max_depths=[3, 6], stop_max_objects=[8],
+                      render_size=(10, 8), stop_min_time=0.0, tess_levels=[20, 80], image_size=(16, 12),
+                      image_spp=1, spp=[1, 4], spp_reference=9, depths=[1, 3], min_weights=[0.0, 0.1],
+                      depth_reference=4),
+}
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        lines = [line for line in f if not line.startswith("#")]
+    return list(csv.DictReader(lines))
+
+
+def section(rows, prefix):
+    out = [r for r in rows if r["section"].startswith(prefix)]
+    assert out, f"no rows in section {prefix!r}; sections: {sorted(set(r['section'] for r in rows))}"
+    return out
+
+
+def assert_header(path):
+    """Every results file starts with the title and the command, commit, machine, date, parameters."""
+    head = path.read_text().splitlines()[:7]
+    assert head[0].startswith("# "), f"{path.name}: no title line: {head[0]!r}"
+    for key in ("command", "commit", "machine", "date", "parameters"):
+        assert any(line.startswith(f"- {key}: ") for line in head), f"{path.name}: no '{key}' line in {head}"
+
+
+def assert_positive(rows, key, where):
+    for r in rows:
+        v = float(r[key])
+        assert math.isfinite(v) and v > 0, f"{where}: {key} = {r[key]!r} in {r}"
+
+
+def assert_checked(rows, key, where, must_be_zero=lambda r: True):
+    """A 'k/n' disagreement count with n > 0 on every row; k = 0 where the scheme is exact."""
+    for r in rows:
+        k, n = (int(x) for x in r[key].split("/"))
+        assert n > 0 and 0 <= k <= n, f"{where}: {key} = {r[key]!r}"
+        if must_be_zero(r):
+            assert k == 0, f"{where}: an exact scheme disagrees with brute force: {r}"
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    """One folder the experiments write into in order, as `python -m experiments all` does."""
+    return tmp_path_factory.mktemp("results")
+
+
+def test_runner_lists_every_experiment_with_the_index_last():
+    for name in ("speedup", "primitives", "claims", "tradeoffs", "validation", "index"):
+        assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
+    assert list(EXPERIMENTS)[-1] == "index"
+    assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
+
+
+def test_unknown_parameter_is_an_error_naming_the_valid_ones():
+    with pytest.raises(ValueError, match="unknown parameter.*valid: tessellate"):
+        speedup.run(True, "/nonexistent", no_such_parameter=1)
+
+
+def test_speedup(results):
+    speedup.run(True, results, **TINY["speedup"])
+    assert_header(results / "speedup.md")
+    rows = read_csv(results / "speedup.csv")
+    table = section(rows, "Schemes")
+    for col in ("scheme", "primitives", "build_s", "primary", "shadow", "reflected", "refracted",
+                "prims_tested_per_ray", "cells_visited_per_ray", "render_s", "speedup",
+                "hit_disagreements", "wrong_pixels"):
+        assert col in table[0], f"speedup.csv lacks column {col}"
+    assert [r["scheme"] for r in table][0] == "brute"
+    assert {r["accel"] for r in table} == {"brute", "quadrant", "octree", "grid", "bvh"}
+    assert_positive(table, "render_s", "speedup")
+    assert_positive(table, "speedup", "speedup")
+    assert float(table[0]["speedup"]) == 1.0
+    exact = lambda r: r["stop_rule"] != "paper"          # noqa: E731
+    assert_checked(table, "hit_disagreements", "speedup", exact)
+    assert all(int(r["wrong_pixels"]) == 0 for r in table if exact(r)), table
+    assert all(int(r["primary"]) == 12 * 9 for r in table)
+    scale = section(rows, "Scaling")
+    assert len({r["primitives"] for r in scale}) == 2
+    assert_positive(scale, "us_per_ray", "speedup scaling")
+    assert_checked(scale, "hit_disagreements", "speedup scaling")
+    for png in ("speedup.png", "speedup_scaling.png"):
+        assert (results / png).stat().st_size > 1000
+    assert common.HEADLINE in (results / "speedup.md").read_text()
+
+
+def test_primitives(results):
+    primitives.run(True, results, **TINY["primitives"])
+    assert_header(results / "primitives.md")
+    rows = read_csv(results / "primitives.csv")
+    table = section(rows, "Render time")
+    assert {(r["primitive"], r["accel"]) for r in table} >= {("analytic", "brute"), ("polygons", "octree"),
+                                                               ("polygons", "brute"), ("analytic", "bvh")}
+    assert_positive(table, "render_s", "primitives")
+    assert_positive(table, "time_over_brute_analytic", "primitives")
+    assert_checked(table, "hit_disagreements", "primitives")
+    assert all(int(r["wrong_pixels_vs_brute"]) == 0 for r in table)
+    ratios = section(rows, "The paper's comparison")
+    assert_positive(ratios, "ours", "primitives ratios")
+    assert float(ratios[0]["paper"]) == pytest.approx(3800 / 70, rel=1e-3)
+
+
+@pytest.mark.reference
+@pytest.mark.slow
+def test_primitives_image_quality(tmp_path):
+    pytest.importorskip("mitsuba")
+    pytest.importorskip("colour")
+    primitives.run(True, tmp_path, **dict(TINY["primitives"], quality=True, quality_size=(24, 18),
+                                          quality_spp=1, sweep=[20, 80], sweep_repeats=1))
+    rows = read_csv(tmp_path / "primitives.csv")
+    q = section(rows, "Image quality")
+    analytic = next(r for r in q if r["image"] == "tracer, analytic")
+    flat = next(r for r in q if r["image"].startswith("tracer") and r["image"].endswith("flat"))
+    # The analytic render matches Mitsuba's analytic render far better than the polygons do.
+    assert float(analytic["de2000_mean"]) < float(flat["de2000_mean"])
+    sweep = section(rows, "Polygons per sphere")
+    assert_positive(sweep, "render_s", "primitives sweep")
+    assert_checked(sweep, "hit_disagreements", "primitives sweep")
+    for png in ("primitives_faceting.png", "primitives_sweep.png"):
+        assert (tmp_path / png).exists()
+
+
+def test_claims(results):
+    # Reads the speedup and primitives tables written above (and runs quadrant_table itself).
+    claims.run(True, results, **TINY["claims"])
+    assert_header(results / "claims.md")
+    rows = read_csv(results / "claims.csv")
+    table = section(rows, "Claims")
+    for col in ("paper_section", "paper_says", "measured", "verdict", "source"):
+        assert col in table[0]
+    assert len(table) >= 10
+    for r in table:
+        assert r["verdict"].startswith(("holds", "does not hold")), r
+    said = " ".join(r["paper_says"] for r in table)
+    for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
+                  "need not be tested", "decision table"):
+        assert words in said, f"no claim row for {words!r}"
+    octs = section(rows, "Octants per ray")
+    counts = [sum(int(r[f"siblings_{k}"]) for k in range(5)) for r in octs]
+    assert all(c == int(r["rays"]) for c, r in zip(counts, octs))
+    assert (results / "claims_octants.png").exists()
+
+
+def test_literal_octree_counts_children_as_full_as_their_parent():
+    # Nine copies of a tiny triangle in one corner and one triangle in the opposite corner: the
+    # root's split separates them, and then every split hands all nine to the corner child, so
+    # the paper's "each child holds fewer" fails at each split below the root until max_depth.
+    import tracer as tr
+    s = tr.Scene()
+    tri = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.01]])
+    for _ in range(9):
+        s.add_mesh(tri, [[0, 1, 2]])
+    s.add_mesh(tri + 1.0, [[0, 1, 2]])
+    got = claims.literal_octree(s, max_objects=8, max_depth=5)
+    assert got["splits"] == 5 and got["splits_with_a_child_as_full"] == 4 and got["zooms"] == 4, got
+
+
+def test_tradeoffs(results):
+    tradeoffs.run(True, results, **TINY["tradeoffs"])
+    assert_header(results / "tradeoffs.md")
+    rows = read_csv(results / "tradeoffs.csv")
+    octs = section(rows, "Octree max_objects")
+    assert len(octs) == 4
+    assert_positive(octs, "us_per_ray", "tradeoffs octree")
+    assert_positive(octs, "memory_KB", "tradeoffs octree")
+    assert_checked(octs, "hit_disagreements", "tradeoffs octree")
+    assert any(r["pareto"] == "yes" for r in octs)
+    stops = section(rows, "Stop rule")
+    assert_positive(stops, "exact_s", "tradeoffs stop rule")
+    assert all(int(r["exact_wrong_rays"]) == 0 for r in stops), stops
+    for name in ("Tessellation level", "Samples per pixel", "Depth of the ray tree"):
+        part = section(rows, name)
+        assert_positive(part, "render_s", f"tradeoffs {name}")
+        assert_checked(part, "hit_disagreements", f"tradeoffs {name}")
+        assert any(r["pareto"] == "yes" for r in part)
+    if any(r["section"].startswith("float32 against float64: queries") for r in rows):
+        prec = section(rows, "float32 against float64: queries")
+        assert {r["precision"] for r in prec} == {"float32", "float64"}
+        assert_positive(prec, "us_per_ray", "tradeoffs precision")
+        assert all(int(r["vs_float64_hit_miss"]) == 0 for r in prec if r["precision"] == "float64")
+    for png in ("tradeoffs_octree.png", "tradeoffs_stop_rule.png", "tradeoffs_images.png"):
+        assert (results / png).exists()
+
+
+def test_index_lists_every_table_with_its_headline(results):
+    index.run(True, results)
+    text = (results / "README.md").read_text()
+    assert_header(results / "README.md")
+    for name in ("speedup", "primitives", "claims", "tradeoffs"):
+        line = next((ln for ln in text.splitlines() if ln.startswith(f"- [{name}.md]")), None)
+        assert line is not None, f"README.md has no line for {name}"
+        assert "no headline number" not in line, line
+
+
+def test_pareto_mask():
+    x = [1, 2, 3, 2, 0.5]
+    y = [3, 2, 1, 3, 5]
+    np.testing.assert_array_equal(common.pareto_mask(x, y), [True, True, True, False, True])
+
+
+def test_speedup_verdicts():
+    assert claims.speedup_verdict(1.6, 1.5) == "holds"
+    assert claims.speedup_verdict(20.0, 4.5).startswith("holds only as a lower bound")
+    assert claims.speedup_verdict(0.8, 1.5) == "does not hold"
+    assert claims.speedup_verdict(2.0, 54.3).startswith("does not hold")
