@@ -141,9 +141,11 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                 const real scale = nbins / ext;
                 for (int32_t i = J.begin; i < J.end; i++) {
                     const tr_box *pb = &s->bounds[b->idx[i]];
-                    int bi = (int)((centroid(pb, k) - cb.lo[k]) * scale);
-                    if (bi >= nbins) bi = nbins - 1;
-                    if (bi < 0) bi = 0;
+                    /* Clamped before the conversion: a primitive whose bounds overflow `real`
+                     * (a sphere of radius 1e300 in float) has an infinite or NaN centroid, and
+                     * converting those to int is undefined (tools/sanitize.sh). */
+                    const real x = (centroid(pb, k) - cb.lo[k]) * scale;
+                    const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
                     count[bi]++;
                     box_grow(&bin[bi], pb);
                 }

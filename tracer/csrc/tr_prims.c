@@ -128,20 +128,23 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
 
 /* Offset rule (self-intersection). A secondary ray starts at the hit point P moved along the
  * geometric normal, to the side the new ray leaves into, by
- *     delta = OFFSET_SCALE * sum_k |n_k| err_k,
- * where err is the shape's bound on the rounding error of P (triangles: gamma(7) max |v_ik|;
- * spheres: gamma(5) (|r n| + |c|), per axis; after pbrt-v3's error analysis), then rounded one ulp
- * further away per axis. delta scales with the coordinates' magnitude and with the precision,
- * so the rule holds from tiny to huge scenes; OFFSET_SCALE = 4 covers the rounding of the next
- * intersection test, which the bound alone does not. Shadow rays stop just short of the light.
+ *     delta = sum_k |n_k| err_k,
+ * then rounded one ulp further away per axis, where err (per axis) is the shape's bound on
+ * the rounding error of P plus its bound on the rounding of the next intersection test of the
+ * same surface from the offset origin (after pbrt-v3's error analysis):
+ *   triangles: gamma(7) max_i |v_ik|  +  4 gamma(7) (the triangle's extent);
+ *   spheres:   gamma(5) (|r n_k| + |c_k|)  +  4 gamma(7) r.
+ * The first term scales with the coordinates' magnitude, the second with the shape's size, so
+ * the rule holds from tiny to huge scenes and far from the origin. (Until issue 7 the whole
+ * bound was multiplied by 4: far from the origin, where P's rounding dominates, that started
+ * shadow rays 20 ulps off a floor and moved shadow edges; tests/test_stability.py.)
+ * Shadow rays stop just short of the light.
  */
-#define OFFSET_SCALE 4
 
 /* P offset along ng to the side of w (see the offset rule above). */
 static void offset_origin(const tr_surface *sf, const real w[3], real o[3]) {
     real delta = 0;
     for (int k = 0; k < 3; k++) delta += fabs(sf->ng[k]) * sf->err[k];
-    delta *= OFFSET_SCALE;
     const real sign = dot3(w, sf->ng) < 0 ? -1 : 1;
     for (int k = 0; k < 3; k++) {
         const real off = sign * delta * sf->ng[k];

@@ -25,8 +25,15 @@ static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnea
         r->d[k] = (real)dn[k];
         if (!isfinite(r->o[k])) return 0;
     }
-    r->tnear = (real)(tnear * l);
-    r->tfar = (real)(tfar * l);
+    /* The kernel's interval lies inside the caller's: tnear rounds up, tfar down, and tfar is
+     * capped where t (kernel t / l) would overflow double (a direction of length < ~1e-308 with
+     * tfar = inf). A hit's t is then finite and the caller's [tnear, tfar] holds it, and
+     * intersect and occluded answer for the same interval. */
+    const double tn = tnear * l, tf = fmin(tfar * l, DBL_MAX * (1 - 4 * DBL_EPSILON) * l);
+    r->tnear = (real)tn;
+    if ((double)r->tnear < tn) r->tnear = nextafter(r->tnear, (real)INFINITY);
+    r->tfar = (real)tf;
+    if ((double)r->tfar > tf) r->tfar = nextafter(r->tfar, -(real)INFINITY);
     if (!(r->tnear <= r->tfar)) return 0;
     ray_slab_setup(r);
     triangle_ray_setup(r);
@@ -71,7 +78,11 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             if (out->max_siblings) out->max_siblings[k] = cnt[j].max_siblings;
             if (hits[j].prim < 0) continue;
             const int32_t p = hits[j].prim, g = q->s->geom[p];
-            out->t[k] = (double)hits[j].t / len[j];
+            real t = hits[j].t;
+            if (q->s->kind[p] == TR_GEOM_MESH) t = triangle_refine_t(q->s->data + q->s->off[p], &rays[j], t);
+            /* Clamp away the rounding of the division (and of the refinement): the kernel kept
+             * t in the interval. */
+            out->t[k] = fmin(fmax((double)t / len[j], in->tnear[k]), in->tfar[k]);
             out->geom_id[k] = g;
             out->prim_id[k] = q->s->geoms[g].kind == TR_GEOM_MESH ? p - q->s->geoms[g].prim0 : 0;
             out->u[k] = hits[j].u; out->v[k] = hits[j].v;

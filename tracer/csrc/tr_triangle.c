@@ -52,23 +52,59 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
     return 1;
 }
 
+/* The t that a closest-hit query reports for a triangle hit (tr_query.c). In float the edge
+ * functions decide hit or miss and the nearest candidate (watertight, in float as Embree), and
+ * the winner's t is then recomputed from the plane through the vertices, n . (v0 - o) / n . d
+ * with n = cross(v1 - v0, v2 - v0), in double, where the differences and products of floats
+ * are exact: within an ulp of the exact t. The interpolated depth T / det carries the float
+ * edge functions' relative error times the vertices' depth span (3e4 ulps for a sliver of
+ * aspect 1e6) and grows as 1 / angle for grazing rays (2e6 ulps at 1e-7 rad);
+ * tests/test_stability.py, "sliver" and "near-parallel". Once per ray, not per candidate
+ * (in the traversal that cost 20 % of float32 closest-hit time). In double, T / det is kept: a
+ * plane form in double is no better there, its n . d cancels for grazing rays. */
+static inline real triangle_refine_t(const real *v, const tr_ray *r, real t) {
+#if TR_PRECISION == 32
+    double a[3], e1[3], e2[3];
+    for (int k = 0; k < 3; k++) {
+        a[k] = (double)v[k] - r->o[k];
+        e1[k] = (double)v[3 + k] - v[k];
+        e2[k] = (double)v[6 + k] - v[k];
+    }
+    const double n0 = e1[1] * e2[2] - e1[2] * e2[1], n1 = e1[2] * e2[0] - e1[0] * e2[2],
+                 n2 = e1[0] * e2[1] - e1[1] * e2[0];
+    const double den = n0 * r->d[0] + n1 * r->d[1] + n2 * r->d[2];
+    const double tp = (n0 * a[0] + n1 * a[1] + n2 * a[2]) / den;
+    if (fabs(tp) <= REAL_MAX) t = (real)tp;
+#endif
+    return t;
+}
+
 static inline void triangle_bounds(const real *v, tr_box *b) {
     box_empty(b);
     box_grow_point(b, v); box_grow_point(b, v + 3); box_grow_point(b, v + 6);
 }
 
-/* Hit point from the barycentrics, and a bound on the error that matters for leaving the
- * surface: pbrt-v3's gamma(7) sum_i |b_i v_i| bounds the rounding of P, but the next ray's
- * intersection test rounds the triangle's coordinates relative to its origin, so the bound is
- * taken as gamma(7) max_ik |v_ik| on every axis (it never vanishes for a triangle lying in a
- * coordinate plane, where pbrt's per-axis bound is 0). */
+/* Hit point from the barycentrics, and the per-axis error bound of the offset rule
+ * (tr_prims.c). P = v0 + u e1 + v e2 (the same point as (1-u-v) v0 + u v1 + v v2): any u, v
+ * give a point of the triangle's plane, so only the evaluation moves P off it, by at most
+ * gamma(1) |P_k| (the last addition) + gamma(5) (|u e1_k| + |v e2_k|) per axis; pbrt-v3's
+ * gamma(7) sum_i |b_i v_ik| for the three-term form is 7 times the first term far from the
+ * origin, where it dominates (a floor at 1e5 in float32: 1 ulp against 3.5). The next ray's
+ * test of this triangle works on the vertices relative to its origin and rounds in proportion
+ * to the triangle's extent: + 4 gamma(7) extent on every axis, which also keeps the bound from
+ * vanishing for a triangle lying in a coordinate plane. */
+#define TRIANGLE_NEXT_TEST 4
 static inline void triangle_point(const real *v, const tr_hit *h, real P[3], real err[3]) {
-    const real b0 = 1 - h->u - h->v, b1 = h->u, b2 = h->v;
-    real m = 0;
-    for (int k = 0; k < 9; k++) m = rmax(m, fabs(v[k]));
+    real e1[3], e2[3];
+    sub3(e1, v + 3, v); sub3(e2, v + 6, v);
+    real ext = 0;
+    for (int k = 0; k < 3; k++)
+        ext = rmax(ext, rmax(rmax(v[k], v[3 + k]), v[6 + k]) - rmin(rmin(v[k], v[3 + k]), v[6 + k]));
     for (int k = 0; k < 3; k++) {
-        P[k] = b0 * v[k] + b1 * v[3 + k] + b2 * v[6 + k];
-        err[k] = GAMMA(7) * m;
+        const real du = h->u * e1[k], dv = h->v * e2[k];
+        P[k] = v[k] + (du + dv);
+        err[k] = GAMMA(1) * fabs(P[k]) + GAMMA(5) * (fabs(du) + fabs(dv))
+               + GAMMA(7) * TRIANGLE_NEXT_TEST * ext;
     }
 }
 
