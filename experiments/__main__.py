@@ -25,6 +25,7 @@ EXPERIMENTS = {
     "claims": "experiments.claims",
     "tradeoffs": "experiments.tradeoffs",
     "bench_core": "experiments.bench_core",
+    "stability": "experiments.stability",
     "validation": "experiments.validation",
     "index": "experiments.index",          # results/README.md, from what the others wrote: last
 }
