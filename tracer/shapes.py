@@ -188,6 +188,33 @@ def tessellate_sphere(center=(0.0, 0.0, 0.0), radius=1.0, n=400):
 
 
 # ---- superellipsoid -------------------------------------------------------------------------
+def icosphere(level=1, radius=1.0, center=(0.0, 0.0, 0.0)):
+    """Icosahedron subdivided `level` times, projected on the sphere: a closed mesh with outward
+    winding and shared vertices (watertight), 20 * 4**level triangles."""
+    t = (1 + 5 ** 0.5) / 2
+    V = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
+         (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    F = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
+         (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
+         (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    V = [np.array(v, float) / np.linalg.norm(v) for v in V]
+    for _ in range(level):
+        cache, F2 = {}, []
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = V[a] + V[b]
+                V.append(m / np.linalg.norm(m))
+                cache[key] = len(V) - 1
+            return cache[key]
+        for a, b, c in F:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            F2 += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        F = F2
+    return np.array(V) * radius + np.asarray(center, float), np.array(F, np.int32)
+
+
 def _spow(x, e):
     """Barr's signed power sgn(x) |x|^e."""
     return np.sign(x) * np.abs(x) ** e
