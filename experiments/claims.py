@@ -24,7 +24,7 @@ import tracer as tr
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      paper_scene, primitive_count, progress, pyplot, read_results_csv,
-                     six_spheres, whitted_rays, write_results, wrong_pixels)
+                     six_spheres, whitted_rays, write_results, wrong_pixels, save_figure)
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
@@ -255,9 +255,7 @@ def plot_octants(oct_data, path):
     axes[1].legend(fontsize=8)
     fig.suptitle("'At most three octants are crossed by a ray' (paper 2.2), measured on a render's rays",
                  fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(quick: bool, out_dir: Path, **overrides) -> None:

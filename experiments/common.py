@@ -319,6 +319,13 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path, dpi: int = 110) -> None:
+    """Lay out, write and close a matplotlib figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+
+
 def pareto_mask(x, y) -> np.ndarray:
     """True for the points no other point beats on both x and y (both minimised)."""
     x, y = np.asarray(x, float), np.asarray(y, float)

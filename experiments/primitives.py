@@ -21,7 +21,7 @@ from tracer.imageio import write_image
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
-                     reference_renderer, six_spheres, subset, whitted_rays, write_results)
+                     reference_renderer, six_spheres, subset, whitted_rays, write_results, save_figure)
 
 NAME = "primitives"
 PAPER_MIN = {("polygons", "octree"): 3800.0, ("analytic", "brute"): 70.0}   # estimated minutes
@@ -207,9 +207,7 @@ def _faceting_figure(analytic, camera, w, h, ref, imgs, compare, flat, smooth, o
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle("Faceting: intensity jumps at the polygons' edges and vertices (paper, section 3)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out_dir / f"{NAME}_faceting.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, out_dir / f"{NAME}_faceting.png", dpi=100)
     write_image(out_dir / f"{NAME}_polygons.png", imgs[flat])
     write_image(out_dir / f"{NAME}_analytic.png", imgs["analytic"])
 
@@ -234,9 +232,7 @@ def _sweep_figure(sweep, path, cfg):
     ax.set_title("Polygons per sphere (labels): render time against image error", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(quick: bool, out_dir: Path, **overrides) -> None:

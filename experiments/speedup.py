@@ -23,7 +23,7 @@ import tracer as tr
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, config_label, describe_scene,
                      interleaved_medians, paper_scene, primitive_count, progress, pyplot,
-                     quadrant_plane, ray_columns, subset, whitted_rays, write_results, wrong_pixels)
+                     quadrant_plane, ray_columns, subset, whitted_rays, write_results, wrong_pixels, save_figure)
 
 NAME = "speedup"
 PAPER = {"quadrant": 1.5, "octree": 4.5}      # section 2.3: "approximately 1.5 and 4.5 times"
@@ -179,9 +179,7 @@ def plot_bars(rows, path, cfg):
     ax.set_ylabel("render time (CPU s, one thread, log scale)")
     ax.set_title(f"Graph 1 again: {rows[0]['primitives']} polygons, {cfg['width']}x{cfg['height']}, "
                  f"depth {cfg['max_depth']} (labels: speedup over brute force)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_scaling(rows, path):
@@ -198,9 +196,7 @@ def plot_scaling(rows, path):
     ax.set_title("Scaling with the number of primitives", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(quick: bool, out_dir: Path, **overrides) -> None:

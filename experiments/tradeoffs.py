@@ -16,7 +16,7 @@ import tracer as tr
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
                      image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series, primitive_count,
-                     progress, pyplot, six_spheres, subset, whitted_rays, write_results, wrong_pixels)
+                     progress, pyplot, six_spheres, subset, whitted_rays, write_results, wrong_pixels, save_figure)
 
 NAME = "tradeoffs"
 QUICK = dict(tessellate=400, ray_size=(64, 48), repeats=3, min_time=0.05, check_rays=1000,
@@ -135,9 +135,7 @@ def plot_precision(rows, path):
     axes[0].set_title("against Embree (float32 itself: it bounds the error from below)", fontsize=9)
     axes[1].set_title("against the tracer's float64", fontsize=9)
     fig.suptitle("float32 against float64 (ringed: Pareto front)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ---- octree max_objects and max_depth ---------------------------------------------------------
@@ -187,9 +185,7 @@ def plot_octree(rows, path):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle("Octree: max_objects (labels) and max_depth (colours); ringed: Pareto front", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ---- stop rule --------------------------------------------------------------------------------
@@ -242,9 +238,7 @@ def plot_stop(rows, path):
         ax.legend(fontsize=7)
     fig.suptitle("The paper's stop rule: time against wrong pixels (labels: structure, max_objects; "
                  "ringed: Pareto front)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # ---- tessellation, spp, depth ------------------------------------------------------------------
@@ -348,9 +342,7 @@ def plot_images(sets, path):
         ax.set_ylabel("CIEDE2000 mean against the reference")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _front(rows, x, y):
