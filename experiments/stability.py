@@ -300,6 +300,18 @@ def _frac(mask):
     return float(np.count_nonzero(mask)) / max(1, mask.size)
 
 
+def _miss_fractions(row, scene, O, D, refs):
+    """Fills a watertightness row: the fraction of rays that miss, ours in both precisions
+    and Embree's (when it is among the references)."""
+    for prec in PRECISIONS:
+        setattr(row, "f32" if prec == "float32" else "f64",
+                _frac(scene.intersect(O, D, precision=prec).geom_id < 0))
+    if "embree" in refs:
+        e, _, _ = embree_hits(scene, O, D)
+        row.embree = _frac(e.geom_id < 0)
+    return row
+
+
 # ---- scale and distance -------------------------------------------------------------------------
 SCALES = [(1e-6, 0.0), (1e-3, 0.0), (1e3, 0.0), (1e6, 0.0), (1.0, 1e3), (1.0, 1e5), (1.0, 1e7)]
 
@@ -489,13 +501,7 @@ def case_watertight_far(quick=True, refs=()):
     row = Row("watertight far from the origin: icosphere (5120 triangles)",
               "fraction of rays from inside that miss", limit=EMBREE_ALLOWED,
               atol=EMBREE_ALLOWED / 2, note=f"{n} rays; Embree's own test allows 2e-5")
-    for prec in PRECISIONS:
-        setattr(row, "f32" if prec == "float32" else "f64",
-                _frac(scene.intersect(P, D, precision=prec).geom_id < 0))
-    if "embree" in refs:
-        e, _, _ = embree_hits(scene, P, D)
-        row.embree = _frac(e.geom_id < 0)
-    return row
+    return _miss_fractions(row, scene, P, D, refs)
 
 
 def case_watertight_plane(quick=True, refs=()):
@@ -520,13 +526,7 @@ def case_watertight_plane(quick=True, refs=()):
     row = Row("watertight far from the origin: jittered plane (2048 triangles)",
               "fraction of rays towards the plane that miss", limit=EMBREE_ALLOWED,
               atol=EMBREE_ALLOWED / 2, note=f"{n} rays")
-    for prec in PRECISIONS:
-        setattr(row, "f32" if prec == "float32" else "f64",
-                _frac(scene.intersect(O, D, precision=prec).geom_id < 0))
-    if "embree" in refs:
-        e, _, _ = embree_hits(scene, O, D)
-        row.embree = _frac(e.geom_id < 0)
-    return row
+    return _miss_fractions(row, scene, O, D, refs)
 
 
 # ---- triangles against the exact answer -------------------------------------------------------------
@@ -1059,13 +1059,7 @@ def case_watertight_superellipsoid(quick=True, refs=()):
     row = Row(f"watertight far from the origin: superellipsoid tessellation ({len(F)} triangles)",
               "fraction of rays from inside that miss", limit=EMBREE_ALLOWED,
               atol=EMBREE_ALLOWED / 2, note=f"{len(P)} rays; e1 = 0.4, e2 = 2.5 (a pinched star)")
-    for prec in PRECISIONS:
-        setattr(row, "f32" if prec == "float32" else "f64",
-                _frac(scene.intersect(P, D, precision=prec).geom_id < 0))
-    if "embree" in refs:
-        e, _, _ = embree_hits(scene, P, D)
-        row.embree = _frac(e.geom_id < 0)
-    return row
+    return _miss_fractions(row, scene, P, D, refs)
 
 
 def case_self_hits_shapes(quick=True, refs=()):
