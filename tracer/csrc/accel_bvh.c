@@ -15,10 +15,10 @@
  * Binary node (build only): the box, then `first` and `count`.
  *   leaf:  count > 0, primitives idx[first .. first + count); inner: count == 0, children at
  *   first and first + 1.
- * Wide node (float: 128 bytes, double: 224): box[6][4] = lo x, y, z, hi x, y, z of each child
- * lane, then child[4] and count[4]: count > 0 a leaf of `count` packed primitive records
- * starting at byte `child` of `prims`, count == 0 an inner child (wide node index child),
- * count < 0 an empty lane.
+ * Wide node (float: 128 bytes, two cache lines; double: 224): box[6][4] = lo x, y, z, hi x, y, z
+ * of each child lane, then child[4], each a reference: >= 0 an inner child (a wide node
+ * index), < 0 a leaf, ~(byte offset << 8 | count): `count` packed primitive records starting
+ * at that byte of `prims`. An empty lane has an empty box (never hit) and child 0.
  */
 
 typedef struct {
@@ -28,7 +28,7 @@ typedef struct {
 
 typedef struct {
     real box[6][4];
-    int32_t child[4], count[4];
+    int64_t child[4];
 } bvh4_node;
 
 typedef struct {
@@ -51,6 +51,9 @@ static void bvh_free(void *state) {
     free(b->nodes); free(b->idx); free(b->prims); free(b);
 }
 
+/* Memory that starts on a cache line (64 bytes), so a float wide node spans exactly two. */
+static void *alloc_lines(size_t bytes) { return aligned_alloc(64, (bytes + 63) / 64 * 64); }
+
 static real centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
 
 /* The binary tree while it is built. */
@@ -60,7 +63,6 @@ static void wide_init(bvh4_node *w) {
     for (int i = 0; i < 4; i++) {
         for (int k = 0; k < 3; k++) { w->box[k][i] = REAL_MAX; w->box[3 + k][i] = -REAL_MAX; }
         w->child[i] = 0;
-        w->count[i] = -1;
     }
 }
 
@@ -88,13 +90,12 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
     for (int i = 0; i < nk; i++) {
         const bvh_node *k = &t->nodes[kids[i]];
         for (int a = 0; a < 3; a++) { w->box[a][i] = k->box.lo[a]; w->box[3 + a][i] = k->box.hi[a]; }
-        if (k->count > 0) { w->child[i] = k->first; w->count[i] = k->count; }
-        else { w->child[i] = b->nnodes++; w->count[i] = 0; }
+        /* A leaf refers to its first primitive in idx order until the records are packed. */
+        if (k->count > 0) w->child[i] = ~((int64_t)k->first << 8 | k->count);
+        else w->child[i] = b->nnodes++;
     }
-    for (int i = 0; i < nk; i++) {
-        const bvh_node *k = &t->nodes[kids[i]];
-        if (k->count == 0) collapse(b, t, kids[i], w->child[i]);
-    }
+    for (int i = 0; i < nk; i++)
+        if (t->nodes[kids[i]].count == 0) collapse(b, t, kids[i], (int32_t)w->child[i]);
 }
 
 static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
@@ -199,7 +200,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     }
     free(jobs);
     /* Collapse into 4-wide nodes: at most one per binary inner node, plus a root. */
-    b->nodes = malloc((t.n > 1 ? t.n : 2) * sizeof *b->nodes);
+    b->nodes = alloc_lines((t.n > 1 ? t.n : 2) * sizeof *b->nodes);
     if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
     b->nnodes = 1;
     if (n == 0) wide_init(&b->nodes[0]);
@@ -210,19 +211,15 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (!start) { bvh_free(b); return TR_ERR_NOMEM; }
     start[0] = 0;
     for (int32_t i = 0; i < n; i++) start[i + 1] = start[i] + (int64_t)prim_record_size(s, b->idx[i]);
-    if (start[n] > INT32_MAX) {
-        snprintf(err, TR_ERRLEN, "bvh: %lld bytes of primitives exceed the 2 GiB leaf addressing",
-                 (long long)start[n]);
-        free(start); bvh_free(b);
-        return TR_ERR_VALUE;
-    }
-    b->prims = malloc(start[n] ? start[n] : 1);
+    b->prims = alloc_lines(start[n] ? start[n] : 1);
     if (!b->prims) { free(start); bvh_free(b); return TR_ERR_NOMEM; }
     for (int32_t i = 0; i < n; i++) prim_pack(s, b->idx[i], b->prims + start[i]);
     const int64_t bytes = start[n];
     for (int32_t w = 0; w < b->nnodes; w++)
-        for (int lane = 0; lane < 4; lane++)
-            if (b->nodes[w].count[lane] > 0) b->nodes[w].child[lane] = (int32_t)start[b->nodes[w].child[lane]];
+        for (int lane = 0; lane < 4; lane++) {
+            const int64_t ref = b->nodes[w].child[lane];
+            if (ref < 0) b->nodes[w].child[lane] = ~(start[~ref >> 8] << 8 | (~ref & 255));
+        }
     free(start);
     free(b->idx); b->idx = NULL;
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
@@ -234,69 +231,88 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     return TR_OK;
 }
 
-/* Slab tests of the ray against a wide node's four lanes, with the arithmetic and NaN rule of
- * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. With GCC or
- * Clang the four lanes are one vector (SSE: 4 floats, or 2 x 2 doubles); otherwise a loop. */
-#if defined(__GNUC__)
+/* Four lanes at once. With SSE2 (every x86-64) one register of 4 floats, or two of 2 doubles;
+ * elsewhere a loop the compiler may vectorise. max(a, b) and min(a, b) are a > b ? a : b and
+ * a < b ? a : b lane by lane (SSE's maxps/minps return b when either is NaN), so the slab test
+ * below has box_hit's NaN rule exactly. */
+#if defined(__SSE2__)
+#include <emmintrin.h>
 #if TR_PRECISION == 32
-typedef int32_t lane_int;
+typedef __m128 v4;
+static inline v4 v4_load(const real *p) { return _mm_loadu_ps(p); }
+static inline v4 v4_set1(real x) { return _mm_set1_ps(x); }
+static inline v4 v4_sub(v4 a, v4 b) { return _mm_sub_ps(a, b); }
+static inline v4 v4_mul(v4 a, v4 b) { return _mm_mul_ps(a, b); }
+static inline v4 v4_max(v4 a, v4 b) { return _mm_max_ps(a, b); }
+static inline v4 v4_min(v4 a, v4 b) { return _mm_min_ps(a, b); }
+static inline int v4_le_mask(v4 a, v4 b) { return _mm_movemask_ps(_mm_cmple_ps(a, b)); }
+static inline void v4_store(real *p, v4 a) { _mm_storeu_ps(p, a); }
 #else
-typedef int64_t lane_int;
-#endif
-typedef real vreal __attribute__((vector_size(4 * sizeof(real))));
-typedef lane_int vmask __attribute__((vector_size(4 * sizeof(real))));
-
-static inline vreal vload(const real *p) { vreal v; memcpy(&v, p, sizeof v); return v; }
-static inline vreal vselect(vmask m, vreal a, vreal b) {   /* m ? a : b, lane-wise */
-    vmask ia, ib;
-    memcpy(&ia, &a, sizeof a); memcpy(&ib, &b, sizeof b);
-    vmask r = (m & ia) | (~m & ib);
-    vreal out; memcpy(&out, &r, sizeof out);
-    return out;
+typedef struct { __m128d lo, hi; } v4;
+static inline v4 v4_load(const real *p) { return (v4){ _mm_loadu_pd(p), _mm_loadu_pd(p + 2) }; }
+static inline v4 v4_set1(real x) { return (v4){ _mm_set1_pd(x), _mm_set1_pd(x) }; }
+static inline v4 v4_sub(v4 a, v4 b) { return (v4){ _mm_sub_pd(a.lo, b.lo), _mm_sub_pd(a.hi, b.hi) }; }
+static inline v4 v4_mul(v4 a, v4 b) { return (v4){ _mm_mul_pd(a.lo, b.lo), _mm_mul_pd(a.hi, b.hi) }; }
+static inline v4 v4_max(v4 a, v4 b) { return (v4){ _mm_max_pd(a.lo, b.lo), _mm_max_pd(a.hi, b.hi) }; }
+static inline v4 v4_min(v4 a, v4 b) { return (v4){ _mm_min_pd(a.lo, b.lo), _mm_min_pd(a.hi, b.hi) }; }
+static inline int v4_le_mask(v4 a, v4 b) {
+    return _mm_movemask_pd(_mm_cmple_pd(a.lo, b.lo)) | _mm_movemask_pd(_mm_cmple_pd(a.hi, b.hi)) << 2;
 }
+static inline void v4_store(real *p, v4 a) { _mm_storeu_pd(p, a.lo); _mm_storeu_pd(p + 2, a.hi); }
+#endif
+#else
+typedef struct { real x[4]; } v4;
+#define V4_LANES(expr) do { for (int i_ = 0; i_ < 4; i_++) { expr; } } while (0)
+static inline v4 v4_load(const real *p) { v4 r; V4_LANES(r.x[i_] = p[i_]); return r; }
+static inline v4 v4_set1(real x) { v4 r; V4_LANES(r.x[i_] = x); return r; }
+static inline v4 v4_sub(v4 a, v4 b) { V4_LANES(a.x[i_] -= b.x[i_]); return a; }
+static inline v4 v4_mul(v4 a, v4 b) { V4_LANES(a.x[i_] *= b.x[i_]); return a; }
+static inline v4 v4_max(v4 a, v4 b) { V4_LANES(a.x[i_] = a.x[i_] > b.x[i_] ? a.x[i_] : b.x[i_]); return a; }
+static inline v4 v4_min(v4 a, v4 b) { V4_LANES(a.x[i_] = a.x[i_] < b.x[i_] ? a.x[i_] : b.x[i_]); return a; }
+static inline int v4_le_mask(v4 a, v4 b) { int m = 0; V4_LANES(m |= (a.x[i_] <= b.x[i_]) << i_); return m; }
+static inline void v4_store(real *p, v4 a) { V4_LANES(p[i_] = a.x[i_]); }
+#endif
 
-static inline int wide_hit(const bvh4_node *w, const tr_ray *r, real tfar, real tentry[4]) {
-    vreal t0 = { r->tnear, r->tnear, r->tnear, r->tnear }, t1 = { tfar, tfar, tfar, tfar };
+/* A ray's slab-test operands, broadcast to the four lanes once per ray. */
+typedef struct {
+    v4 o[3], inv[3], inv_far[3], tnear;
+    int near[3], far[3];
+} wide_ray;
+
+static inline void wide_ray_init(wide_ray *wr, const tr_ray *r) {
     for (int k = 0; k < 3; k++) {
-        const vreal tn = (vload(w->box[r->near[k]]) - r->o[k]) * r->inv[k];
-        const vreal tf = (vload(w->box[r->far[k]]) - r->o[k]) * r->inv_far[k];
-        t0 = vselect(tn > t0, tn, t0);      /* false for NaN: ignored */
-        t1 = vselect(tf < t1, tf, t1);
+        wr->o[k] = v4_set1(r->o[k]);
+        wr->inv[k] = v4_set1(r->inv[k]);
+        wr->inv_far[k] = v4_set1(r->inv_far[k]);
+        wr->near[k] = r->near[k];
+        wr->far[k] = r->far[k];
     }
-    const vmask hit = t0 <= t1;
-    int mask = 0;
-    for (int i = 0; i < 4; i++) {
-        tentry[i] = t0[i];
-        mask |= (hit[i] != 0 && w->count[i] >= 0) << i;
-    }
-    return mask;
+    wr->tnear = v4_set1(r->tnear);
 }
-#else
-static inline int wide_hit(const bvh4_node *w, const tr_ray *r, real tfar, real tentry[4]) {
-    int mask = 0;
-    for (int i = 0; i < 4; i++) {
-        real t0 = r->tnear, t1 = tfar;
-        for (int k = 0; k < 3; k++) {
-            const real tn = (w->box[r->near[k]][i] - r->o[k]) * r->inv[k];
-            const real tf = (w->box[r->far[k]][i] - r->o[k]) * r->inv_far[k];
-            if (tn > t0) t0 = tn;
-            if (tf < t1) t1 = tf;
-        }
-        tentry[i] = t0;
-        mask |= (t0 <= t1 && w->count[i] >= 0) << i;
+
+/* Slab tests of the ray against a wide node's four lanes, with the arithmetic and NaN rule of
+ * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. An empty
+ * lane (lo = REAL_MAX, hi = -REAL_MAX) is never hit: on each axis at least one of its two
+ * planes gives a non-NaN distance that crosses the other. */
+static inline int wide_hit(const bvh4_node *w, const wide_ray *wr, real tfar, real tentry[4]) {
+    v4 t0 = wr->tnear, t1 = v4_set1(tfar);
+    for (int k = 0; k < 3; k++) {
+        const v4 tn = v4_mul(v4_sub(v4_load(w->box[wr->near[k]]), wr->o[k]), wr->inv[k]);
+        const v4 tf = v4_mul(v4_sub(v4_load(w->box[wr->far[k]]), wr->o[k]), wr->inv_far[k]);
+        t0 = v4_max(tn, t0);      /* tn > t0 ? tn : t0: NaN ignored */
+        t1 = v4_min(tf, t1);
     }
-    return mask;
+    v4_store(tentry, t0);
+    return v4_le_mask(t0, t1);
 }
-#endif
 
-/* Stack entries: a wide node index (>= 0) or a leaf, ~(4 * node + lane) (< 0). */
-typedef struct { int32_t ref; real t; } bvh4_entry;
+typedef struct { int64_t ref; real t; } bvh4_entry;
 
-static inline void leaf_of(const bvh *b, int32_t ref, int32_t *first, int32_t *count) {
-    const int32_t code = ~ref;
-    const bvh4_node *w = &b->nodes[code >> 2];
-    *first = w->child[code & 3];
-    *count = w->count[code & 3];
+/* A leaf reference ~(byte offset << 8 | count) -> its first record and its count. */
+static inline const unsigned char *leaf_records(const bvh *b, int64_t ref, int32_t *count) {
+    const int64_t code = ~ref;
+    *count = (int32_t)(code & 255);
+    return b->prims + (code >> 8);
 }
 
 #if defined(__GNUC__)
@@ -307,41 +323,51 @@ static inline int lowest_lane(int m) { int i = 0; while (!(m >> i & 1)) i++; ret
 
 /* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
  * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
- * far. A single hit lane is followed without touching the stack. */
+ * far. A single hit lane is followed without touching the stack, two are ordered by one
+ * comparison. */
 static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     const bvh *b = state;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit *h = &hits[j];
+        wide_ray wr;
+        wide_ray_init(&wr, r);
         bvh4_entry stack[BVH4_STACK];
         int sp = 0;
-        int32_t cur = 0;
+        int64_t cur = 0;
         for (;;) {
             if (cur < 0) {                                /* a leaf */
-                int32_t first, count;
-                leaf_of(b, cur, &first, &count);
+                int32_t count;
+                const unsigned char *rec = leaf_records(b, cur, &count);
                 c[j].cells++;
                 c[j].prims += count;
-                const unsigned char *rec = b->prims + first;
                 for (int32_t k = 0; k < count; k++) prim_intersect_record(&rec, r, h);
             } else {
                 const bvh4_node *w = &b->nodes[cur];
                 c[j].nodes++;
                 real te[4];
-                int mask = wide_hit(w, r, h->t, te);
+                int mask = wide_hit(w, &wr, h->t, te);
                 if (mask) {
-                    int i = lowest_lane(mask);
+                    const int i0 = lowest_lane(mask);
                     mask &= mask - 1;
-                    int32_t ref = w->count[i] > 0 ? ~(4 * cur + i) : w->child[i];
-                    if (!mask) { cur = ref; continue; }
-                    /* Two to four lanes: push them all, order by decreasing distance. */
+                    if (!mask) { cur = w->child[i0]; continue; }
+                    const int i1 = lowest_lane(mask);
+                    mask &= mask - 1;
+                    if (!mask) {                          /* two lanes: go to the nearer */
+                        const int near = te[i1] <= te[i0] ? i1 : i0, far = near == i0 ? i1 : i0;
+                        stack[sp++] = (bvh4_entry){ w->child[far], te[far] };
+                        cur = w->child[near];
+                        continue;
+                    }
+                    /* Three or four lanes: push them all, ordered by decreasing distance. */
                     const int base = sp;
-                    stack[sp++] = (bvh4_entry){ ref, te[i] };
+                    stack[sp++] = (bvh4_entry){ w->child[i0], te[i0] };
+                    mask |= 1 << i1;
                     do {
-                        i = lowest_lane(mask);
+                        const int i = lowest_lane(mask);
                         mask &= mask - 1;
-                        const bvh4_entry e = { w->count[i] > 0 ? ~(4 * cur + i) : w->child[i], te[i] };
+                        const bvh4_entry e = { w->child[i], te[i] };
                         int q = sp++;
                         while (q > base && stack[q - 1].t < e.t) { stack[q] = stack[q - 1]; q--; }
                         stack[q] = e;
@@ -364,16 +390,17 @@ static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *ray
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit h = { r->tfar, 0, 0, -1 };
-        int32_t stack[BVH4_STACK];
+        wide_ray wr;
+        wide_ray_init(&wr, r);
+        int64_t stack[BVH4_STACK];
         int sp = 0;
         stack[sp++] = 0;
         while (sp > 0 && h.prim < 0) {
-            const int32_t ref = stack[--sp];
+            const int64_t ref = stack[--sp];
             if (ref < 0) {
-                int32_t first, count, k = 0;
-                leaf_of(b, ref, &first, &count);
+                int32_t count, k = 0;
+                const unsigned char *rec = leaf_records(b, ref, &count);
                 c[j].cells++;
-                const unsigned char *rec = b->prims + first;
                 while (k < count && !prim_intersect_record(&rec, r, &h)) k++;
                 c[j].prims += k < count ? k + 1 : k;
                 continue;
@@ -381,9 +408,11 @@ static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *ray
             const bvh4_node *w = &b->nodes[ref];
             c[j].nodes++;
             real te[4];
-            const int mask = wide_hit(w, r, r->tfar, te);
-            for (int i = 0; i < 4; i++)
-                if (mask >> i & 1) stack[sp++] = w->count[i] > 0 ? ~(4 * ref + i) : w->child[i];
+            int mask = wide_hit(w, &wr, r->tfar, te);
+            while (mask) {
+                stack[sp++] = w->child[lowest_lane(mask)];
+                mask &= mask - 1;
+            }
         }
         blocked[j] = h.prim >= 0;
     }
