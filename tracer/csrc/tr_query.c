@@ -6,13 +6,16 @@
 
 #define RAY_BATCH 64
 
+static inline double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
 /* Unit-length ray from float64 input; 0 if the ray is not valid (NaN/inf, zero direction). */
 static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnear, double tfar,
                     double *len) {
     double m = 0;
     for (int k = 0; k < 3; k++) {
         if (!isfinite(o[k]) || !isfinite(d[k])) return 0;
-        m = fmax(m, fabs(d[k]));
+        const double a = fabs(d[k]);
+        if (a > m) m = a;                  /* (libm's fmax is a call; NaN is excluded above) */
     }
     if (m == 0 || isnan(tnear) || isnan(tfar)) return 0;
     /* Length without overflow or underflow: scale by the largest component first. */
@@ -29,11 +32,15 @@ static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnea
      * capped where t (kernel t / l) would overflow double (a direction of length < ~1e-308 with
      * tfar = inf). A hit's t is then finite and the caller's [tnear, tfar] holds it, and
      * intersect and occluded answer for the same interval. */
-    const double tn = tnear * l, tf = fmin(tfar * l, DBL_MAX * (1 - 4 * DBL_EPSILON) * l);
+    const double tn = tnear * l, tcap = DBL_MAX * (1 - 4 * DBL_EPSILON) * l;
+    const double tf = tfar * l < tcap ? tfar * l : tcap;
     r->tnear = (real)tn;
     if ((double)r->tnear < tn) r->tnear = nextafter(r->tnear, (real)INFINITY);
-    r->tfar = (real)tf;
-    if ((double)r->tfar > tf) r->tfar = nextafter(r->tfar, -(real)INFINITY);
+    if (tf >= REAL_MAX) r->tfar = REAL_MAX;         /* the usual tfar = inf, without a call */
+    else {
+        r->tfar = (real)tf;
+        if ((double)r->tfar > tf) r->tfar = nextafter(r->tfar, -(real)INFINITY);
+    }
     if (!(r->tnear <= r->tfar)) return 0;
     ray_slab_setup(r);
     triangle_ray_setup(r);
@@ -82,7 +89,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             if (q->s->kind[p] == TR_GEOM_MESH) t = triangle_refine_t(q->s->data + q->s->off[p], &rays[j], t);
             /* Clamp away the rounding of the division (and of the refinement): the kernel kept
              * t in the interval. */
-            out->t[k] = fmin(fmax((double)t / len[j], in->tnear[k]), in->tfar[k]);
+            out->t[k] = clamp((double)t / len[j], in->tnear[k], in->tfar[k]);
             out->geom_id[k] = g;
             out->prim_id[k] = q->s->geoms[g].kind == TR_GEOM_MESH ? p - q->s->geoms[g].prim0 : 0;
             out->u[k] = hits[j].u; out->v[k] = hits[j].v;
