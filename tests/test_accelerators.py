@@ -16,9 +16,9 @@ PRECISIONS = ["float32", "float64"]
 TIE_RTOL = {"float32": 1e-5, "float64": 1e-12}
 
 
-def assert_same_hits(scene, O, D, accel, precision, context, **kw):
+def assert_same_hits(scene, O, D, accel, precision, context, accel_params=None, **kw):
     ref = scene.intersect(O, D, accel="brute", precision=precision, **kw)
-    got = scene.intersect(O, D, accel=accel, precision=precision, **kw)
+    got = scene.intersect(O, D, accel=accel, precision=precision, **kw, **(accel_params or {}))
     hit_ref, hit_got = ref.geom_id >= 0, got.geom_id >= 0
     bad = np.flatnonzero(hit_ref != hit_got)
     assert bad.size == 0, (f"{context}: {accel}/{precision} hit/miss differs from brute on "
@@ -26,9 +26,11 @@ def assert_same_hits(scene, O, D, accel, precision, context, **kw):
                            f"origins {O[bad[:2]].tolist()} directions {D[bad[:2]].tolist()}")
     both = hit_ref & hit_got
     same_id = (ref.geom_id == got.geom_id) & (ref.prim_id == got.prim_id)
-    # Same primitive: the same test on the same ray, so the same t bit for bit.
+    # Same primitive: the same test on the same ray, so the same t, u, v bit for bit.
     k = both & same_id
-    np.testing.assert_array_equal(got.t[k], ref.t[k], err_msg=f"{context}: {accel}/{precision} t")
+    for name in ("t", "u", "v"):
+        np.testing.assert_array_equal(getattr(got, name)[k], getattr(ref, name)[k],
+                                      err_msg=f"{context}: {accel}/{precision} {name}")
     # Different primitive: only a tie at one point is allowed.
     tie = both & ~same_id
     rel = np.abs(got.t[tie] - ref.t[tie]) / np.maximum(np.abs(ref.t[tie]), 1e-300)
@@ -84,6 +86,32 @@ def test_edges_and_vertices_of_closed_mesh_always_hit(accel, precision):
         assert miss.size == 0, f"{accel}/{precision}: {miss.size} edge/vertex rays from {origin} miss"
         if accel != "brute":
             assert_same_hits(scene, O, D, accel, precision, f"edge/vertex rays from {origin}")
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("leaf_size", [1, 3, 5, 16])
+def test_bvh_leaf_sizes_and_mixed_leaves(leaf_size, precision):
+    # The BVH tests a leaf's triangles four at a time (tr_triangle.c, triangle4) and its other
+    # primitives one by one: leaves of 1..16 primitives give partly filled groups, several
+    # groups per leaf and leaves that mix spheres and triangles (densely packed below), all of
+    # which must find brute force's hits, t bit for bit, also on rays through edges and vertices.
+    rng = np.random.default_rng(leaf_size)
+    scene = random_scene(leaf_size, n_spheres=40, n_meshes=3)
+    for c in rng.uniform(-1, 1, (30, 3)):
+        scene.add_sphere(c, 0.05)
+    O, D = random_rays(leaf_size, 3000)
+    assert_same_hits(scene, O, D, "bvh", precision, f"leaf_size {leaf_size}",
+                     accel_params={"leaf_size": leaf_size})
+    occ_ref = scene.occluded(O, D, tfar=2.0, accel="brute", precision=precision)
+    occ = scene.occluded(O, D, tfar=2.0, accel="bvh", precision=precision, leaf_size=leaf_size)
+    np.testing.assert_array_equal(occ, occ_ref)
+    V, F = icosphere(level=2)
+    mesh = tr.Scene()
+    mesh.add_mesh(V, F)
+    for origin in [(0.1, 0.2, 3.0), (0.05, -0.1, 0.02)]:
+        O, D = edge_vertex_rays(V, F, origin)
+        assert_same_hits(mesh, O, D, "bvh", precision, f"leaf_size {leaf_size}, edge/vertex rays",
+                         accel_params={"leaf_size": leaf_size})
 
 
 @pytest.mark.parametrize("precision", PRECISIONS)

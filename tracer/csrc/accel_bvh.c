@@ -2,23 +2,26 @@
  * a flat array of 4-wide nodes, ordered stack traversal.
  *
  * Build: top-down, `bins` bins over the centroid bounds on each axis, cost
- * C_trav + (N_L A_L + N_R A_R) / A (Wald 2007; pbrt-v3 bvh.cpp; C_trav = C_isect = 1). A node
- * becomes a leaf when it holds at most `leaf_size` primitives and no split is cheaper than
- * testing them all. Degenerate cases (all centroids equal, depth near the stack limit) split
+ * C_trav + (B(N_L) A_L + B(N_R) A_R) / A (Wald 2007; pbrt-v3 bvh.cpp; C_trav = C_isect = 1),
+ * where B(N) = ceil(N / 4) counts primitives in blocks of four, because a leaf's triangles
+ * are tested four at a time (tr_prims.c, triangle4; Embree's SAH block size). A node becomes
+ * a leaf when it holds at most `leaf_size` primitives and no split is cheaper than testing
+ * them all. Degenerate cases (all centroids equal, depth near the stack limit) split
  * at the median of the index range, so the tree is always finite and at most 71 deep.
  *
  * Collapse: each 4-wide node takes a binary node's children and keeps replacing its largest
  * inner child by that child's two children until it has 4 (the usual BVH2 -> BVH4 collapse).
  * Wide nodes store their children's boxes as structure-of-arrays, so the four slab tests are
- * one loop over lanes that the compiler turns into SIMD (SSE: 4 floats or 2 doubles at once).
+ * one SIMD operation per step (tr_simd.h: SSE, 4 floats or 2 x 2 doubles).
  *
  * Binary node (build only): the box, then `first` and `count`.
  *   leaf:  count > 0, primitives idx[first .. first + count); inner: count == 0, children at
  *   first and first + 1.
  * Wide node (float: 128 bytes, two cache lines; double: 224): box[6][4] = lo x, y, z, hi x, y, z
  * of each child lane, then child[4], each a reference: >= 0 an inner child (a wide node
- * index), < 0 a leaf, ~(byte offset << 8 | count): `count` packed primitive records starting
- * at that byte of `prims`. An empty lane has an empty box (never hit) and child 0.
+ * index), < 0 a leaf, ~(byte offset << 8 | count): a leaf of `count` primitives packed by
+ * tr_prims.c (triangles four to a SIMD group) starting at that byte of `prims`. An empty lane
+ * has an empty box (never hit) and child 0. Nodes and leaves start on cache lines.
  */
 
 typedef struct {
@@ -35,13 +38,14 @@ typedef struct {
     bvh4_node *nodes;      /* nodes[0] is the root */
     int32_t nnodes;
     int32_t *idx;          /* primitive indices in leaf order (build only) */
-    unsigned char *prims;  /* the primitives' packed records in leaf order (tr_prims.c) */
+    unsigned char *prims;  /* the packed leaves, in node order (tr_prims.c) */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
 #define BVH_STACK 80
 #define BVH4_STACK 256   /* 3 entries per level of a tree at most 71 deep */
 #define BVH_MAX_BINS 64
+#define BVH_BLOCKS(n) (((n) + 3) / 4)   /* SAH intersection cost of n primitives */
 
 typedef struct { int32_t node, begin, end, depth; } bvh_job;
 
@@ -90,7 +94,7 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
     for (int i = 0; i < nk; i++) {
         const bvh_node *k = &t->nodes[kids[i]];
         for (int a = 0; a < 3; a++) { w->box[a][i] = k->box.lo[a]; w->box[3 + a][i] = k->box.hi[a]; }
-        /* A leaf refers to its first primitive in idx order until the records are packed. */
+        /* A leaf refers to its first primitive in idx order until the leaves are packed. */
         if (k->count > 0) w->child[i] = ~((int64_t)k->first << 8 | k->count);
         else w->child[i] = b->nnodes++;
     }
@@ -163,7 +167,8 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                 for (int i = 0; i < nbins - 1; i++) {
                     box_grow(&acc, &bin[i]); accn += count[i];
                     if (accn == 0 || right_count[i + 1] == 0) continue;
-                    const real cost = accn * box_area(&acc) + right_count[i + 1] * right_area[i + 1];
+                    const real cost = BVH_BLOCKS(accn) * box_area(&acc)
+                                    + BVH_BLOCKS(right_count[i + 1]) * right_area[i + 1];
                     if (cost < best_cost) { best_cost = cost; best_axis = k; best_bin = i; }
                 }
             }
@@ -171,7 +176,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
         const real area = box_area(&node->box);
         const real split_cost = best_axis >= 0 ? 1 + (area > 0 ? best_cost / area : best_cost) : REAL_MAX;
         const int must_split = cnt > leaf_size;
-        if (cnt <= 1 || (!must_split && split_cost >= cnt)) {
+        if (cnt <= 1 || (!must_split && split_cost >= BVH_BLOCKS(cnt))) {
             node->first = J.begin; node->count = cnt; leaves++;
             continue;
         }
@@ -206,21 +211,27 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (n == 0) wide_init(&b->nodes[0]);
     else collapse(b, &t, 0, 0);
     free(t.nodes);
-    /* Pack each leaf's primitives in leaf order; leaves then address them by byte offset. */
-    int64_t *start = malloc(((int64_t)n + 1) * sizeof *start);
-    if (!start) { bvh_free(b); return TR_ERR_NOMEM; }
-    start[0] = 0;
-    for (int32_t i = 0; i < n; i++) start[i + 1] = start[i] + (int64_t)prim_record_size(s, b->idx[i]);
-    b->prims = alloc_lines(start[n] ? start[n] : 1);
-    if (!b->prims) { free(start); bvh_free(b); return TR_ERR_NOMEM; }
-    for (int32_t i = 0; i < n; i++) prim_pack(s, b->idx[i], b->prims + start[i]);
-    const int64_t bytes = start[n];
+    /* Pack the leaves (tr_prims.c) in node order, so that a node's leaves lie side by side;
+     * a leaf reference then holds its byte offset. */
+    int64_t bytes = 0;
     for (int32_t w = 0; w < b->nnodes; w++)
         for (int lane = 0; lane < 4; lane++) {
             const int64_t ref = b->nodes[w].child[lane];
-            if (ref < 0) b->nodes[w].child[lane] = ~(start[~ref >> 8] << 8 | (~ref & 255));
+            if (ref < 0) bytes += (int64_t)prim_leaf_size(s, b->idx + (~ref >> 8), (int)(~ref & 255));
         }
-    free(start);
+    b->prims = alloc_lines(bytes ? bytes : 1);
+    if (!b->prims) { bvh_free(b); return TR_ERR_NOMEM; }
+    int64_t at = 0;
+    for (int32_t w = 0; w < b->nnodes; w++)
+        for (int lane = 0; lane < 4; lane++) {
+            const int64_t ref = b->nodes[w].child[lane];
+            if (ref >= 0) continue;
+            const int32_t *first = b->idx + (~ref >> 8);
+            const int count = (int)(~ref & 255);
+            prim_leaf_pack(s, first, count, b->prims + at);
+            b->nodes[w].child[lane] = ~(at << 8 | count);
+            at += (int64_t)prim_leaf_size(s, first, count);
+        }
     free(b->idx); b->idx = NULL;
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
@@ -230,48 +241,6 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     *state = b;
     return TR_OK;
 }
-
-/* Four lanes at once. With SSE2 (every x86-64) one register of 4 floats, or two of 2 doubles;
- * elsewhere a loop the compiler may vectorise. max(a, b) and min(a, b) are a > b ? a : b and
- * a < b ? a : b lane by lane (SSE's maxps/minps return b when either is NaN), so the slab test
- * below has box_hit's NaN rule exactly. */
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#if TR_PRECISION == 32
-typedef __m128 v4;
-static inline v4 v4_load(const real *p) { return _mm_loadu_ps(p); }
-static inline v4 v4_set1(real x) { return _mm_set1_ps(x); }
-static inline v4 v4_sub(v4 a, v4 b) { return _mm_sub_ps(a, b); }
-static inline v4 v4_mul(v4 a, v4 b) { return _mm_mul_ps(a, b); }
-static inline v4 v4_max(v4 a, v4 b) { return _mm_max_ps(a, b); }
-static inline v4 v4_min(v4 a, v4 b) { return _mm_min_ps(a, b); }
-static inline int v4_le_mask(v4 a, v4 b) { return _mm_movemask_ps(_mm_cmple_ps(a, b)); }
-static inline void v4_store(real *p, v4 a) { _mm_storeu_ps(p, a); }
-#else
-typedef struct { __m128d lo, hi; } v4;
-static inline v4 v4_load(const real *p) { return (v4){ _mm_loadu_pd(p), _mm_loadu_pd(p + 2) }; }
-static inline v4 v4_set1(real x) { return (v4){ _mm_set1_pd(x), _mm_set1_pd(x) }; }
-static inline v4 v4_sub(v4 a, v4 b) { return (v4){ _mm_sub_pd(a.lo, b.lo), _mm_sub_pd(a.hi, b.hi) }; }
-static inline v4 v4_mul(v4 a, v4 b) { return (v4){ _mm_mul_pd(a.lo, b.lo), _mm_mul_pd(a.hi, b.hi) }; }
-static inline v4 v4_max(v4 a, v4 b) { return (v4){ _mm_max_pd(a.lo, b.lo), _mm_max_pd(a.hi, b.hi) }; }
-static inline v4 v4_min(v4 a, v4 b) { return (v4){ _mm_min_pd(a.lo, b.lo), _mm_min_pd(a.hi, b.hi) }; }
-static inline int v4_le_mask(v4 a, v4 b) {
-    return _mm_movemask_pd(_mm_cmple_pd(a.lo, b.lo)) | _mm_movemask_pd(_mm_cmple_pd(a.hi, b.hi)) << 2;
-}
-static inline void v4_store(real *p, v4 a) { _mm_storeu_pd(p, a.lo); _mm_storeu_pd(p + 2, a.hi); }
-#endif
-#else
-typedef struct { real x[4]; } v4;
-#define V4_LANES(expr) do { for (int i_ = 0; i_ < 4; i_++) { expr; } } while (0)
-static inline v4 v4_load(const real *p) { v4 r; V4_LANES(r.x[i_] = p[i_]); return r; }
-static inline v4 v4_set1(real x) { v4 r; V4_LANES(r.x[i_] = x); return r; }
-static inline v4 v4_sub(v4 a, v4 b) { V4_LANES(a.x[i_] -= b.x[i_]); return a; }
-static inline v4 v4_mul(v4 a, v4 b) { V4_LANES(a.x[i_] *= b.x[i_]); return a; }
-static inline v4 v4_max(v4 a, v4 b) { V4_LANES(a.x[i_] = a.x[i_] > b.x[i_] ? a.x[i_] : b.x[i_]); return a; }
-static inline v4 v4_min(v4 a, v4 b) { V4_LANES(a.x[i_] = a.x[i_] < b.x[i_] ? a.x[i_] : b.x[i_]); return a; }
-static inline int v4_le_mask(v4 a, v4 b) { int m = 0; V4_LANES(m |= (a.x[i_] <= b.x[i_]) << i_); return m; }
-static inline void v4_store(real *p, v4 a) { V4_LANES(p[i_] = a.x[i_]); }
-#endif
 
 /* A ray's slab-test operands, broadcast to the four lanes once per ray. */
 typedef struct {
@@ -303,7 +272,7 @@ static inline int wide_hit(const bvh4_node *w, const wide_ray *wr, real tfar, re
         t1 = v4_min(tf, t1);
     }
     v4_store(tentry, t0);
-    return v4_le_mask(t0, t1);
+    return v4_le(t0, t1);
 }
 
 typedef struct { int64_t ref; real t; } bvh4_entry;
@@ -314,12 +283,6 @@ static inline const unsigned char *leaf_records(const bvh *b, int64_t ref, int32
     *count = (int32_t)(code & 255);
     return b->prims + (code >> 8);
 }
-
-#if defined(__GNUC__)
-#define lowest_lane(m) __builtin_ctz(m)
-#else
-static inline int lowest_lane(int m) { int i = 0; while (!(m >> i & 1)) i++; return i; }
-#endif
 
 /* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
  * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
@@ -342,7 +305,7 @@ static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *ra
                 const unsigned char *rec = leaf_records(b, cur, &count);
                 c[j].cells++;
                 c[j].prims += count;
-                for (int32_t k = 0; k < count; k++) prim_intersect_record(&rec, r, h);
+                prim_leaf_intersect(rec, count, r, h);
             } else {
                 const bvh4_node *w = &b->nodes[cur];
                 c[j].nodes++;
@@ -398,11 +361,10 @@ static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *ray
         while (sp > 0 && h.prim < 0) {
             const int64_t ref = stack[--sp];
             if (ref < 0) {
-                int32_t count, k = 0;
+                int32_t count;
                 const unsigned char *rec = leaf_records(b, ref, &count);
                 c[j].cells++;
-                while (k < count && !prim_intersect_record(&rec, r, &h)) k++;
-                c[j].prims += k < count ? k + 1 : k;
+                c[j].prims += prim_leaf_occluded(rec, count, r, &h);
                 continue;
             }
             const bvh4_node *w = &b->nodes[ref];

@@ -4,6 +4,7 @@
 #include <stdio.h>
 
 #include "tr_kernel.h"
+#include "tr_simd.h"
 
 #include "tr_triangle.c"
 #include "tr_sphere.c"

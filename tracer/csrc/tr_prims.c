@@ -26,30 +26,86 @@ TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit 
     return prim_intersect_data(s->kind[i], s->data + s->off[i], i, r, h);
 }
 
-/* Packed primitive records, for accelerators that keep each leaf's primitives side by side in
- * memory (one cache-friendly run instead of index -> offset -> data lookups). The accelerator
- * still sees no primitive kinds: it packs records and asks for "intersect this record". A
- * record is a header (primitive index, kind) followed by the primitive's reals as the scene
- * stores them; records are contiguous and sizes follow from the scene. */
+/* Packed leaves, for accelerators that keep each leaf's primitives side by side in memory (one
+ * cache-friendly run instead of index -> offset -> data lookups). The accelerator still sees no
+ * primitive kinds: it asks for a leaf of primitives idx[0 .. count) to be packed, and later
+ * for "intersect this leaf". A leaf is a run of records, each a header followed by its data:
+ * the leaf's triangles first, four to a triangle4 group (tr_triangle.c; header: lanes used,
+ * LEAF_TRIANGLE4), then each other primitive alone (header: primitive index, kind; then its
+ * reals as the scene stores them). */
 typedef struct { int32_t prim, kind; } prim_header;
+#define LEAF_TRIANGLE4 (-1)
 
 static size_t prim_record_size(const tr_scene *s, int32_t i) {
     return sizeof(prim_header) + (size_t)(s->off[i + 1] - s->off[i]) * sizeof(real);
 }
 
-static void prim_pack(const tr_scene *s, int32_t i, unsigned char *out) {
-    const prim_header h = { i, s->kind[i] };
-    memcpy(out, &h, sizeof h);
-    memcpy(out + sizeof h, s->data + s->off[i], prim_record_size(s, i) - sizeof h);
+static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count) {
+    size_t bytes = 0;
+    int ntri = 0;
+    for (int i = 0; i < count; i++) {
+        if (s->kind[idx[i]] == TR_GEOM_MESH) ntri++;
+        else bytes += prim_record_size(s, idx[i]);
+    }
+    return bytes + (size_t)(ntri + 3) / 4 * (sizeof(prim_header) + sizeof(triangle4));
 }
 
-/* Intersects the record at *rec and advances *rec past it. */
-TR_HOT int prim_intersect_record(const unsigned char **rec, const tr_ray *r, tr_hit *h) {
+static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, unsigned char *out) {
+    const real *tri[4];
+    int32_t prim[4];
+    int n = 0;
+    for (int i = 0; i <= count; i++) {
+        if (i < count && s->kind[idx[i]] == TR_GEOM_MESH) {
+            tri[n] = s->data + s->off[idx[i]];
+            prim[n++] = idx[i];
+        }
+        if (n == 4 || (i == count && n > 0)) {
+            const prim_header h = { n, LEAF_TRIANGLE4 };
+            triangle4 g;
+            triangle4_pack(&g, tri, prim, n);
+            memcpy(out, &h, sizeof h);
+            memcpy(out + sizeof h, &g, sizeof g);
+            out += sizeof h + sizeof g;
+            n = 0;
+        }
+    }
+    for (int i = 0; i < count; i++) {
+        if (s->kind[idx[i]] == TR_GEOM_MESH) continue;
+        const prim_header h = { idx[i], s->kind[idx[i]] };
+        const size_t size = prim_record_size(s, idx[i]);
+        memcpy(out, &h, sizeof h);
+        memcpy(out + sizeof h, s->data + s->off[idx[i]], size - sizeof h);
+        out += size;
+    }
+}
+
+/* Intersects the leaf's record at *rec, advances *rec past it, and returns the number of
+ * primitives it holds; *hit is 1 if one of them was accepted into h. */
+TR_HOT int prim_leaf_record(const unsigned char **rec, const tr_ray *r, tr_hit *h, int *hit) {
     prim_header hd;
     memcpy(&hd, *rec, sizeof hd);
-    const real *p = (const real *)(*rec + sizeof hd);
-    *rec += sizeof hd + prim_kind_nreals(hd.kind) * sizeof(real);
-    return prim_intersect_data(hd.kind, p, hd.prim, r, h);
+    const unsigned char *p = *rec + sizeof hd;
+    if (hd.kind == LEAF_TRIANGLE4) {
+        *rec = p + sizeof(triangle4);
+        *hit = triangle4_intersect((const triangle4 *)p, hd.prim, r, h);
+        return hd.prim;
+    }
+    *rec = p + prim_kind_nreals(hd.kind) * sizeof(real);
+    *hit = prim_intersect_data(hd.kind, (const real *)p, hd.prim, r, h);
+    return 1;
+}
+
+/* Closest hit against the `count` primitives of the leaf at rec. */
+TR_HOT void prim_leaf_intersect(const unsigned char *rec, int count, const tr_ray *r, tr_hit *h) {
+    int hit;
+    while (count > 0) count -= prim_leaf_record(&rec, r, h, &hit);
+}
+
+/* Any hit: stops at the first record with a hit; returns the primitives tested. */
+TR_HOT int prim_leaf_occluded(const unsigned char *rec, int count, const tr_ray *r, tr_hit *h) {
+    int tested = 0, hit = 0;
+    while (tested < count && !hit) tested += prim_leaf_record(&rec, r, h, &hit);
+    return tested;
 }
 
 static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {
