@@ -5,8 +5,9 @@ camera rays of a square image from z = 3 with tan(fov/2) = 0.25 (every ray hits,
 notes/embreex.md), (b) random, origins uniform in the sphere's box with uniform directions.
 All rates are single-threaded and measured in the same run on the same rays (Embree gets the
 same float32-rounded rays); brute force runs a subset of the rays (it tests every triangle).
-Then the BVH build time and the 2-thread scaling. Every timed configuration's hits are first
-checked against brute force on a subset."""
+Then the BVH build time and the 2-thread scaling. Every timed configuration's hits are
+checked against brute force on a subset. Timings are interleaved: each round runs every
+configuration once (common.interleaved_medians)."""
 from __future__ import annotations
 
 import math
@@ -16,11 +17,11 @@ import numpy as np
 
 import tracer as tr
 
-from .common import hit_disagreements, median_time, write_results
+from .common import hit_disagreements, interleaved_medians, median_time, write_results
 
 
-def embree_rate(V, F, O, D, repeats):
-    """Embree's single-threaded rays/s on the same rays (raw embreex, full hit record), or None."""
+def embree_run(V, F, O, D):
+    """A callable that traces the rays with Embree (raw embreex, full hit record), or None."""
     try:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
@@ -30,15 +31,14 @@ def embree_rate(V, F, O, D, repeats):
     TriangleMesh(scene, V.astype(np.float32), F.astype(np.int32))
     O32, D32 = np.ascontiguousarray(O, np.float32), np.ascontiguousarray(D, np.float32)
     scene.run(O32[:1], D32[:1])             # commit before timing
-    t = median_time(lambda: scene.run(O32, D32, output=1), repeats)
-    return len(O) / t
+    return lambda: scene.run(O32, D32, output=1)
 
 
 def run(quick: bool, out_dir: Path) -> None:
     n_tri = 80_000
     side = 400 if quick else 707              # 160,000 or 500,000 primary rays
     n_random = side * side
-    repeats = 3 if quick else 5
+    repeats = 5 if quick else 9
     n_brute = 500 if quick else 2000
 
     scene = tr.Scene()
@@ -54,40 +54,51 @@ def run(quick: bool, out_dir: Path) -> None:
     rays = {"coherent": (O.astype(np.float32).astype(float), D.astype(np.float32).astype(float)),
             "random": (O2.astype(np.float32).astype(float), D2.astype(np.float32).astype(float))}
 
-    rows, build_rows = [], []
+    build_rows = []
     for precision in ("float32", "float64"):
         st = scene.build("bvh", precision=precision)
         build_rows.append({"precision": precision, "build_s": st["time"], "nodes": int(st["nodes"]),
                            "leaves": int(st["leaves"]), "max_depth": int(st["max_depth"]),
                            "memory_MB": st["memory"] / 2**20})
-        for name, (o, d) in rays.items():
+    rows, embree_rows = [], []
+    for name, (o, d) in rays.items():
+        # Every configuration timed side by side, round after round (interleaved_medians), so a
+        # change of the machine's load shifts all of them alike.
+        fns = {}
+        for precision in ("float32", "float64"):
+            for threads in (1, 2):
+                fns[(precision, threads)] = (lambda p=precision, k=threads:
+                                             scene.intersect(o, d, accel="bvh", precision=p, threads=k))
+        embree = embree_run(V, F, o, d)
+        if embree is not None:
+            fns["embree"] = embree
+        # Wall times: process CPU time would also count the threads Embree's runtime (TBB) keeps
+        # spinning after its calls, charged to whatever runs next.
+        tm = interleaved_medians(fns, repeats, desc=f"bench_core {name}").wall
+        for precision in ("float32", "float64"):
             check = hit_disagreements(scene, o[:n_brute], d[:n_brute], "bvh", precision)
-            t_bvh = median_time(lambda: scene.intersect(o, d, accel="bvh", precision=precision, threads=1), repeats)
-            t_bvh2 = median_time(lambda: scene.intersect(o, d, accel="bvh", precision=precision, threads=2), repeats)
             ob, db = o[:n_brute], d[:n_brute]
             t_brute = median_time(lambda: scene.intersect(ob, db, accel="brute", precision=precision, threads=1),
                                   1, warmup=0)
+            t1, t2 = tm[(precision, 1)], tm[(precision, 2)]
             rows.append({"rays": name, "precision": precision, "n_rays": len(o),
                          "brute_Mrays_s": n_brute / t_brute / 1e6,
-                         "bvh_Mrays_s": len(o) / t_bvh / 1e6,
-                         "bvh_2threads_Mrays_s": len(o) / t_bvh2 / 1e6,
-                         "scaling_2threads": t_bvh / t_bvh2,
-                         "bvh_over_brute": (len(o) / t_bvh) / (n_brute / t_brute),
+                         "bvh_Mrays_s": len(o) / t1 / 1e6,
+                         "bvh_2threads_Mrays_s": len(o) / t2 / 1e6,
+                         "scaling_2threads": t1 / t2,
+                         "bvh_over_brute": (len(o) / t1) / (n_brute / t_brute),
                          "disagreements_vs_brute": f"{check}/{n_brute}"})
-    embree_rows = []
-    for name, (o, d) in rays.items():
-        rate = embree_rate(V, F, o, d, repeats)
-        if rate is None:
-            continue
-        ours = {r["precision"]: r["bvh_Mrays_s"] for r in rows if r["rays"] == name}
-        embree_rows.append({"rays": name, "embree_Mrays_s": rate / 1e6,
-                            "bvh_float32_over_embree": ours["float32"] / (rate / 1e6),
-                            "bvh_float64_over_embree": ours["float64"] / (rate / 1e6)})
+        if embree is not None:
+            embree_rows.append({"rays": name, "embree_Mrays_s": len(o) / tm["embree"] / 1e6,
+                                "bvh_float32_over_embree": tm["embree"] / tm[("float32", 1)],
+                                "bvh_float64_over_embree": tm["embree"] / tm[("float64", 1)]})
     text = (f"UV sphere of {len(F)} triangles; coherent = {side}x{side} pinhole rays from z = 3 "
             f"(tan(fov/2) = 0.25, all hit); random = {n_random} rays from uniform points in the box "
             f"[-1, 1]^3 in uniform directions. Single-threaded unless stated; medians of {repeats} "
-            f"runs after a warm-up; brute force on the first {n_brute} rays of each set. "
-            "Embree (embreex 4.4, robust mode, one `run(output=1)` call) gets the same float32 rays.")
+            f"rounds after a warm-up, every configuration (and Embree) timed in turn in each round; "
+            "medians of wall time; brute "
+            f"force on the first {n_brute} rays of each set. Embree (embreex 4.4, robust mode, one "
+            "`run(output=1)` call) gets the same float32 rays.")
     if not embree_rows:
         text += "\n\nEmbree: embreex is not installed, so its column is missing."
     write_results("bench_core", "Core throughput: brute force, BVH and Embree",
