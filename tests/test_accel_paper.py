@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 
 import tracer as tr
+from tracer.sceneio import load_scene
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 from util import grid_plane, icosphere  # noqa: E402
@@ -487,3 +488,17 @@ def test_empty_and_unbounded_scenes():
             got = s.intersect(O, D, accel=accel, precision=precision)
             np.testing.assert_array_equal(got.geom_id, ref.geom_id, err_msg=f"{accel} {precision}")
             np.testing.assert_array_equal(got.t, ref.t)
+
+
+def test_render_takes_the_octree_max_depth_in_accel_params():
+    # tr.render's own max_depth is the ray-tree depth; the octree's goes in accel_params.
+    scene, camera, _ = load_scene(pathlib.Path(__file__).resolve().parents[1]
+                                     / "experiments" / "scenes" / "room.toml")
+    kw = dict(spp=1, max_depth=2, accel="octree", threads=1)
+    shallow, deep = {}, {}
+    a = tr.render(scene, camera, 24, 18, stats=shallow, accel_params={"max_depth": 1}, **kw)
+    b = tr.render(scene, camera, 24, 18, stats=deep, accel_params={"max_depth": 8}, **kw)
+    np.testing.assert_array_equal(a, b)          # the exact stop rule: the same hits
+    assert shallow["prims_tested"] > deep["prims_tested"], "octree max_depth was not passed on"
+    with pytest.raises(ValueError, match="max_objects.*given twice"):
+        tr.render(scene, camera, 4, 3, accel="octree", max_objects=4, accel_params={"max_objects": 2})

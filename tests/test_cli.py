@@ -55,6 +55,19 @@ def test_command_line_overrides_the_render_table(tmp_path):
     assert "12x8, spp 4, depth 0, brute float32" in run.stdout
 
 
+def test_accel_param_reaches_the_accelerator(tmp_path):
+    # The octree's max_depth, which `--depth` (the render's max_depth) cannot be confused with.
+    out = tmp_path / "o.npy"
+    images = []
+    for args in ([], ["--accel-param", "max_depth=1", "--accel-param", "max_objects=2"]):
+        run = tracer_command("render", SCENES / "six_spheres.toml", "-o", out, "--size", "16x12",
+                             "--spp", "1", "--accel", "octree", "--depth", "3", *args)
+        assert run.returncode == 0, run.stderr
+        assert "depth 3, octree" in run.stdout
+        images.append(np.load(out))
+    np.testing.assert_array_equal(images[0], images[1])
+
+
 def test_tessellate_switches_the_paper_scene_to_polygons(tmp_path):
     # One switch: the same file rendered analytic and as meshes of about N triangles each.
     out_a, out_t = tmp_path / "a.npy", tmp_path / "t.npy"
@@ -99,6 +112,9 @@ def test_bad_scene_file_exits_2_naming_file_and_key(tmp_path, text, key):
     (["--size", "12by8"], "expected WIDTHxHEIGHT"),
     (["--depth", "-1"], "non-negative integer"),
     (["-o", "out.jpg"], "valid: .png"),
+    (["--accel", "octree", "--accel-param", "max_depth=x"], "max_depth must be an integer"),
+    (["--accel-param", "leaf_size"], "NAME=VALUE"),
+    (["--accel", "grid", "--accel-param", "cells=3"], "valid: resolution"),
 ])
 def test_bad_option_exits_2_with_a_message(tmp_path, args, message):
     scene = tmp_path / "s.toml"

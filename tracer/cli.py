@@ -21,6 +21,7 @@ import numpy as np
 
 from .imageio import FORMATS, image_format, write_image
 from .render import render
+from .scene import accelerator_params
 from .sceneio import SceneFileError, load_scene
 
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
@@ -81,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--precision", choices=["float32", "float64"])
     render.add_argument("--tessellate", type=positive_int, metavar="N",
                         help="render every analytic shape as a mesh of about N triangles")
+    render.add_argument("--accel-param", action="append", default=[], metavar="NAME=VALUE",
+                        help="an accelerator parameter, e.g. --accel-param max_depth=12 with "
+                        "--accel octree (repeatable; tr.accelerator_params(name) lists them)")
     render.set_defaults(run=run_render)
 
     # `check` belongs to reference/check.py, which parses its own arguments (see main()).
@@ -88,6 +92,27 @@ def build_parser() -> argparse.ArgumentParser:
         "check", add_help=False,
         help="check a scene against Embree and Mitsuba 3 (needs the [reference] extra)")
     return parser
+
+
+def accel_params(accel: str, items: list[str]) -> dict:
+    """NAME=VALUE strings -> the accelerator's parameters, as numbers where it wants numbers.
+    (Unknown names pass through, for the core's error that lists the valid ones.)"""
+    defs = accelerator_params(accel)
+    convert = {"int": (int, "an integer"), "real": (float, "a number")}
+    params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--accel-param must be NAME=VALUE, got {item!r}")
+        kind = defs[name]["type"] if name in defs else None
+        if kind in convert:
+            to, what = convert[kind]
+            try:
+                value = to(value)
+            except ValueError:
+                raise ValueError(f"--accel-param {name} must be {what}, got {value!r}") from None
+        params[name] = value
+    return params
 
 
 def run_render(args) -> int:
@@ -110,10 +135,11 @@ def run_render(args) -> int:
 
     t0 = time.perf_counter()
     try:
+        params = accel_params(settings["accel"], args.accel_param)
         image = render(scene, camera, settings["width"], settings["height"],
                        spp=settings["spp"], max_depth=settings["max_depth"],
                        accel=settings["accel"], precision=settings["precision"],
-                       threads=args.threads)
+                       threads=args.threads, accel_params=params)
     except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, ...)
         return _fail(str(exc), EXIT_USAGE)
     seconds = time.perf_counter() - t0

@@ -24,8 +24,12 @@ def _scene_tables(scene: Scene):
 
 def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, max_depth: int = 5,
            accel: str = "bvh", precision: str = "float64", threads=None, progress=None,
-           stats: dict | None = None, min_weight: float = MIN_WEIGHT, **accel_params) -> np.ndarray:
+           stats: dict | None = None, min_weight: float = MIN_WEIGHT, accel_params: dict | None = None,
+           **more_accel_params) -> np.ndarray:
     """Render a (height, width, 3) float32 linear-RGB radiance image.
+
+    Accelerator parameters go as keywords (accel="grid", resolution=32) or, for one whose name
+    is also render's (the octree's max_depth), in accel_params={"max_depth": 12}.
 
     progress: None (a bar only when the render takes more than ~2 s), True or False.
     stats: pass a dict to receive ray counts by type (primary, shadow, reflected, refracted,
@@ -47,7 +51,10 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
         raise ValueError(f"min_weight must be a finite number >= 0, got {min_weight!r}")
     bits = _precision(precision)
     nthreads = _threads(threads)
-    cap = scene._accel(accel, bits, accel_params)
+    both = sorted(set(accel_params or {}) & set(more_accel_params))
+    if both:
+        raise ValueError(f"accelerator parameter {both[0]!r} given twice (keyword and accel_params)")
+    cap = scene._accel(accel, bits, {**(accel_params or {}), **more_accel_params})
     core = scene._core(bits)
     mats, lights = _scene_tables(scene)
     f, r, u = camera.frame()
