@@ -10,6 +10,7 @@
 #                                          # test_properties.py, test_stability.py (not the reference ones)
 #   bash tools/sanitize.sh tests/test_x.py # other test files (paths relative to the repository)
 #   SANITIZE_KEEP=1 bash tools/sanitize.sh # keep the build directory (its path is printed)
+#   SANITIZE_CFLAGS=-DTR_NO_SIMD bash tools/sanitize.sh   # the portable (non-SSE) build
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
@@ -32,7 +33,9 @@ sources=(tracer/csrc/binding.c tracer/csrc/tr_float.c tracer/csrc/tr_double.c
 flags=(-std=c11 -O1 -g -fno-omit-frame-pointer -fPIC -shared -fno-math-errno -ffp-contract=off
        -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=undefined,float-cast-overflow
        -Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers -Wno-psabi)
-"$cc" "${flags[@]}" -I"$include" -Itracer/csrc "${sources[@]}" -o "$build/tracer/_core$suffix" -lpthread -lm
+# SANITIZE_CFLAGS: more flags, e.g. -DTR_NO_SIMD for the portable lane loops of tr_simd.h.
+# shellcheck disable=SC2086
+"$cc" "${flags[@]}" ${SANITIZE_CFLAGS:-} -I"$include" -Itracer/csrc "${sources[@]}" -o "$build/tracer/_core$suffix" -lpthread -lm
 
 libasan="$("$cc" -print-file-name=libasan.so)"
 if [ ! -e "$libasan" ]; then

@@ -10,7 +10,7 @@
 #ifndef TR_SIMD_H
 #define TR_SIMD_H
 
-#if defined(__SSE2__)
+#if defined(__SSE2__) && !defined(TR_NO_SIMD)   /* -DTR_NO_SIMD: the portable loop, for tests */
 #include <emmintrin.h>
 #if TR_PRECISION == 32
 typedef __m128 v4;
