@@ -21,7 +21,7 @@
  * of each child lane, then child[4], each a reference: >= 0 an inner child (a wide node
  * index), < 0 a leaf, ~(byte offset << 8 | count): a leaf of `count` primitives packed by
  * tr_prims.c (triangles four to a SIMD group) starting at that byte of `prims`. An empty lane
- * has an empty box (never hit) and child 0. Nodes and leaves start on cache lines.
+ * has an empty box (never hit) and child 0. The node array and the leaves start on a cache line.
  */
 
 typedef struct {

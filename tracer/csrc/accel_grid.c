@@ -69,8 +69,7 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
     if (G->nextra == n) {
         G->empty = 1;
         *state = G;
-        tr_stat(st, "nodes", 0); tr_stat(st, "leaves", 0); tr_stat(st, "memory", 0);
-        tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", G->nextra);
+        cells_stats_unbounded(st, 0, G->nextra);
         return TR_OK;
     }
     G->pad = cells_pad(&world);

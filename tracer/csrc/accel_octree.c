@@ -240,8 +240,7 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     if (T->nextra == n) {
         T->empty = 1;
         *state = T;
-        tr_stat(st, "nodes", 0); tr_stat(st, "leaves", 1); tr_stat(st, "memory", 0);
-        tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", T->nextra);
+        cells_stats_unbounded(st, 1, T->nextra);
         return TR_OK;
     }
     B.pad = cells_pad(&root);

@@ -78,8 +78,7 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     if (Q->nextra == n) {
         Q->empty = 1;
         *state = Q;
-        tr_stat(st, "nodes", 0); tr_stat(st, "leaves", 4); tr_stat(st, "memory", 0);
-        tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", Q->nextra);
+        cells_stats_unbounded(st, 4, Q->nextra);
         return TR_OK;
     }
     const int u = Q->au, v = Q->av;

@@ -38,6 +38,13 @@ static int32_t cells_split(const tr_scene *s, tr_box *world, int32_t *extra) {
     return nextra;
 }
 
+/* Build statistics of a structure with no cells, every primitive unbounded (kept in extra):
+ * `leaves` is what the structure reports as its (empty) leaves. */
+static void cells_stats_unbounded(tr_build_stats *st, int leaves, int32_t nextra) {
+    tr_stat(st, "nodes", 0); tr_stat(st, "leaves", leaves); tr_stat(st, "memory", 0);
+    tr_stat(st, "max_depth", 0); tr_stat(st, "refs", 0); tr_stat(st, "unbounded", nextra);
+}
+
 /* The primitives kept outside the cells, for one ray (any: stop at the first hit). */
 static void cells_test_extra(const tr_scene *s, const int32_t *extra, int32_t nextra,
                              const tr_ray *r, tr_hit *h, tr_counters *c, int any) {
