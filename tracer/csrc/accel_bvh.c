@@ -284,6 +284,17 @@ static inline const unsigned char *leaf_records(const bvh *b, int64_t ref, int32
     return b->prims + (code >> 8);
 }
 
+/* Starts loading a child the ray will visit (now or from the stack), so that the loads of a
+ * node's children overlap instead of waiting one after another. */
+static inline void prefetch_ref(const bvh *b, int64_t ref) {
+#if defined(__GNUC__)
+    /* A node, or a leaf's first record if it is a group of triangles (the common case). */
+    const char *p = ref >= 0 ? (const char *)&b->nodes[ref] : (const char *)b->prims + (~ref >> 8);
+    const size_t bytes = ref >= 0 ? sizeof(bvh4_node) : sizeof(prim_header) + sizeof(triangle4);
+    for (size_t at = 0; at < bytes; at += 64) __builtin_prefetch(p + at);
+#endif
+}
+
 /* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
  * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
  * far. A single hit lane is followed without touching the stack, two are ordered by one
@@ -311,6 +322,7 @@ static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *ra
                 c[j].nodes++;
                 real te[4];
                 int mask = wide_hit(w, &wr, h->t, te);
+                for (int m = mask; m; m &= m - 1) prefetch_ref(b, w->child[lowest_lane(m)]);
                 if (mask) {
                     const int i0 = lowest_lane(mask);
                     mask &= mask - 1;
