@@ -25,12 +25,17 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import random
-import subprocess
 import sys
 import time
 from fractions import Fraction as Fr
+from pathlib import Path
+
+try:
+    from .common import command, commit, machine
+except ImportError:     # run as a script: python experiments/quadrant_table.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from experiments.common import command, commit, machine
 
 HALF = Fr(1, 2)
 INF = float("inf")
@@ -328,35 +333,6 @@ def derived_table(k):
 
 
 # ---- report ---------------------------------------------------------------------------------
-def git_commit():
-    try:
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
-                             text=True, check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except Exception:
-        return "unknown"
-
-
-def command_line():
-    argv = sys.argv[:]
-    prog = "-m experiments" if argv and argv[0].endswith("__main__.py") else argv[0] if argv else ""
-    return " ".join(["python", prog] + argv[1:])
-
-
-def cpu_name():
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def fmt_ray(o, d):
     return f"o = ({o[0]}, {o[1]}), v = ({d[0]}, {d[1]})"
 
@@ -390,9 +366,9 @@ def report(n_random, seed, out):
     elapsed = time.perf_counter() - t0
     L = []
     L.append("# Quadrant path finder (paper 2.1.1) against an exact 2-D traversal\n")
-    L.append(f"- command: `{command_line()}`")
-    L.append(f"- commit: {git_commit()}")
-    L.append(f"- machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    L.append(f"- command: `{command()}`")
+    L.append(f"- commit: {commit()}")
+    L.append(f"- machine: {machine()}")
     L.append(f"- date: {datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}")
     L.append(f"- parameters: rays={n_random}, seed={seed}")
     L.append(f"- rays: {len(rays)} ({len(rays) - n_random} structured: origins on the 1/8 lattice "
