@@ -1069,10 +1069,10 @@ def case_self_hits_shapes(quick=True, refs=()):
     w, h = (48, 36) if quick else (128, 96)
     row = Row("self-hits on superellipsoids and ruled patches",
               "fraction of shadow rays from lit points re-hitting their surface at t ~ 0",
-              limit=0.0, atol=1e-6, note="e = 0.01, 0.3, 1, 2.5, 4, a conoid, a cylindroid; the light "
+              limit=0.0, atol=1e-6, note="e = 0.01, 0.3, 1, 2.5, 4, 5, a conoid, a cylindroid; the light "
                                          "on the camera's side")
     shapes = [("superellipsoid", dict(e1=e, e2=e, radii=(1, 0.8, 1.2), rotation=((1, 2, 3), 35)))
-              for e in (0.01, 0.3, 1.0, 2.5, 4.0)]
+              for e in (0.01, 0.3, 1.0, 2.5, 4.0, 5.0)]
     shapes += [("conoid", dict(rotation=((1, 1, 0), 25))), ("cylindroid", dict(rotation=((0, 1, 1), 20)))]
     for prec in PRECISIONS:
         bad = total = 0
@@ -1370,7 +1370,7 @@ def cases() -> list[Case]:
     if hasattr(tr.Scene, "add_superellipsoid"):
         grp = "Superellipsoids and ruled surfaces"
         for e1, e2 in [(0.01, 0.01), (0.1, 0.1), (0.5, 0.5), (1.0, 1.0), (2.0, 2.0), (2.5, 2.5),
-                       (4.0, 4.0), (0.1, 4.0), (4.0, 0.1)]:
+                       (4.0, 4.0), (0.1, 4.0), (4.0, 0.1), (5.0, 5.0), (5.0, 1.0)]:
             out.append(Case(f"superellipsoid-{e1:g}-{e2:g}", grp, _bind(case_superellipsoid, e1, e2)))
         for kind in ("conoid", "cylindroid", "pluecker"):
             out.append(Case(f"ruled-{kind}", grp, _bind(case_ruled, kind)))

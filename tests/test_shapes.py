@@ -121,6 +121,59 @@ def test_superellipsoid_hits_on_the_surface_and_first(e1):
                                   "cross the surface before the reported hit (or miss)")
 
 
+def test_superellipsoid_exponent_range_is_enforced():
+    s = tr.Scene()
+    s.add_superellipsoid(e1=0.01, e2=5.0)
+    s.add_superellipsoid(e1=5.0, e2=0.01)
+    for kw, name in [(dict(e1=5.01), "e1"), (dict(e2=0.005), "e2")]:
+        with pytest.raises(ValueError, match=rf"{name} must be in \[0.01, 5"):
+            s.add_superellipsoid(**kw)
+    with pytest.raises(ValueError, match="e1 must be a positive finite number"):
+        s.add_superellipsoid(e1=float("nan"))
+
+
+@pytest.mark.parametrize("e1, e2", [(1.0, 1.0), (5.0, 1.0), (1.0, 5.0), (5.0, 5.0), (5.0, 0.1), (0.1, 5.0)])
+def test_superellipsoid_hit_distance_is_exact_to_rounding(e1, e2):
+    """The reported t against the first root of N(o + t d) = 1 on the ray, in 50-digit
+    arithmetic: within 1e-14 relative up to the exponent range's top, 5, where the needles'
+    cusps make |N - 1| a poor measure of the error (docs/shapes.md, exponent range)."""
+    mp = pytest.importorskip("mpmath")
+    mp.mp.dps = 50
+    rng = np.random.default_rng(SEED + int(10 * e1 + e2))
+    scene, se = superellipsoid(e1, e2)
+    O, D = rays_at(se.center, rng, 200)
+    D = unit(D)
+    h = scene.intersect(O, D)
+    hits = np.flatnonzero(np.isfinite(h.t))[:30]
+    assert len(hits) >= 10
+    R, c, a = (np.asarray(x, float) for x in (se.R, se.center, se.radii))
+
+    def N1(i, t):    # N - 1 at o + t d, exactly (the shape's parameters as the tracer has them)
+        P = [mp.mpf(O[i, k]) + t * mp.mpf(D[i, k]) - mp.mpf(c[k]) for k in range(3)]
+        q = [abs(sum(mp.mpf(R[k, j]) * P[k] for k in range(3))) / mp.mpf(a[j]) for j in range(3)]
+        F = (q[0] ** (2 / mp.mpf(e2)) + q[1] ** (2 / mp.mpf(e2))) ** (mp.mpf(e2) / e1) + q[2] ** (2 / mp.mpf(e1))
+        return F ** (mp.mpf(e1) / 2) - 1
+
+    for i in hits:
+        t = mp.mpf(h.t[i])
+        lo, hi = t * (1 - mp.mpf("1e-9")), t * (1 + mp.mpf("1e-9"))
+        flo, fhi = N1(i, lo), N1(i, hi)
+        if flo * fhi > 0:       # a needle tip: in and out within the bracket; the first crossing
+            grid = [lo + (hi - lo) * k / 200 for k in range(201)]
+            vals = [N1(i, g) for g in grid]
+            k = next(k for k in range(200) if vals[k] * vals[k + 1] <= 0)
+            lo, hi, flo = grid[k], grid[k + 1], vals[k]
+        for _ in range(80):
+            mid = (lo + hi) / 2
+            fm = N1(i, mid)
+            if flo * fm <= 0:
+                hi = mid
+            else:
+                lo, flo = mid, fm
+        err = float(abs(t - lo) / lo)
+        assert err < 1e-14, f"e1={e1} e2={e2} ray {i}: t off by {err:.2e} relative"
+
+
 @pytest.mark.parametrize("e", [0.01, 0.1, 0.5])
 def test_flat_faces_on_the_bounding_box_are_entered(e):
     """A box-like shape's faces lie within rounding of its bounding box: rays entering through
@@ -471,8 +524,10 @@ def test_spawned_rays_do_not_hit_their_own_surface(precision):
     if not hasattr(tr.Scene, "spawn"):
         pytest.skip("Scene.spawn (the renderer's offset rule) not in this core")
     rng = np.random.default_rng(SEED + 9)
-    cases = [("superellipsoid", dict(radii=(1, 0.7, 1.3), e1=e1, e2=e2, rotation=((1, 2, 3), 40)), True)
-             for e1, e2 in [(0.1, 0.1), (0.5, 1.5), (1, 1), (2, 2)]]
+    # Exponents above 2 pinch the shape (not convex), up to the needles and cusps of 5.
+    cases = [("superellipsoid", dict(radii=(1, 0.7, 1.3), e1=e1, e2=e2, rotation=((1, 2, 3), 40)),
+              max(e1, e2) <= 2)
+             for e1, e2 in [(0.1, 0.1), (0.5, 1.5), (1, 1), (2, 2), (5, 1), (1, 5), (5, 5), (4, 0.1), (3.5, 5)]]
     cases += [("conoid", {}, False), ("cylindroid", dict(rotation=((0, 0, 1), 30)), False)]
     for kind, kw, convex in cases:
         s = tr.Scene()
@@ -486,11 +541,12 @@ def test_spawned_rays_do_not_hit_their_own_surface(precision):
         P = O + t[:, None] * D
         scale = 1.0 + np.abs(P).max(1)
         # Leaving on the ray's side (reflection, shadow rays): the surface must not be hit
-        # again near its origin; a convex shape not at all.
+        # again near its origin (there it would have the origin's normal; a pinched shape's
+        # next lobe can be near, at another angle); a convex shape not at all.
         W = unit(D - 2 * np.einsum("ij,ij->i", D, n)[:, None] * n)
         So = s.spawn(O, D, W, precision=precision)
         h2 = s.intersect(So, W, precision=precision)
-        near = h2.t < 1e-3 * scale
+        near = (h2.t < 1e-3 * scale) & (np.abs(np.einsum("ij,ij->i", h2.ng, ng)) > 0.99)
         assert not near.any(), f"{kind} {kw} {precision}: {near.sum()} reflected rays re-hit at t~0"
         if convex:
             assert not np.isfinite(h2.t).any(), f"{kind} {kw} {precision}: re-hit a convex shape"

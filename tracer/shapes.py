@@ -30,7 +30,7 @@ import numpy as np
 SUPERELLIPSOID_NREALS = 23
 RULED_NREALS = 29
 # Exponents the analytic superellipsoid accepts (docs/shapes.md, "Exponent range").
-EXPONENT_RANGE = (0.01, 4.0)
+EXPONENT_RANGE = (0.01, 5.0)
 CURVES = ("ellipse", "parabola", "serpentine")
 MIN_TRIANGLES = {"closed": 6, "patch": 2}
 
