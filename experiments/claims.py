@@ -28,11 +28,11 @@ from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleave
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
-             min_time=0.1, res_size=(48, 36), depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000],
-             literal_max_depth=8)
+             min_time=0.1, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
+             depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8)
 FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
-            min_time=0.3, res_size=(64, 48), depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000],
-            literal_max_depth=10)
+            min_time=0.3, res_size=(64, 48), res_repeats=9, res_min_time=0.5,
+            depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000], literal_max_depth=10)
 
 
 # ---- inputs from the other experiments ------------------------------------------------------
@@ -180,6 +180,11 @@ def growth(cfg):
     fns = {f"{a}x{b}": (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
                                                    accel="brute", threads=TIMING_THREADS, progress=False))
            for a, b in sizes}
+    # The resolution pair on its own, with more rounds: its verdict sits on a ratio (4x +- 20%)
+    # that short renders on a shared machine can miss by noise alone.
+    res_times = interleaved_medians(fns, repeats=cfg["res_repeats"], warmup=1,
+                                    desc="claims: resolution", min_time=cfg["res_min_time"])
+    fns = {}
     for d in cfg["depths"]:
         fns[f"depth {d}"] = (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute",
                                                    threads=TIMING_THREADS, progress=False, min_weight=0.0))
@@ -190,6 +195,7 @@ def growth(cfg):
         st = {}
         tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
         rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
+    times.update(res_times)
     return times, rays, sizes, primitive_count(scene)
 
 
