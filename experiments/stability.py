@@ -238,6 +238,17 @@ class Row:
     note: str = ""
     extra: dict = field(default_factory=dict)
 
+    def put(self, prec: str, value, ulps=None) -> None:
+        """Our value (and t error in ulps, if given) for one precision."""
+        if prec == "float32":
+            self.f32 = value
+            if ulps is not None:
+                self.ulps_f32 = ulps
+        else:
+            self.f64 = value
+            if ulps is not None:
+                self.ulps_f64 = ulps
+
     def limits(self) -> tuple:
         return tuple(self.limit) if isinstance(self.limit, (tuple, list)) else (self.limit, self.limit)
 
@@ -304,8 +315,7 @@ def _miss_fractions(row, scene, O, D, refs):
     """Fills a watertightness row: the fraction of rays that miss, ours in both precisions
     and Embree's (when it is among the references)."""
     for prec in PRECISIONS:
-        setattr(row, "f32" if prec == "float32" else "f64",
-                _frac(scene.intersect(O, D, precision=prec).geom_id < 0))
+        row.put(prec, _frac(scene.intersect(O, D, precision=prec).geom_id < 0))
     if "embree" in refs:
         e, _, _ = embree_hits(scene, O, D)
         row.embree = _frac(e.geom_id < 0)
@@ -416,7 +426,7 @@ def case_self_hits(scale, shift, quick=True, refs=()):
         h2 = scene.intersect(np.where(lit[:, None], S, 0), np.where(lit[:, None], L, 1),
                              tfar=1 - 1e-6, precision=prec)
         frac = _frac((h2.geom_id == hit.geom_id)[lit])
-        setattr(row, "f32" if prec == "float32" else "f64", frac)
+        row.put(prec, frac)
         if prec == "float32" and "embree" in refs:
             # Embree's intersector on our float32 spawn points (triangles only).
             tri_ids = [i for i, g in enumerate(scene.geometries) if g.kind == "mesh"]
@@ -546,10 +556,7 @@ def _triangle_case(row, V, O, D, refs, band=BAND_ULPS):
         clear = ~(np.abs(bmin) <= band * eps) & np.isfinite(bmin)
         wrong = clear & ((h.geom_id >= 0) != np.isfinite(t_ref))
         err = ulps(h.t * l, t_ref, prec)
-        if prec == "float32":
-            row.f32, row.ulps_f32 = _frac(wrong), _max(err)
-        else:
-            row.f64, row.ulps_f64 = _frac(wrong), _max(err)
+        row.put(prec, _frac(wrong), _max(err))
     if "embree" in refs:
         e, O32, D32 = embree_hits(scene, O, D)
         t_ref, bmin = ref_triangle(O32, D32, *rounded(V, "float32"))
@@ -637,7 +644,7 @@ def case_shared_edge(quick=True, refs=()):
         nan += int(np.count_nonzero(np.isnan(h.t) | ~np.isfinite(h.u) | ~np.isfinite(h.v)))
         Ok, Dk, _ = kernel_rays(O[:n], D[:n], prec)
         must = exact_hit(Ok, Dk, prec)
-        setattr(row, "f32" if prec == "float32" else "f64", _frac((h.geom_id[:n] < 0)[must]))
+        row.put(prec, _frac((h.geom_id[:n] < 0)[must]))
     if "embree" in refs:
         e, O32, D32 = embree_hits(scene, O[:n], D[:n])
         row.embree = _frac((e.geom_id < 0)[exact_hit(O32, D32, "float32")])
@@ -707,10 +714,7 @@ def _sphere_case(row, c, r, O, D, refs, band=BAND_ULPS):
         clear = np.abs(g) > band * eps
         wrong = clear & ((h.geom_id >= 0) != np.isfinite(t_ref))
         err = ulps(h.t * l, t_ref, prec)
-        if prec == "float32":
-            row.f32, row.ulps_f32 = _frac(wrong), _max(err)
-        else:
-            row.f64, row.ulps_f64 = _frac(wrong), _max(err)
+        row.put(prec, _frac(wrong), _max(err))
     if "mitsuba" in refs:
         Ok, Dk, _ = kernel_rays(O, D, "float32")     # the same float32 rays as ours
         cr, rr = rounded(c, "float32"), float(np.float32(r))
@@ -936,10 +940,7 @@ def _analytic_case(row, scene, O, D, ref, geom=0, band=BAND_ULPS):
         wrong = ~amb & ((h.geom_id >= 0) != np.isfinite(t_ref))
         err = ulps(h.t * l, t_ref, prec)
         val = (_frac(wrong), float(np.percentile(err, 99)) if err.size else 0.0)
-        if prec == "float32":
-            row.f32, row.ulps_f32 = val
-        else:
-            row.f64, row.ulps_f64 = val
+        row.put(prec, *val)
         row.extra[f"ulps max {prec}"] = _max(err)
         row.extra[f"left out {prec}"] = int(np.count_nonzero(amb))
     return row
@@ -1095,7 +1096,7 @@ def case_self_hits_shapes(quick=True, refs=()):
             near = h2.t * np.linalg.norm(L, axis=1) < 1e-3
             bad += int(np.count_nonzero(lit & (h2.geom_id == 0) & near))
             total += int(np.count_nonzero(lit))
-        setattr(row, "f32" if prec == "float32" else "f64", bad / max(1, total))
+        row.put(prec, bad / max(1, total))
     return row
 
 
@@ -1205,7 +1206,7 @@ def case_lengths(quick=True, refs=()):
                 with np.errstate(invalid="ignore"):
                     moved = np.abs(h.t * L - ref.t) > 1e-6 * ref.t
                 bad += int(np.count_nonzero((h.geom_id != ref.geom_id) | ((ref.geom_id >= 0) & moved)))
-        setattr(row, "f32" if prec == "float32" else "f64", bad / (n * len(lengths)))
+        row.put(prec, bad / (n * len(lengths)))
     if "embree" in refs:
         e0, _, _ = embree_hits(scene, O, D)
         bad = 0
@@ -1285,8 +1286,7 @@ def case_recursion_mitsuba(quick=True, refs=()):
     for prec in PRECISIONS:
         imgs[prec] = tr.render(scene, cam, w, h, spp=4, max_depth=8, min_weight=0.0, precision=prec,
                                progress=False)
-        setattr(row, "f32" if prec == "float32" else "f64",
-                float(np.abs(imgs[prec] - ref).sum() / max(np.abs(ref).sum(), 1e-300)))
+        row.put(prec, float(np.abs(imgs[prec] - ref).sum() / max(np.abs(ref).sum(), 1e-300)))
     own = float(np.abs(imgs["float32"] - imgs["float64"]).sum() / np.abs(imgs["float64"]).sum())
     row.note += (f"; ours float32 against ours float64: {own:.2g}. Mitsuba starts every bounce "
                  "(1 + max|p|) 8.9e-5 off the surface (measured through spawn_ray), ours a few "
@@ -1316,7 +1316,7 @@ def case_ior_one(quick=True, refs=()):
     for prec in PRECISIONS:
         a = tr.render(s, cam, w, h, precision=prec, progress=False).reshape(-1, 3)[lit]
         b = tr.render(s2, cam, w, h, max_depth=4, precision=prec, progress=False).reshape(-1, 3)[lit]
-        setattr(row, "f32" if prec == "float32" else "f64", _max(np.abs(a - b) / np.maximum(a, 1e-12)))
+        row.put(prec, _max(np.abs(a - b) / np.maximum(a, 1e-12)))
     if "mitsuba" in refs:
         a = mitsuba_render(s, cam, w, h).reshape(-1, 3)[lit]
         b = mitsuba_render(s2, cam, w, h, max_depth=4).reshape(-1, 3)[lit]
