@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import tracer as tr
+from experiments import shapes_convergence
 from tracer import shapes
 
 SEED = 20240605
@@ -461,28 +462,13 @@ CONVERGENCE = {
 }
 
 
-def convergence(add, Ns, res=160):
-    """Per N: fraction of camera rays where analytic and tessellated disagree on hit/miss, and
-    the mean |t_analytic - t_mesh| over rays both hit (shapes.convergence_table does the same)."""
-    O, D = tr.Camera((0.6, -4.0, 2.2), (0, 0, 0.3), (0, 0, 1), 32).rays(res, res)
-    O, D = O.reshape(-1, 3), D.reshape(-1, 3)
-    s = tr.Scene()
-    add(s, None)
-    ha = s.intersect(O, D)
-    rows = []
-    for n in Ns:
-        s = tr.Scene()
-        add(s, n)
-        hm = s.intersect(O, D)
-        a, m = np.isfinite(ha.t), np.isfinite(hm.t)
-        rows.append((np.mean(a != m), np.abs(ha.t[a & m] - hm.t[a & m]).mean()))
-    return np.array(rows)
-
-
 @pytest.mark.parametrize("shape", list(CONVERGENCE))
 def test_tessellation_converges_at_the_chord_rate(shape):
+    # Fraction of camera rays where analytic and tessellated disagree on hit/miss, and the mean
+    # |t_analytic - t_mesh| over rays both hit, measured as the experiment measures them.
     Ns = np.array([100, 400, 1600, 6400])
-    rows = convergence(CONVERGENCE[shape], Ns)
+    measured = shapes_convergence.measure(CONVERGENCE[shape], Ns, 160)
+    rows = np.array([(r["hit_miss"], r["gap_mean"]) for r in measured])
     # Chord error of a mesh of N triangles ~ h^2 ~ 1/N: the distance gap falls ~4x per 4x N.
     # The fitted slope of log(gap) against log(N) must be -1 within 0.2 (measured -0.93..-1.0).
     slope = np.polyfit(np.log(Ns), np.log(rows[:, 1]), 1)[0]
