@@ -288,9 +288,9 @@ static inline const unsigned char *leaf_records(const bvh *b, int64_t ref, int32
  * node's children overlap instead of waiting one after another. */
 static inline void prefetch_ref(const bvh *b, int64_t ref) {
 #if defined(__GNUC__)
-    /* A node, or a leaf's first record if it is a group of triangles (the common case). */
+    /* A node, or the head of a leaf (tr_prims.c). */
     const char *p = ref >= 0 ? (const char *)&b->nodes[ref] : (const char *)b->prims + (~ref >> 8);
-    const size_t bytes = ref >= 0 ? sizeof(bvh4_node) : sizeof(prim_header) + sizeof(triangle4);
+    const size_t bytes = ref >= 0 ? sizeof(bvh4_node) : PRIM_LEAF_HEAD_BYTES;
     for (size_t at = 0; at < bytes; at += 64) __builtin_prefetch(p + at);
 #endif
 }

@@ -35,6 +35,8 @@ TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit 
  * reals as the scene stores them). */
 typedef struct { int32_t prim, kind; } prim_header;
 #define LEAF_TRIANGLE4 (-1)
+/* Bytes of a leaf's usual first record (a triangle group): what is worth prefetching. */
+#define PRIM_LEAF_HEAD_BYTES (sizeof(prim_header) + sizeof(triangle4))
 
 static size_t prim_record_size(const tr_scene *s, int32_t i) {
     return sizeof(prim_header) + (size_t)(s->off[i + 1] - s->off[i]) * sizeof(real);
