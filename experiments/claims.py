@@ -177,17 +177,16 @@ def growth(cfg):
     scene, camera, _ = six_spheres(100)      # a mirror and a glass sphere: the ray tree can grow
     w, h = cfg["res_size"]
     sizes = [(w, h), (2 * w, 2 * h)]
-    fns = {f"{a}x{b}": (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
-                                                   accel="brute", threads=TIMING_THREADS, progress=False))
-           for a, b in sizes}
+    by_size = {f"{a}x{b}": (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
+                                                       accel="brute", threads=TIMING_THREADS, progress=False))
+               for a, b in sizes}
     # The resolution pair on its own, with more rounds: its verdict sits on a ratio (4x +- 20%)
     # that short renders on a shared machine can miss by noise alone.
-    res_times = interleaved_medians(fns, repeats=cfg["res_repeats"], warmup=1,
+    res_times = interleaved_medians(by_size, repeats=cfg["res_repeats"], warmup=1,
                                     desc="claims: resolution", min_time=cfg["res_min_time"])
-    fns = {}
-    for d in cfg["depths"]:
-        fns[f"depth {d}"] = (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute",
-                                                   threads=TIMING_THREADS, progress=False, min_weight=0.0))
+    fns = {f"depth {d}": (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute",
+                                                threads=TIMING_THREADS, progress=False, min_weight=0.0))
+           for d in cfg["depths"]}
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="claims: growth",
                                 min_time=cfg["min_time"])
     rays = {}
