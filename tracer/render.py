@@ -25,7 +25,7 @@ def _scene_tables(scene: Scene):
 def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, max_depth: int = 5,
            accel: str = "bvh", precision: str = "float64", threads=None, progress=None,
            stats: dict | None = None, min_weight: float = MIN_WEIGHT, accel_params: dict | None = None,
-           **more_accel_params) -> np.ndarray:
+           rows: tuple[int, int] | None = None, **more_accel_params) -> np.ndarray:
     """Render a (height, width, 3) float32 linear-RGB radiance image.
 
     Accelerator parameters go as keywords (accel="grid", resolution=32) or, for one whose name
@@ -36,13 +36,20 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     pruned) and traversal counters (nodes_visited, cells_visited, prims_tested).
     min_weight: adaptive depth control (Hall & Greenberg 1983): a specular branch whose path
     throughput falls below it is not traced (it could add at most min_weight times its
-    radiance). 0 traces the whole ray tree up to max_depth, as Mitsuba's Whitted integrator."""
+    radiance). 0 traces the whole ray tree up to max_depth, as Mitsuba's Whitted integrator.
+    rows: (y0, y1) renders only rows y0 .. y1 - 1 of the image and returns that (y1 - y0, width,
+    3) band; every pixel depends on its own position only, so bands (tracer.distributed renders
+    them on workers) stacked in order are bit-identical to the whole image."""
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a tr.Camera, got {camera!r}")
     for name, value in (("width", width), ("height", height)):
         if int(value) != value or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     width, height = int(width), int(height)
+    y_first, y_end = (0, height) if rows is None else rows
+    if not (int(y_first) == y_first and int(y_end) == y_end and 0 <= y_first < y_end <= height):
+        raise ValueError(f"rows must be (y0, y1) with 0 <= y0 < y1 <= height ({height}), got {rows!r}")
+    y_first, y_end = int(y_first), int(y_end)
     spp_side(spp)
     if int(max_depth) != max_depth or max_depth < 0:
         raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
@@ -73,24 +80,24 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     t0 = time.perf_counter()
     band = max(1, min(height, 16))
     bar = None
-    y = 0
-    while y < height:
-        y1 = min(height, y + band)
+    y = y_first
+    while y < y_end:
+        y1 = min(y_end, y + band)
         run(y, y1)
         y = y1
         elapsed = time.perf_counter() - t0
-        if bar is None and y < height and progress is not False and (progress or elapsed > 0.5):
-            est = elapsed / y * height
+        if bar is None and y < y_end and progress is not False and (progress or elapsed > 0.5):
+            est = elapsed / (y - y_first) * (y_end - y_first)
             if progress or est > 2.0:
-                bar = _bar(height, y)
+                bar = _bar(y_end - y_first, y - y_first)
         if bar is not None:
-            bar.update(y1 - bar.n)
+            bar.update(y1 - y_first - bar.n)
     if bar is not None:
         bar.close()
     if stats is not None:
         stats.update(totals)
         stats["time"] = time.perf_counter() - t0
-    return image
+    return image if rows is None else image[y_first:y_end].copy()
 
 
 def _bar(total, done):
