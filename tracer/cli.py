@@ -3,6 +3,10 @@
     tracer render SCENE.toml -o out.png [--accel NAME] [--spp N] [--size WxH] [--depth N]
                                         [--threads N] [--precision float32|float64]
     tracer check SCENE.toml ...         (reference.check: the tracer against Embree and Mitsuba)
+    tracer sweep SWEEP.toml -o OUTDIR   (tracer.sweep: a matrix of scenes x accelerators x ...)
+
+`render` and `sweep` run in this process, or with --workers N / --scheduler ADDR on Dask
+(tracer.distributed; render then computes bands of rows on the workers, bit-identically).
 
 `render` takes its settings from the scene file's [render] table; options given on the command
 line override them. The output format follows the suffix: .png (8-bit sRGB), .exr or .npy
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import distributed, sweep
 from .imageio import FORMATS, image_format, write_image
 from .render import render
 from .scene import accelerator_params
@@ -85,7 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--accel-param", action="append", default=[], metavar="NAME=VALUE",
                         help="an accelerator parameter, e.g. --accel-param max_depth=12 with "
                         "--accel octree (repeatable; tr.accelerator_params(name) lists them)")
+    distributed.add_options(render)
     render.set_defaults(run=run_render)
+    sweep.add_parser(commands)
 
     # `check` belongs to reference/check.py, which parses its own arguments (see main()).
     commands.add_parser(
@@ -136,11 +143,17 @@ def run_render(args) -> int:
     t0 = time.perf_counter()
     try:
         params = accel_params(settings["accel"], args.accel_param)
-        image = render(scene, camera, settings["width"], settings["height"],
-                       spp=settings["spp"], max_depth=settings["max_depth"],
-                       accel=settings["accel"], precision=settings["precision"],
-                       threads=args.threads, accel_params=params)
-    except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, ...)
+        kw = dict(spp=settings["spp"], max_depth=settings["max_depth"], accel=settings["accel"],
+                  precision=settings["precision"], accel_params=params)
+        if args.workers or args.scheduler:      # bands of rows on Dask workers
+            with distributed.executor(args.workers, args.scheduler) as ex:
+                image = distributed.render_tiles(ex, scene, camera, settings["width"],
+                                                 settings["height"], threads=args.threads or 1,
+                                                 **kw)
+        else:
+            image = render(scene, camera, settings["width"], settings["height"],
+                           threads=args.threads, **kw)
+    except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, no Dask)
         return _fail(str(exc), EXIT_USAGE)
     seconds = time.perf_counter() - t0
     try:
