@@ -3,10 +3,10 @@
 #   - Debian's libllvm19, which Mitsuba's llvm_ad_rgb variant needs (the system LLVM aborts;
 #     reference/mitsuba.py finds libLLVM-19.so itself and falls back to scalar_rgb without it);
 #   - the package, built in place (its C core compiles here), with the extras named in $1
-#     (default: reference,test,experiments).
+#     (default: reference,test,experiments,distributed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-extras="${1:-reference,test,experiments}"
+extras="${1:-reference,test,experiments,distributed}"
 if ! ls /usr/lib/*/libLLVM-19.so >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
     if [ "$(id -u)" = 0 ]; then
         apt-get update -qq && apt-get install -y -qq libllvm19 >/dev/null \
