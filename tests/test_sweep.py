@@ -1,7 +1,6 @@
 """Sweeps (tracer.sweep) and Dask execution (tracer.distributed): the same rows in-process and on
 a LocalCluster, resumption, error rows, a worker killed mid-sweep, tile renders bit-identical to
 a local render, and spec errors naming the file and key."""
-import json
 import os
 import signal
 import subprocess
@@ -236,12 +235,42 @@ def test_render_measure_compares_with_the_brute_force_render(tmp_path):
             assert r["render_max_abs"] < 1e-3
 
 
-# ---- on a LocalCluster ----------------------------------------------------------------------------
+def test_the_in_process_path_imports_no_dask(spec, tmp_path):
+    code = ("import sys, tracer.cli, tracer.sweep as s; "
+            f"s.run_sweep({str(spec)!r}, {str(tmp_path / 'out')!r}, progress=False); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "[]"
+
+
+def test_cli_bad_scheduler_address_exits_2(spec, tmp_path):
+    pytest.importorskip("distributed")
+    run = subprocess.run([sys.executable, "-m", "tracer.cli", "sweep", str(spec), "-o",
+                          str(tmp_path / "out"), "--scheduler", "nohost"], capture_output=True,
+                         text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert "cannot reach the Dask scheduler at 'nohost'" in run.stderr
+
+
+# ---- on a LocalCluster --------------------------------------------------------------------
 def test_cluster_rows_equal_in_process_rows(spec, tmp_path, cluster):
     local = sweep.run_sweep(spec, tmp_path / "local", progress=False)
     remote = sweep.run_sweep(spec, tmp_path / "remote", cluster, progress=False)
     assert remote.computed == 12 and remote.errors == 0
     assert deterministic(remote.rows) == deterministic(local.rows)
+    assert all(r["host"] and r["cpu"] and r["cores"] >= 1 for r in remote.rows)
+
+
+def test_each_scene_is_sent_to_the_workers_once(spec, tmp_path, cluster, monkeypatch):
+    shared = []
+    real_share = cluster.share
+    monkeypatch.setattr(cluster, "share", lambda obj: shared.append(obj) or real_share(obj))
+    out = sweep.run_sweep(spec, tmp_path / "out", cluster, progress=False)
+    assert out.computed == 12
+    assert [v.name for v in shared] == ["a", "b"]       # 2 scenes, 12 cells
+    assert all(v.scene._cores == {} for v in shared)    # sent without C structures
 
 
 def test_cluster_error_row(tmp_path, cluster):

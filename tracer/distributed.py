@@ -104,8 +104,9 @@ class DaskExecutor:
         if scheduler is not None:
             try:
                 self.client = Client(scheduler, timeout=30)
-            except (OSError, TimeoutError) as exc:
-                raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: "
+                                 f"{exc}") from None
             self.description = f"Dask cluster at {scheduler}"
         else:
             if int(workers) != workers or workers < 1:
@@ -193,7 +194,8 @@ def render_tiles(ex, scene, camera, width: int, height: int, bands: int | None =
     shared = ex.share(portable(scene))
     settings = dict(settings, threads=threads)
     image = np.zeros((int(height), int(width), 3), dtype=np.float32)
-    for i, out in ex.run(_render_band, [(shared, camera, width, height, r, settings) for r in rows]):
+    calls = [(shared, camera, width, height, r, settings) for r in rows]
+    for i, out in ex.run(_render_band, calls):
         if isinstance(out, Failed):
             raise out.exc
         y0, y1 = rows[i]

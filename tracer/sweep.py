@@ -3,6 +3,10 @@ in this process or on a Dask cluster (tracer.distributed). The spec format is do
 
     tracer sweep SWEEP.toml -o OUTDIR [--workers N | --scheduler ADDR] [--retry-errors]
 
+    out = run_sweep("sweep.toml", "out")                  # in this process; out.rows, .computed
+    with distributed.executor(workers=2) as ex:           # or scheduler="tcp://HOST:8786"
+        out = run_sweep("sweep.toml", "out", ex)
+
 writes OUTDIR/NAME.csv (one row per cell), OUTDIR/NAME.md (a table per measure) and
 OUTDIR/NAME.png (a plot per measure), and keeps each finished cell in OUTDIR/NAME.cells/KEY.json,
 KEY a hash of the cell's inputs (scene content, accelerator, parameters, precision, rays,
@@ -648,8 +652,8 @@ def plot_sweep(sweep: Sweep, rows: list, path: Path):
     except ImportError:
         return None
     labels = [" ".join(str(r[c]) for c in CELL_COLUMNS if r.get(c) not in (None, "")) for r in rows]
-    fig, axes = plt.subplots(1, len(measures), figsize=(4.5 * len(measures), 0.8 + 0.22 * len(rows)),
-                             squeeze=False, sharey=True)
+    size = (4.5 * len(measures), 0.8 + 0.22 * len(rows))
+    fig, axes = plt.subplots(1, len(measures), figsize=size, squeeze=False, sharey=True)
     y = np.arange(len(rows))
     for ax, m in zip(axes[0], measures):
         col = PLOTTED[m]
