@@ -659,6 +659,7 @@ def plot_sweep(sweep: Sweep, rows: list, path: Path):
         col = PLOTTED[m]
         values = [float(r[col]) if r.get(col) not in (None, "") else np.nan for r in rows]
         ax.barh(y, values, color="C0")
+        ax.set_xlim(left=0)
         ax.set_title(f"{m}: {col}", fontsize=9)
         ax.tick_params(labelsize=7)
     axes[0][0].set_yticks(y, labels)
