@@ -178,7 +178,7 @@ def format_params(params: dict) -> str:
     return " ".join(f"{k}={v}" for k, v in params.items())
 
 
-def _param_value(value, name: str, definition: dict, where: Where):
+def _param_value(value, definition: dict, where: Where):
     """Check a parameter value's type against tr.accelerator_params (ranges are the core's:
     a value out of range gives the cell an error row)."""
     kind = definition["type"]
@@ -232,7 +232,7 @@ def _read_accelerators(raw, where: Where) -> dict:
             values = value if isinstance(value, list) else [value]
             if not values:
                 raise pw.error("expected a value or a non-empty list of values, got []")
-            params[pname] = [_param_value(v, pname, defs[pname],
+            params[pname] = [_param_value(v, defs[pname],
                                           pw.index(i) if isinstance(value, list) else pw)
                              for i, v in enumerate(values)]
         out[name] = params
