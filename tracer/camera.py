@@ -12,20 +12,42 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validate import int_in_range, real_array, unit
+
+# Largest images and sample counts (README, "Limits"): checked before anything is allocated.
+MAX_SPP = 1024 ** 2             # a 1024 x 1024 sub-pixel grid
+MAX_PIXELS = 8192 ** 2          # width * height; the float32 image is then 768 MiB
+MAX_SAMPLES = 2 ** 40           # spp * width * height, camera rays of one render
+
 
 def _vec3(value, name):
-    a = np.asarray(value, dtype=np.float64)
+    a = real_array(value, f"Camera {name}")
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"Camera {name} must be 3 finite numbers, got {value!r}")
     return tuple(float(x) for x in a)
 
 
 def spp_side(spp: int) -> int:
-    """k for spp = k*k; ValueError otherwise."""
-    k = math.isqrt(int(spp)) if int(spp) > 0 else 0
-    if int(spp) != spp or k < 1 or k * k != spp:
+    """k for spp = k*k <= MAX_SPP; ValueError otherwise."""
+    n = int_in_range("spp", spp, 1, MAX_SPP)
+    k = math.isqrt(n)
+    if k * k != n:
         raise ValueError(f"spp must be a square k*k >= 1 (1, 4, 9, 16, ...), got {spp!r}")
     return k
+
+
+def image_size(width, height, spp=1) -> tuple[int, int]:
+    """(width, height) as ints, checked against MAX_PIXELS and, with spp, MAX_SAMPLES."""
+    w = int_in_range("width", width, 1, MAX_PIXELS)
+    h = int_in_range("height", height, 1, MAX_PIXELS)
+    if w * h > MAX_PIXELS:
+        raise ValueError(f"image size {w}x{h} has {w * h} pixels; at most {MAX_PIXELS} "
+                         f"(8192x8192) are allowed")
+    spp_side(spp)
+    if int(spp) * w * h > MAX_SAMPLES:
+        raise ValueError(f"spp * width * height = {int(spp) * w * h} camera samples; at most "
+                         f"{MAX_SAMPLES} (2**40) are allowed")
+    return w, h
 
 
 @dataclass(frozen=True)
@@ -38,28 +60,58 @@ class Camera:
     def __post_init__(self):
         for name in ("origin", "target", "up"):
             object.__setattr__(self, name, _vec3(getattr(self, name), name))
-        fov = float(self.fov)
-        if not (0.0 < fov < 180.0):
+        fov = float(self.fov) if isinstance(self.fov, (int, float, np.number)) else math.nan
+        if isinstance(self.fov, (bool, np.bool_)) or not (0.0 < fov < 180.0):
             raise ValueError(f"Camera fov must be in (0, 180) degrees, got {self.fov!r}")
         object.__setattr__(self, "fov", fov)
-        f = np.subtract(self.target, self.origin)
-        if np.linalg.norm(f) == 0:
+        with np.errstate(over="ignore"):
+            f = np.subtract(self.target, self.origin)
+        if not np.all(np.isfinite(f)):
+            raise ValueError(f"Camera target - origin overflows: {f.tolist()}")
+        if not np.any(f):
             raise ValueError("Camera target must differ from origin")
-        if np.linalg.norm(np.cross(f, self.up)) == 0:
-            raise ValueError("Camera up must not be parallel to the viewing direction")
+        unit(self.up, "Camera up")
+        self.frame()
 
     def frame(self):
-        """(forward, right, up) unit vectors, as Mitsuba's look_at builds them."""
-        o = np.asarray(self.origin)
-        f = np.asarray(self.target) - o
-        f = f / np.linalg.norm(f)
-        r = np.cross(f, self.up)
-        r = r / np.linalg.norm(r)
+        """(forward, right, up) unit vectors, as Mitsuba's look_at builds them. Every vector
+        is scaled before it is normalised, so huge or tiny origins and up vectors work."""
+        f = unit(np.subtract(self.target, self.origin), "Camera target - origin")
+        r = np.cross(f, unit(self.up, "Camera up"))
+        if np.max(np.abs(r)) < 1e-12:
+            raise ValueError("Camera up must not be parallel to the viewing direction")
+        r = unit(r, "Camera right")
         u = np.cross(r, f)
         return f, r, u
 
+    @classmethod
+    def framing(cls, scene, direction=(0.0, 0.0, -1.0), fov=40.0, up=(0.0, 1.0, 0.0),
+                aspect=4 / 3, margin=1.0):
+        """A camera looking along `direction` at the centre of the scene's bounds, from just
+        far enough that the bounding sphere (`margin` times the box's half diagonal) fits both
+        the vertical `fov` and the horizontal one of an image of `aspect` = width / height."""
+        d = unit(direction, "direction")
+        aspect = float(aspect)
+        if not (math.isfinite(aspect) and aspect > 0):
+            raise ValueError(f"aspect must be a positive number (width / height), got {aspect!r}")
+        margin = float(margin)
+        if not (math.isfinite(margin) and margin > 0):
+            raise ValueError(f"margin must be a positive number, got {margin!r}")
+        cls(fov=fov, up=up)                       # checks fov and up
+        if not scene.geometries:
+            raise ValueError("cannot frame an empty scene (it has no geometry)")
+        center, radius = bounding_sphere(scene)
+        if not radius > 0:
+            raise ValueError(f"cannot frame the scene: its bounds have zero size at "
+                             f"{center.tolist()}")
+        half_v = math.radians(float(fov)) / 2.0
+        half_h = math.atan(math.tan(half_v) * aspect)
+        distance = margin * radius / math.sin(min(half_v, half_h))
+        return cls(origin=center - distance * d, target=center, up=up, fov=fov)
+
     def rays(self, width: int, height: int, spp: int = 1):
         """Primary rays: origins and unit directions, shape (height, width, spp, 3)."""
+        width, height = image_size(width, height, spp)
         k = spp_side(spp)
         f, r, u = self.frame()
         th = math.tan(math.radians(self.fov) / 2.0)
@@ -79,3 +131,14 @@ class Camera:
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         o = np.broadcast_to(np.asarray(self.origin), d.shape).copy()
         return o, d
+
+
+def bounding_sphere(scene):
+    """(centre, radius) of the sphere around the scene's bounding box (half its diagonal),
+    computed without overflow for coordinates up to the float64 limit."""
+    lo, hi = scene.bounds()
+    center = lo / 2 + hi / 2
+    half = hi / 2 - lo / 2
+    m = float(np.max(np.abs(half)))
+    radius = m * float(np.linalg.norm(half / m)) if m > 0 else 0.0
+    return center, radius

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from . import _core
-from .camera import Camera, spp_side
+from .camera import Camera, image_size
 from .materials import pack
 from .scene import Scene, _precision, _threads
 
@@ -42,15 +42,11 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     them on workers) stacked in order are bit-identical to the whole image."""
     if not isinstance(camera, Camera):
         raise ValueError(f"camera must be a tr.Camera, got {camera!r}")
-    for name, value in (("width", width), ("height", height)):
-        if int(value) != value or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    width, height = int(width), int(height)
+    width, height = image_size(width, height, spp)     # before the image is allocated
     y_first, y_end = (0, height) if rows is None else rows
     if not (int(y_first) == y_first and int(y_end) == y_end and 0 <= y_first < y_end <= height):
         raise ValueError(f"rows must be (y0, y1) with 0 <= y0 < y1 <= height ({height}), got {rows!r}")
     y_first, y_end = int(y_first), int(y_end)
-    spp_side(spp)
     if int(max_depth) != max_depth or max_depth < 0:
         raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
     min_weight = float(min_weight)
@@ -61,9 +57,9 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     both = sorted(set(accel_params or {}) & set(more_accel_params))
     if both:
         raise ValueError(f"accelerator parameter {both[0]!r} given twice (keyword and accel_params)")
-    cap = scene._accel(accel, bits, {**(accel_params or {}), **more_accel_params})
-    core = scene._core(bits)
-    mats, lights = _scene_tables(scene)
+    with scene._lock:       # one state of the scene, though another thread may add to it
+        core, cap = scene._prepared(accel, bits, {**(accel_params or {}), **more_accel_params})
+        mats, lights = _scene_tables(scene)
     f, r, u = camera.frame()
     th = math.tan(math.radians(camera.fov) / 2.0)     # as Camera.rays computes it
     cam = np.ascontiguousarray(np.concatenate([camera.origin, f, r, u, [th]]), np.float64)

@@ -7,6 +7,7 @@ a precision builds that structure. Both are cached until the scene changes.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -15,6 +16,7 @@ import numpy as np
 from . import _core
 from . import shapes as _shapes
 from .materials import as_material
+from .validate import real_array
 
 # Geometry kinds shared with the C core (tr_core.h, TR_GEOM_*).
 GEOM_KINDS = {"mesh": 0, "sphere": 1, "superellipsoid": 2, "conoid": 3, "cylindroid": 4}
@@ -62,20 +64,40 @@ class Hits:
         return f"Hits(n={n}, hit={int(np.count_nonzero(self.geom_id >= 0))})"
 
 
-def _array(value, name, dtype=np.float64, ndim=2, cols=3):
-    try:
-        a = np.asarray(value)
-    except Exception as exc:  # pragma: no cover - numpy raises for ragged input
-        raise ValueError(f"{name} must be an array of shape (N, {cols}): {exc}") from None
-    if a.dtype == object or not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
-        raise ValueError(f"{name} must be numeric, got dtype {a.dtype}")
-    if ndim == 2 and (a.ndim != 2 or a.shape[1] != cols):
+def _array(value, name, cols=3, copy=True):
+    """A float64 (N, cols) array of `value` (real numbers only; see validate.real_array)."""
+    a = real_array(value, name, copy=copy)
+    if a.ndim != 2 or a.shape[1] != cols:
         raise ValueError(f"{name} must have shape (N, {cols}), got {a.shape}")
-    return np.ascontiguousarray(a, dtype=dtype)
+    return a
+
+
+def _faces(faces, nvertices: int) -> np.ndarray:
+    """(F, 3) int32 vertex indices, from integers or integral floats, checked against the
+    vertex count in their own type (a uint64 2**64-1 is reported as itself)."""
+    try:
+        F = np.asarray(faces)
+    except (TypeError, ValueError) as exc:      # ragged nested sequences
+        raise ValueError(f"faces must be an array of shape (F, 3): {exc}") from None
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"faces must have shape (F, 3), got {F.shape}")
+    if F.dtype.kind not in "iuf":
+        raise ValueError(f"faces must be integer vertex indices, got dtype {F.dtype}")
+    if F.size == 0:
+        return np.zeros((0, 3), np.int32)
+    if F.dtype.kind == "f" and not np.all(np.isfinite(F) & (np.mod(F, 1) == 0)):
+        raise ValueError(f"faces must be integer indices, got dtype {F.dtype} with "
+                         f"non-integral values")
+    lo, hi = F.min(), F.max()
+    if lo < 0 or hi >= nvertices:
+        show = (lambda x: f"{x.item():g}") if F.dtype.kind == "f" else str
+        raise ValueError(f"faces index out of range: indices must be in [0, {nvertices}), "
+                         f"got min {show(lo)} max {show(hi)}")
+    return F.astype(np.int32)
 
 
 def _vec3(value, name):
-    a = np.asarray(value, dtype=np.float64)
+    a = real_array(value, name)
     if a.shape != (3,):
         raise ValueError(f"{name} must be 3 numbers, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -115,12 +137,17 @@ class Scene:
         self._lights: list[tuple[np.ndarray, np.ndarray]] = []
         self._cores: dict = {}      # precision bits -> C scene capsule
         self._accels: dict = {}     # (name, params, bits) -> (capsule, build stats)
+        # Held while the scene changes and while a query picks its C scene and accelerator,
+        # so that add_* from another thread never pairs a structure with the wrong scene.
+        # Queries keep their pair alive and run on it after releasing the lock.
+        self._lock = threading.RLock()
 
     # ---- construction -------------------------------------------------------------------
     def _add(self, geom: Geometry) -> int:
-        self._geoms.append(geom)
-        self._changed()
-        return len(self._geoms) - 1
+        with self._lock:
+            self._geoms.append(geom)
+            self._changed()
+            return len(self._geoms) - 1
 
     def _changed(self):
         self._cores.clear()
@@ -183,20 +210,10 @@ class Scene:
     def add_mesh(self, vertices, faces, material=None, smooth=False, normals=None) -> int:
         """Triangle mesh: vertices (V, 3) float, faces (F, 3) int (counter-clockwise = front).
         smooth=True interpolates vertex normals (given, or area-weighted from the faces)."""
-        V = _array(vertices, "vertices")
-        if not np.all(np.isfinite(V)):
+        V = _array(vertices, "vertices")        # copies: later changes to the caller's
+        if not np.all(np.isfinite(V)):          # arrays do not reach the scene
             raise ValueError("vertices must be finite (found NaN or inf)")
-        F_in = np.asarray(faces)
-        if F_in.ndim != 2 or F_in.shape[1] != 3:
-            raise ValueError(f"faces must have shape (F, 3), got {F_in.shape}")
-        if F_in.size and not np.issubdtype(F_in.dtype, np.integer):
-            if not np.all(np.mod(F_in, 1) == 0):
-                raise ValueError(f"faces must be integer indices, got dtype {F_in.dtype}")
-        F = np.ascontiguousarray(F_in, dtype=np.int64)
-        if F.size and (F.min() < 0 or F.max() >= len(V)):
-            raise ValueError(f"faces index out of range: indices must be in [0, {len(V)}), "
-                             f"got min {F.min()} max {F.max()}")
-        F = F.astype(np.int32)
+        F = _faces(faces, len(V))
         N = None
         if normals is not None:
             N = _array(normals, "normals")
@@ -212,13 +229,14 @@ class Scene:
     def add_point_light(self, position, intensity=(1.0, 1.0, 1.0)):
         """Isotropic point light; intensity is RGB radiant intensity in W/sr."""
         p = _vec3(position, "position")
-        i = np.asarray(intensity, dtype=np.float64)
+        i = real_array(intensity, "intensity")
         if i.ndim == 0:
             i = np.repeat(i, 3)
         if i.shape != (3,) or not np.all(np.isfinite(i)) or np.any(i < 0):
             raise ValueError(f"intensity must be 3 finite non-negative numbers, got {intensity!r}")
-        self._lights.append((p, i))
-        return len(self._lights) - 1
+        with self._lock:
+            self._lights.append((p, i))
+            return len(self._lights) - 1
 
     # ---- inspection ---------------------------------------------------------------------
     @property
@@ -243,45 +261,56 @@ class Scene:
 
     def bounds(self):
         """(lo, hi) of all geometry, float64 (empty scene: zeros)."""
-        if not self._geoms:
-            return np.zeros(3), np.zeros(3)
-        lo, hi = _core.scene_bounds(self._core(64))
+        with self._lock:
+            if not self._geoms:
+                return np.zeros(3), np.zeros(3)
+            core = self._core(64)
+        lo, hi = _core.scene_bounds(core)
         return np.array(lo), np.array(hi)
 
     # ---- C scene and accelerators ------------------------------------------------------
     def _core(self, bits: int):
-        core = self._cores.get(bits)
-        if core is None:
-            geoms = [(GEOM_KINDS[g.kind], i, int(g.smooth), g.vertices, g.faces,
-                      g.normals if g.smooth else None, np.ascontiguousarray(g.params, np.float64))
-                     for i, g in enumerate(self._geoms)]
-            core = self._cores[bits] = _core.scene_new(bits, geoms)
-        return core
+        with self._lock:
+            core = self._cores.get(bits)
+            if core is None:
+                geoms = [(GEOM_KINDS[g.kind], i, int(g.smooth), g.vertices, g.faces,
+                          g.normals if g.smooth else None,
+                          np.ascontiguousarray(g.params, np.float64))
+                         for i, g in enumerate(self._geoms)]
+                core = self._cores[bits] = _core.scene_new(bits, geoms)
+            return core
 
     def _accel(self, accel: str, bits: int, params: dict):
-        key = (accel, tuple(sorted(params.items())), bits)
-        entry = self._accels.get(key)
-        if entry is None:
-            core = self._core(bits)
-            t0 = time.perf_counter()
-            capsule, stats = _core.accel_build(core, accel, params)
-            stats["time"] = time.perf_counter() - t0
-            entry = self._accels[key] = (capsule, stats)
-        return entry[0]
+        with self._lock:
+            key = (accel, tuple(sorted(params.items())), bits)
+            entry = self._accels.get(key)
+            if entry is None:
+                core = self._core(bits)
+                t0 = time.perf_counter()
+                capsule, stats = _core.accel_build(core, accel, params)
+                stats["time"] = time.perf_counter() - t0
+                entry = self._accels[key] = (capsule, stats)
+            return entry[0]
+
+    def _prepared(self, accel: str, bits: int, params: dict):
+        """(C scene, accelerator) of one state of the scene, for one query."""
+        with self._lock:
+            return self._core(bits), self._accel(accel, bits, params)
 
     def build(self, accel: str = "bvh", precision: str = "float64", **accel_params) -> dict:
         """Build (or rebuild) an accelerator now; returns its build statistics:
         time (s), nodes, leaves, memory (bytes), max_depth, and accelerator-specific entries."""
         bits = _precision(precision)
         key = (accel, tuple(sorted(accel_params.items())), bits)
-        self._accels.pop(key, None)
-        self._accel(accel, bits, accel_params)
-        return dict(self._accels[key][1])
+        with self._lock:
+            self._accels.pop(key, None)
+            self._accel(accel, bits, accel_params)
+            return dict(self._accels[key][1])
 
     # ---- queries ------------------------------------------------------------------------
     def _rays(self, origins, directions, tnear, tfar):
-        O = _array(origins, "origins")
-        D = _array(directions, "directions")
+        O = _array(origins, "origins", copy=False)
+        D = _array(directions, "directions", copy=False)
         if O.shape != D.shape:
             if O.shape[0] == 1:
                 O = np.ascontiguousarray(np.broadcast_to(O, D.shape))
@@ -292,7 +321,7 @@ class Scene:
         n = O.shape[0]
 
         def interval(value, name):
-            a = np.asarray(value, dtype=np.float64)
+            a = real_array(value, name, copy=False)
             if a.ndim == 0:
                 return np.full(n, float(a))
             if a.shape != (n,):
@@ -306,13 +335,13 @@ class Scene:
         bits = _precision(precision)
         O, D, tn, tf = self._rays(origins, directions, tnear, tfar)
         nthreads = _threads(threads)
-        cap = self._accel(accel, bits, accel_params)
+        core, cap = self._prepared(accel, bits, accel_params)
         n = len(O)
         t, u, v = np.empty(n), np.empty(n), np.empty(n)
         geom_id, prim_id = np.empty(n, np.int32), np.empty(n, np.int32)
         ng = np.empty((n, 3))
         counters = tuple(np.empty(n, np.int64) for _ in range(4)) if stats else None
-        _core.intersect(self._core(bits), cap, O, D, tn, tf, t, geom_id, prim_id, u, v, ng,
+        _core.intersect(core, cap, O, D, tn, tf, t, geom_id, prim_id, u, v, ng,
                         *(counters or (None, None, None, None)), nthreads)
         return Hits(t, geom_id, prim_id, u, v, ng, counters)
 
@@ -321,9 +350,9 @@ class Scene:
         """True where some surface is hit with tnear <= t <= tfar (any hit)."""
         bits = _precision(precision)
         O, D, tn, tf = self._rays(origins, directions, tnear, tfar)
-        cap = self._accel(accel, bits, accel_params)
+        core, cap = self._prepared(accel, bits, accel_params)
         blocked = np.empty(len(O), np.uint8)
-        _core.occluded(self._core(bits), cap, O, D, tn, tf, blocked, _threads(threads))
+        _core.occluded(core, cap, O, D, tn, tf, blocked, _threads(threads))
         return blocked.view(bool)
 
     def spawn(self, origins, directions, new_directions, accel="bvh", precision="float64",
@@ -333,12 +362,12 @@ class Scene:
         NaN rows where the ray misses."""
         bits = _precision(precision)
         O, D, tn, tf = self._rays(origins, directions, 0.0, np.inf)
-        W = _array(new_directions, "new_directions")
+        W = _array(new_directions, "new_directions", copy=False)
         if W.shape != O.shape:
             raise ValueError(f"new_directions must have shape {O.shape}, got {W.shape}")
-        cap = self._accel(accel, bits, accel_params)
+        core, cap = self._prepared(accel, bits, accel_params)
         out = np.empty_like(O)
-        _core.spawn(self._core(bits), cap, O, D, tn, tf, W, out, _threads(threads))
+        _core.spawn(core, cap, O, D, tn, tf, W, out, _threads(threads))
         return out
 
     def __repr__(self):

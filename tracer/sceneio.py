@@ -54,8 +54,10 @@ import numpy as np
 
 from . import camera as _camera
 from . import materials as _materials
+from . import shapes as _shapes
 from .scene import Scene, accelerators
 from .shapes import CURVES
+from .validate import unit
 
 DEFAULT_SETTINGS = {
     "width": 320,
@@ -250,12 +252,8 @@ rotation.expected = "{axis = [x, y, z], degrees = a} or a 3x3 rotation matrix"
 
 
 def axis_angle_matrix(axis, degrees) -> np.ndarray:
-    """Rotation by `degrees` about `axis` (Rodrigues' formula)."""
-    k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    a = math.radians(degrees)
-    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(a) * cross + (1.0 - math.cos(a)) * (cross @ cross)
+    """Rotation by `degrees` about `axis` (Rodrigues' formula; any finite non-zero length)."""
+    return _shapes.axis_angle_matrix(axis, degrees)
 
 
 def read_table(raw, keys: dict, where: Where) -> dict:
@@ -381,8 +379,7 @@ def plane_mesh(center, normal, size) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and the two counter-clockwise faces of a rectangle facing `normal`.
     Its first side (length size[0]) runs along the world x axis projected onto the plane, or
     along z when the normal is closest to x; the second side is cross(normal, first side)."""
-    n = np.asarray(normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
+    n = unit(normal, "normal")
     ref = np.array([0.0, 0.0, 1.0]) if np.argmax(np.abs(n)) == 0 else np.array([1.0, 0.0, 0.0])
     u = ref - np.dot(ref, n) * n
     u /= np.linalg.norm(u)

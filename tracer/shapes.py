@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validate import real_array, unit
+
 # Parameter-vector lengths of the C core's kinds (SE_NREALS, RULED_NREALS).
 SUPERELLIPSOID_NREALS = 23
 RULED_NREALS = 29
@@ -33,14 +35,12 @@ RULED_NREALS = 29
 EXPONENT_RANGE = (0.01, 5.0)
 CURVES = ("ellipse", "parabola", "serpentine")
 MIN_TRIANGLES = {"closed": 6, "patch": 2}
+MAX_TRIANGLES = 10 ** 7     # largest tessellate= (docs/shapes.md)
 
 
 # ---- validation -----------------------------------------------------------------------------
 def _vec3(value, name, positive=False):
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 3 numbers, got {value!r}") from None
+    a = real_array(value, name)
     if a.ndim == 0 and positive:
         a = np.repeat(a, 3)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -88,9 +88,18 @@ def tessellation_count(tessellate, kind="closed"):
             raise ValueError(f"tessellate must be None or a positive integer triangle count, "
                              f"got {tessellate!r}")
     n = int(tessellate)
-    if n < 1:
-        raise ValueError(f"tessellate must be a positive integer triangle count, got {n}")
+    if not 1 <= n <= MAX_TRIANGLES:
+        raise ValueError(f"tessellate must be a triangle count in [1, {MAX_TRIANGLES}], got {n}")
     return max(n, MIN_TRIANGLES[kind])
+
+
+def axis_angle_matrix(axis, degrees, name="rotation axis") -> np.ndarray:
+    """Rotation by `degrees` about `axis` (right-handed; Rodrigues' formula). The axis may have
+    any finite non-zero length (it is scaled before it is normalised)."""
+    k = unit(axis, name)
+    a = math.radians(degrees)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
 
 
 def rotation_matrix(rotation) -> np.ndarray:
@@ -100,17 +109,10 @@ def rotation_matrix(rotation) -> np.ndarray:
         return np.eye(3)
     if (isinstance(rotation, (tuple, list)) and len(rotation) == 2
             and np.ndim(rotation[1]) == 0 and np.shape(rotation[0]) == (3,)):
-        axis = _vec3(rotation[0], "rotation axis")
-        norm = np.linalg.norm(axis)
-        if norm == 0:
-            raise ValueError("rotation axis must not be zero")
-        k = axis / norm
-        a = math.radians(_finite(rotation[1], "rotation angle (degrees)"))
-        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
+        return axis_angle_matrix(rotation[0], _finite(rotation[1], "rotation angle (degrees)"))
     try:
-        m = np.asarray(rotation, dtype=np.float64)
-    except (TypeError, ValueError):
+        m = real_array(rotation, "rotation")
+    except ValueError:
         m = None
     if m is None or m.shape != (3, 3) or not np.all(np.isfinite(m)):
         raise ValueError("rotation must be None, a 3x3 rotation matrix or (axis, degrees), "
