@@ -1,9 +1,11 @@
 """The `tracer` command.
 
     tracer render SCENE.toml -o out.png [--accel NAME] [--spp N] [--size WxH] [--depth N]
-                                        [--threads N] [--precision float32|float64]
+                                        [--threads N] [--precision float32|float64] [--frame]
+    tracer info SCENE.toml              (bounds, primitive counts, memory, accelerator build)
     tracer check SCENE.toml ...         (reference.check: the tracer against Embree and Mitsuba)
     tracer sweep SWEEP.toml -o OUTDIR   (tracer.sweep: a matrix of scenes x accelerators x ...)
+    tracer --version
 
 `render` and `sweep` run in this process, or with --workers N / --scheduler ADDR on Dask
 (tracer.distributed; render then computes bands of rows on the workers, bit-identically).
@@ -23,11 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import distributed, sweep
+from . import __version__, distributed, sweep
+from .camera import MAX_PIXELS, MAX_SPP, image_size
 from .imageio import FORMATS, image_format, write_image
 from .render import render
 from .scene import accelerator_params
 from .sceneio import SceneFileError, load_scene
+from .shapes import MAX_TRIANGLES
+from .validate import int_in_range
 
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
 EXIT_FAILURE = 1   # the render or the output file failed
@@ -40,7 +45,23 @@ def parse_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}")
     if w < 1 or h < 1:
         raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
-    return w, h
+    try:
+        return image_size(w, h)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def int_range(lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi] (validate.int_in_range)."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text}")
+        return int_in_range("value", n, lo, hi)
+    return parse
 
 
 def positive_int(text: str) -> int:
@@ -67,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tracer", description="Whitted ray tracer: render TOML scene files "
         "(format: docs/scene-format.md) and check them against Embree and Mitsuba 3.")
+    parser.add_argument("--version", action="version", version=f"tracer {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     render = commands.add_parser(
@@ -77,22 +99,39 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output image: " + ", ".join(f"{s} ({d})" for s, d in FORMATS.items())
                         + "; default: the scene's name with .png, in the current directory")
     render.add_argument("--accel", metavar="NAME", help="accelerator (tr.accelerators())")
-    render.add_argument("--spp", type=positive_int, metavar="N",
-                        help="samples per pixel, a square: 1, 4, 9, 16, ...")
-    render.add_argument("--size", type=parse_size, metavar="WxH", help="image size, e.g. 640x480")
+    render.add_argument("--spp", type=int_range(1, MAX_SPP), metavar="N",
+                        help=f"samples per pixel, a square: 1, 4, 9, 16, ... (at most {MAX_SPP})")
+    render.add_argument("--size", type=parse_size, metavar="WxH",
+                        help=f"image size, e.g. 640x480 (at most {MAX_PIXELS} pixels)")
     render.add_argument("--depth", type=nonnegative_int, metavar="N",
                         help="maximum number of specular bounces (max_depth)")
     render.add_argument("--threads", type=positive_int, metavar="N",
                         help="render threads (default: all cores; the image does not depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
-    render.add_argument("--tessellate", type=positive_int, metavar="N",
-                        help="render every analytic shape as a mesh of about N triangles")
+    render.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
+                        help="render every analytic shape as a mesh of about N triangles "
+                        f"(at most {MAX_TRIANGLES})")
+    render.add_argument("--frame", action="store_true",
+                        help="point the camera along its viewing direction at the scene's bounds, "
+                        "from just far enough to see all of it (as [camera] frame = true); a file "
+                        "without lights then gets the automatic light")
     render.add_argument("--accel-param", action="append", default=[], metavar="NAME=VALUE",
                         help="an accelerator parameter, e.g. --accel-param max_depth=12 with "
                         "--accel octree (repeatable; tr.accelerator_params(name) lists them)")
     distributed.add_options(render)
     render.set_defaults(run=run_render)
     sweep.add_parser(commands)
+
+    info = commands.add_parser(
+        "info", help="describe a scene file: bounds, primitives, memory",
+        description="Load a scene file and print its bounds, its primitive counts per kind, the "
+        "memory of its geometry and the build statistics of its accelerator.")
+    info.add_argument("scene", type=Path, metavar="SCENE.toml")
+    info.add_argument("--accel", metavar="NAME", help="accelerator to build (default: the file's)")
+    info.add_argument("--precision", choices=["float32", "float64"])
+    info.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
+                      help="as for render")
+    info.set_defaults(run=run_info)
 
     # `check` belongs to reference/check.py, which parses its own arguments (see main()).
     commands.add_parser(
@@ -129,7 +168,8 @@ def run_render(args) -> int:
     except ValueError as exc:
         return _fail(str(exc), EXIT_USAGE)
     try:
-        scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate)
+        scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate,
+                                             frame=True if args.frame else None, size=args.size)
     except SceneFileError as exc:
         return _fail(str(exc), EXIT_USAGE)
 
@@ -166,6 +206,53 @@ def run_render(args) -> int:
           f"depth {settings['max_depth']}, {settings['accel']} {settings['precision']}: "
           f"{seconds:.2f} s, mean {float(image.mean()):.3f}, {clipped:.1f}% clipped -> {output}")
     return 0
+
+
+def run_info(args) -> int:
+    try:
+        scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate)
+    except SceneFileError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    for line in describe(scene, camera, settings, args.accel or settings["accel"],
+                         args.precision or settings["precision"]):
+        print(line)
+    return 0
+
+
+def describe(scene, camera, settings, accel: str, precision: str) -> list[str]:
+    """The lines `tracer info` prints."""
+    def vec(v):
+        return "[" + ", ".join(f"{float(x):.6g}" for x in v) + "]"
+
+    def mib(nbytes):
+        return f"{nbytes} bytes" if nbytes < 2 ** 20 else f"{nbytes / 2 ** 20:.1f} MiB"
+
+    kinds, triangles, nbytes = {}, 0, 0
+    for g in scene.geometries:
+        kinds[g.kind] = kinds.get(g.kind, 0) + 1
+        if g.kind == "mesh":
+            triangles += len(g.faces)
+        nbytes += sum(a.nbytes for a in (g.vertices, g.faces, g.normals, g.params)
+                      if a is not None)
+    counts = ", ".join(f"{n} {kind}{'es' if kind == 'mesh' and n != 1 else 's' if n != 1 else ''}"
+                       for kind, n in kinds.items()) or "none"
+    lines = [f"geometries: {counts}" + (f" ({triangles} triangles)" if "mesh" in kinds else ""),
+             f"lights: {len(scene.lights)}"]
+    if scene.geometries:
+        lo, hi = scene.bounds()
+        with np.errstate(over="ignore"):
+            lines.append(f"bounds: {vec(lo)} to {vec(hi)} (extent {vec(hi - lo)})")
+    lines.append(f"geometry memory: {mib(nbytes)} (vertices, faces, normals, shape parameters)")
+    if scene.geometries:
+        stats = scene.build(accel, precision)
+        lines.append(f"{accel} {precision}: {mib(int(stats['memory']))}, "
+                     f"{int(stats['nodes'])} nodes, {int(stats['leaves'])} leaves, "
+                     f"built in {stats['time']:.3f} s")
+    lines.append(f"camera: origin {vec(camera.origin)}, target {vec(camera.target)}, "
+                 f"up {vec(camera.up)}, fov {camera.fov:g}")
+    lines.append(f"render: {settings['width']}x{settings['height']}, spp {settings['spp']}, "
+                 f"max_depth {settings['max_depth']}, {settings['accel']} {settings['precision']}")
+    return lines
 
 
 def run_check(argv: list[str]) -> int:

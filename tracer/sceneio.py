@@ -57,7 +57,7 @@ from . import materials as _materials
 from . import shapes as _shapes
 from .scene import Scene, accelerators
 from .shapes import CURVES
-from .validate import unit
+from .validate import int_in_range, unit
 
 DEFAULT_SETTINGS = {
     "width": 320,
@@ -150,9 +150,15 @@ def nonnegative_int(value):
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
-@parser("a square number of samples per pixel (1, 4, 9, 16, ...)")
+@parser(f"a positive integer of at most {_camera.MAX_PIXELS} (pixels)")
+def image_side(value):
+    ok = isinstance(value, int) and not isinstance(value, bool)
+    return value if ok and 0 < value <= _camera.MAX_PIXELS else None
+
+
+@parser(f"a square number of samples per pixel (1, 4, 9, 16, ..., at most {_camera.MAX_SPP})")
 def samples(value):
-    ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+    ok = isinstance(value, int) and not isinstance(value, bool) and 0 < value <= _camera.MAX_SPP
     return value if ok and math.isqrt(value) ** 2 == value else None
 
 
@@ -305,7 +311,8 @@ def read_material(raw, where: Where):
         return cls(values[param])
 
 
-LIGHT_KEYS = {"position": (vec3, REQUIRED), "intensity": (rgb, 1.0)}
+# position is required unless auto = true (read_light).
+LIGHT_KEYS = {"position": (vec3, None), "intensity": (rgb, 1.0), "auto": (boolean, False)}
 
 _default_camera = _camera.Camera()
 CAMERA_KEYS = {
@@ -313,11 +320,12 @@ CAMERA_KEYS = {
     "target": (vec3, _default_camera.target),
     "up": (vec3, _default_camera.up),
     "fov": (number, _default_camera.fov),
+    "frame": (boolean, False),
 }
 
 RENDER_KEYS = {
-    "width": (positive_int, DEFAULT_SETTINGS["width"]),
-    "height": (positive_int, DEFAULT_SETTINGS["height"]),
+    "width": (image_side, DEFAULT_SETTINGS["width"]),
+    "height": (image_side, DEFAULT_SETTINGS["height"]),
     "spp": (samples, DEFAULT_SETTINGS["spp"]),
     "max_depth": (nonnegative_int, DEFAULT_SETTINGS["max_depth"]),
     "accel": (accel_name, DEFAULT_SETTINGS["accel"]),
@@ -451,14 +459,18 @@ def _array_of_tables(raw, where: Where) -> list:
     return raw
 
 
-def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Camera, dict]:
+def load_scene(path, tessellate: int | None = None, frame: bool | None = None,
+               size: tuple[int, int] | None = None) -> tuple[Scene, _camera.Camera, dict]:
     """Read a TOML scene file: (tr.Scene, tr.Camera, settings). settings has width, height,
     spp, max_depth, accel and precision (DEFAULT_SETTINGS for what the file leaves out).
 
     tessellate: the one switch between analytic and polygon scenes. An integer N makes every
-    analytic shape that does not give its own `tessellate` a mesh of about N triangles."""
-    if tessellate is not None and (int(tessellate) != tessellate or tessellate < 1):
-        raise ValueError(f"tessellate must be a positive integer or None, got {tessellate!r}")
+    analytic shape that does not give its own `tessellate` a mesh of about N triangles.
+    frame: True frames the camera on the scene's bounds as `[camera] frame = true` does (and,
+    in a file without lights, adds the automatic light); None leaves it to the file.
+    size: (width, height) replacing the file's [render] width and height (framing fits it)."""
+    if tessellate is not None:
+        tessellate = int_in_range("tessellate", tessellate, 1, _shapes.MAX_TRIANGLES)
     path = Path(path)
     top = Where(path)
     try:
@@ -479,7 +491,14 @@ def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Came
             raise top.at(name).error(f"unknown section; valid sections: {', '.join(SECTIONS)}")
 
     settings = read_table(data.get("render", {}), RENDER_KEYS, top.at("render"))
+    if size is not None:
+        settings["width"], settings["height"] = size
+    with tracer_errors(top.at("render")):
+        _camera.image_size(settings["width"], settings["height"], settings["spp"])
     cam_values = read_table(data.get("camera", {}), CAMERA_KEYS, top.at("camera"))
+    framed = cam_values.pop("frame")
+    if frame is not None:
+        framed = bool(frame)
     with tracer_errors(top.at("camera")):
         camera = _camera.Camera(**cam_values)
 
@@ -493,11 +512,8 @@ def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Came
 
     scene = Scene()
     lights_where = top.at("lights")
-    for i, raw in enumerate(_array_of_tables(data.get("lights", []), lights_where)):
-        where = lights_where.index(i)
-        values = read_table(raw, LIGHT_KEYS, where)
-        with tracer_errors(where):
-            scene.add_point_light(values["position"], values["intensity"])
+    lights = [read_light(raw, lights_where.index(i)) for i, raw in
+              enumerate(_array_of_tables(data.get("lights", []), lights_where))]
 
     for section in (name for name in data if name in SHAPES):
         shape = SHAPES[section]
@@ -510,7 +526,56 @@ def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Came
                 values["tessellate"] = int(tessellate)
             material = _material(values.pop("material"), materials, where.at("material"))
             shape.build(scene, values, material, where)
+
+    if framed:
+        with tracer_errors(top.at("camera.frame")):
+            camera = frame_camera(scene, camera, settings["width"], settings["height"])
+        if not lights:                    # a framed scene without lights would be black
+            lights = [({"auto": True, "intensity": (1.0, 1.0, 1.0)}, top.at("camera.frame"))]
+    for values, where in lights:
+        with tracer_errors(where):
+            if values["auto"]:
+                scene.add_point_light(*auto_light(scene, camera, values["intensity"]))
+            else:
+                scene.add_point_light(values["position"], values["intensity"])
     return scene, camera, settings
+
+
+def read_light(raw, where: Where):
+    """([[lights]] entry values, where): a point light at `position`, or with auto = true the
+    automatic light (auto_light), whose place comes from the scene's bounds."""
+    values = read_table(raw, LIGHT_KEYS, where)
+    if values["auto"] and values["position"] is not None:
+        raise where.at("position").error("give either position or auto = true, not both")
+    if not values["auto"] and values["position"] is None:
+        raise where.at("position").error(f"missing required key; expected {vec3.expected} "
+                                         f"(or auto = true)")
+    return values, where
+
+
+def frame_camera(scene: Scene, camera: _camera.Camera, width: int, height: int):
+    """`camera` moved back along its viewing direction until the scene's bounding sphere fits
+    a width x height image (tr.Camera.framing); its direction, up and fov are kept."""
+    direction = np.subtract(camera.target, camera.origin)
+    return _camera.Camera.framing(scene, direction=direction, fov=camera.fov, up=camera.up,
+                                  aspect=width / height)
+
+
+def auto_light(scene: Scene, camera: _camera.Camera, intensity=(1.0, 1.0, 1.0)):
+    """(position, intensity) of the automatic light: with (c, R) the scene's bounding sphere
+    and (f, r, u) the camera's frame, at c + 2R unit(u + r - f) (on the camera's side of the
+    scene, above and to the right of it as the camera sees it), with intensity pi (2R)^2 times `intensity`, so that a
+    white diffuse surface at c facing the light has radiance `intensity`."""
+    if not scene.geometries:
+        raise ValueError("an automatic light needs geometry to place it (the scene is empty)")
+    center, radius = _camera.bounding_sphere(scene)
+    if not radius > 0:
+        raise ValueError(f"an automatic light needs bounds of non-zero size, got a point at "
+                         f"{center.tolist()}")
+    f, r, u = camera.frame()
+    position = center + 2.0 * radius * unit(u + r - f, "light direction")
+    scale = math.pi * (2.0 * radius) ** 2
+    return position, tuple(scale * float(x) for x in intensity)
 
 
 def _material(name, materials: dict, where: Where):

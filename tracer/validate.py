@@ -42,7 +42,7 @@ def real_array(value, name: str, copy: bool = True) -> np.ndarray:
         what = {"b": "booleans", "c": "complex numbers"}.get(a.dtype.kind, f"dtype {a.dtype}")
         raise ValueError(f"{name} must hold real numbers (integers or floats), got {what}")
     if not copy:
-        return np.ascontiguousarray(a, dtype=np.float64)
+        return np.asarray(a, dtype=np.float64, order="C")
     return np.array(a, dtype=np.float64, order="C", copy=True)
 
 
