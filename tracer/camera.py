@@ -97,7 +97,7 @@ class Camera:
         margin = float(margin)
         if not (math.isfinite(margin) and margin > 0):
             raise ValueError(f"margin must be a positive number, got {margin!r}")
-        cls(fov=fov, up=up)                       # checks fov and up
+        cls(origin=(0.0, 0.0, 0.0), target=d, up=up, fov=fov)     # checks fov and up
         if not scene.geometries:
             raise ValueError("cannot frame an empty scene (it has no geometry)")
         center, radius = bounding_sphere(scene)
