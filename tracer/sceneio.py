@@ -10,12 +10,15 @@ A file names only what it uses; every key has a default except the few marked "r
     [render]                      # width = 320, height = 240, spp = 1 (a square: 1, 4, 9, ...),
                                   # max_depth = 5, accel = "bvh", precision = "float64"
     [camera]                      # origin = [0, 0, 5], target = [0, 0, 0], up = [0, 1, 0],
-                                  # fov = 40 (vertical, degrees): the defaults of tr.Camera
+                                  # fov = 40 (vertical, degrees): the defaults of tr.Camera;
+                                  # frame = false (true: tr.Camera.framing on the bounds, and
+                                  # the automatic light when the file has no lights)
     [materials.NAME]              # type = "diffuse" (default) | "mirror" | "glass"
     type = "diffuse"              # diffuse: albedo = 0.5 (a number or [r, g, b])
     albedo = [0.8, 0.2, 0.2]      # mirror: reflectance = 1.0; glass: ior = 1.5
-    [[lights]]                    # a point light: position (required),
-    position = [2, 4, 3]          # intensity = 1.0 (W/sr; a number or [r, g, b])
+    [[lights]]                    # a point light: position (required, or auto = true: placed
+    position = [2, 4, 3]          # from the bounds, auto_light), intensity = 1.0 (W/sr; a
+                                  # number or [r, g, b])
     intensity = 50
     [[spheres]]                   # center = [0, 0, 0], radius = 1, material = "NAME"
     [[meshes]]                    # vertices = [[x, y, z], ...] with faces = [[i, j, k], ...]
@@ -467,7 +470,7 @@ def load_scene(path, tessellate: int | None = None, frame: bool | None = None,
     tessellate: the one switch between analytic and polygon scenes. An integer N makes every
     analytic shape that does not give its own `tessellate` a mesh of about N triangles.
     frame: True frames the camera on the scene's bounds as `[camera] frame = true` does (and,
-    in a file without lights, adds the automatic light); None leaves it to the file.
+    in a file without lights, adds the automatic light); False does not; None: as the file says.
     size: (width, height) replacing the file's [render] width and height (framing fits it)."""
     if tessellate is not None:
         tessellate = int_in_range("tessellate", tessellate, 1, _shapes.MAX_TRIANGLES)
