@@ -264,6 +264,24 @@ def test_mesh_normals_and_rays_must_be_real():
         s.intersect([[0, 0, 1]], [[0, 0, -1]], tfar=1j)
 
 
+@pytest.mark.parametrize("make, message", [
+    (lambda: tr.Scene().add_sphere(radius=True), "radius must be a real number, got True"),
+    (lambda: tr.Scene().add_sphere(radius=1j), "radius must be a real number, got 1j"),
+    (lambda: tr.Scene().add_superellipsoid(e1=True), "e1 must be a positive number, got True"),
+    (lambda: tr.Scene().add_conoid(width=True), "width must be a positive number, got True"),
+    (lambda: tr.Scene().add_superellipsoid(rotation=((0, 0, 1), True)), "rotation angle"),
+    (lambda: tr.Diffuse(True), "Diffuse albedo must hold real numbers.*booleans"),
+    (lambda: tr.Diffuse((1j, 0, 0)), "Diffuse albedo must hold real numbers.*complex"),
+    (lambda: tr.Mirror(np.ones(3, bool)), "Mirror reflectance must hold real numbers"),
+    (lambda: tr.Glass(True), "Glass ior must be a real number, got True"),
+    (lambda: tr.Scene().add_point_light(np.ones(3, bool)), "position must hold real numbers"),
+    (lambda: tr.Scene().add_point_light((0, 0, 0), True), "intensity must hold real numbers"),
+])
+def test_scalars_and_colours_must_be_real(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
 @pytest.mark.parametrize("kw, message", [
     (dict(width=True), "width must be an integer, got True"),
     (dict(height=2.5), "height must be an integer, got 2.5"),

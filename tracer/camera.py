@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validate import int_in_range, real_array, unit
+from .validate import int_in_range, real_array, real_number, unit
 
 # Largest images and sample counts (README, "Limits"): checked before anything is allocated.
 MAX_SPP = 1024 ** 2             # a 1024 x 1024 sub-pixel grid
@@ -91,10 +91,10 @@ class Camera:
         far enough that the bounding sphere (`margin` times the box's half diagonal) fits both
         the vertical `fov` and the horizontal one of an image of `aspect` = width / height."""
         d = unit(direction, "direction")
-        aspect = float(aspect)
+        aspect = real_number("aspect", aspect)
         if not (math.isfinite(aspect) and aspect > 0):
             raise ValueError(f"aspect must be a positive number (width / height), got {aspect!r}")
-        margin = float(margin)
+        margin = real_number("margin", margin)
         if not (math.isfinite(margin) and margin > 0):
             raise ValueError(f"margin must be a positive number, got {margin!r}")
         cls(origin=(0.0, 0.0, 0.0), target=d, up=up, fov=fov)     # checks fov and up

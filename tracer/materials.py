@@ -9,12 +9,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validate import real_array, real_number
+
 # Codes shared with the C core (tracer/csrc/tr_core.h, TR_MAT_*).
 DIFFUSE, MIRROR, GLASS = 0, 1, 2
 
 
 def _rgb(value, name: str) -> tuple[float, float, float]:
-    a = np.asarray(value, dtype=np.float64)
+    a = real_array(value, name)
     if a.ndim == 0:
         a = np.repeat(a, 3)
     if a.shape != (3,):
@@ -53,7 +55,7 @@ class Glass:
     ior: float = 1.5
 
     def __post_init__(self):
-        ior = float(self.ior)
+        ior = real_number("Glass ior", self.ior)
         if not np.isfinite(ior) or ior <= 0:
             raise ValueError(f"Glass ior must be a positive finite number, got {self.ior!r}")
         object.__setattr__(self, "ior", ior)

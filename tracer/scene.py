@@ -16,7 +16,7 @@ import numpy as np
 from . import _core
 from . import shapes as _shapes
 from .materials import as_material
-from .validate import real_array
+from .validate import real_array, real_number
 
 # Geometry kinds shared with the C core (tr_core.h, TR_GEOM_*).
 GEOM_KINDS = {"mesh": 0, "sphere": 1, "superellipsoid": 2, "conoid": 3, "cylindroid": 4}
@@ -159,7 +159,7 @@ class Scene:
         of about N triangles (tracer.shapes; the paper's sphere is N = 400), with flat or
         (smooth=True) analytic vertex normals."""
         c = _vec3(center, "center")
-        r = float(radius)
+        r = real_number("radius", radius)
         if not np.isfinite(r) or r <= 0:
             raise ValueError(f"radius must be a positive finite number, got {radius!r}")
         n = _shapes.tessellation_count(tessellate, "closed")
@@ -255,7 +255,8 @@ class Scene:
         return g.vertices.copy(), g.faces.copy()
 
     def _geometry(self, geom_id) -> Geometry:
-        if not (isinstance(geom_id, (int, np.integer)) and 0 <= geom_id < len(self._geoms)):
+        if (isinstance(geom_id, bool) or not isinstance(geom_id, (int, np.integer))
+                or not 0 <= geom_id < len(self._geoms)):
             raise ValueError(f"geom_id must be in [0, {len(self._geoms)}), got {geom_id!r}")
         return self._geoms[geom_id]
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validate import real_array, unit
+from .validate import real_array, real_number, unit
 
 # Parameter-vector lengths of the C core's kinds (SE_NREALS, RULED_NREALS).
 SUPERELLIPSOID_NREALS = 23
@@ -52,8 +52,8 @@ def _vec3(value, name, positive=False):
 
 def _positive(value, name):
     try:
-        x = float(value)
-    except (TypeError, ValueError):
+        x = real_number(name, value)
+    except ValueError:
         raise ValueError(f"{name} must be a positive number, got {value!r}") from None
     if not (math.isfinite(x) and x > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
@@ -62,8 +62,8 @@ def _positive(value, name):
 
 def _finite(value, name):
     try:
-        x = float(value)
-    except (TypeError, ValueError):
+        x = real_number(name, value)
+    except ValueError:
         raise ValueError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(x):
         raise ValueError(f"{name} must be finite, got {value!r}")

@@ -26,6 +26,13 @@ def int_in_range(name: str, value, lo: int, hi: int | None = None) -> int:
     return n
 
 
+def real_number(name: str, value) -> float:
+    """`value` as a float: an int or float (numpy's too), not a boolean, complex or string."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    return float(value)
+
+
 def real_array(value, name: str, copy: bool = True) -> np.ndarray:
     """A C-contiguous float64 array of `value`'s real numbers (integers or floats).
     Booleans, complex numbers, strings and objects are rejected: numpy would convert them
