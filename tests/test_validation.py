@@ -298,6 +298,29 @@ def test_render_checks_sizes_before_allocating(kw, message):
         tr.render(s, tr.Camera(), args.pop("width"), args.pop("height"), **args)
 
 
+def test_core_render_rejects_a_non_square_spp_near_int_max():
+    """binding.c's square-root loop used an int (k + 1)^2, which overflows for spp near 2^31;
+    tr.render stops such spp first, so this calls the core directly, in a subprocess."""
+    code = textwrap.dedent("""
+        import numpy as np, tracer as tr
+        from tracer import _core
+        from tracer.render import _scene_tables
+        s = tr.Scene(); s.add_sphere()
+        core, cap = s._prepared("bvh", 64, {})
+        mats, lights = _scene_tables(s)
+        f, r, u = tr.Camera().frame()
+        cam = np.concatenate([(0, 0, 5), f, r, u, [0.3]])
+        image = np.zeros((1, 1, 3), np.float32)
+        try:
+            _core.render(core, cap, cam, mats, lights, 1, 1, 2 ** 31 - 1, 1, 0.0, 0, 1, 1, image)
+        except ValueError as exc:
+            print(exc)
+        """)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       env=subprocess_env())
+    assert p.returncode == 0 and p.stdout.strip() == "spp must be a square", p.stderr
+
+
 def test_image_size_limits():
     assert image_size(8192, 8192) == (8192, 8192)
     assert image_size(MAX_PIXELS, 1) == (MAX_PIXELS, 1)

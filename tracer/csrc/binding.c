@@ -382,7 +382,7 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "render: bad size, rows, spp, depth or min_weight");
         return NULL;
     }
-    int k = 1;
+    long long k = 1;                  /* 64-bit: (k + 1)^2 must not overflow for spp near INT_MAX */
     while ((k + 1) * (k + 1) <= spp) k++;
     if (k * k != spp) { PyErr_SetString(PyExc_ValueError, "spp must be a square"); return NULL; }
     buffers b = { .n = 0 };
@@ -401,7 +401,7 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
     memcpy(rd.right, c + 6, 3 * sizeof(double));
     memcpy(rd.up, c + 9, 3 * sizeof(double));
     rd.tan_half_fov = c[12];
-    rd.width = w; rd.height = h; rd.spp_side = k; rd.max_depth = depth;
+    rd.width = w; rd.height = h; rd.spp_side = (int)k; rd.max_depth = depth;
     rd.row0 = y0; rd.row1 = y1;
     rd.min_weight = min_weight;
     rd.nmaterials = (int)(mv.len / (5 * sizeof(double))); rd.materials = mv.buf;
