@@ -18,7 +18,7 @@ import tracer as tr
 from tracer.camera import MAX_PIXELS, MAX_SPP, bounding_sphere, image_size
 from tracer.sceneio import SceneFileError, load_scene
 from tracer.shapes import MAX_TRIANGLES
-from tracer.validate import int_in_range, real_array, unit
+from tracer.validate import int_in_range, real_array, unit, unit_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE_V = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
@@ -133,6 +133,21 @@ def test_far_camera_renders_in_a_subprocess():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                        env=subprocess_env())
     assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr
+
+
+@pytest.mark.parametrize("scale", [1e160, 1e300, 1e-170, 1e-300])
+def test_vertex_normals_of_huge_and_tiny_meshes(scale):
+    """smooth=True meshes: the area-weighted normals used to overflow (|cross| above 1e308) or
+    underflow to zero."""
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    F = [[0, 1, 2], [0, 3, 1]]
+    s = tr.Scene()
+    ref = s.add_mesh(V, F, smooth=True)
+    g = s.add_mesh(V * scale, F, smooth=True)
+    np.testing.assert_allclose(s.geometries[g].normals, s.geometries[ref].normals, atol=1e-15)
+    np.testing.assert_allclose(s.geometries[ref].normals[0], [0, 0.5 ** 0.5, 0.5 ** 0.5])
+    assert unit_rows(np.array([[0, 0, 0], [np.inf, 0, 0], [0, 3e-320, 0]])).tolist() == [
+        [0, 0, 0], [0, 0, 0], [0, 1, 0]]
 
 
 @pytest.mark.parametrize("scale", [1e200, 1e-320, 1e-300, 1e300])

@@ -16,7 +16,7 @@ import numpy as np
 from . import _core
 from . import shapes as _shapes
 from .materials import as_material
-from .validate import real_array, real_number
+from .validate import real_array, real_number, unit_rows
 
 # Geometry kinds shared with the C core (tr_core.h, TR_GEOM_*).
 GEOM_KINDS = {"mesh": 0, "sphere": 1, "superellipsoid": 2, "conoid": 3, "cylindroid": 4}
@@ -121,14 +121,20 @@ def _precision(precision):
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (unit length; zero where no face touches a vertex)."""
+    """Area-weighted vertex normals (unit length; zero where no face touches a vertex). The
+    edges are scaled by the mesh's longest edge component first, so that the cross products
+    neither overflow (coordinates above about 1e154) nor underflow (tiny meshes)."""
     v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
-    fn = np.cross(v1 - v0, v2 - v0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        e1, e2 = v1 - v0, v2 - v0
+        scale = max(float(np.max(np.abs(e1), initial=0.0)), float(np.max(np.abs(e2), initial=0.0)))
+        if np.isfinite(scale) and scale > 0:
+            e1, e2 = e1 / scale, e2 / scale
+        fn = np.cross(e1, e2)
     n = np.zeros_like(vertices)
     for k in range(3):
         np.add.at(n, faces[:, k], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    return unit_rows(n)
 
 
 class Scene:

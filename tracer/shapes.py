@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validate import real_array, real_number, unit
+from .validate import real_array, real_number, unit, unit_rows
 
 # Parameter-vector lengths of the C core's kinds (SE_NREALS, RULED_NREALS).
 SUPERELLIPSOID_NREALS = 23
@@ -168,9 +168,8 @@ def _fill_normals(V, F, N):
     from .scene import vertex_normals
     if N is None:
         return vertex_normals(V, F)
-    length = np.linalg.norm(N, axis=1, keepdims=True)
-    good = np.isfinite(length[:, 0]) & (length[:, 0] > 0)
-    out = np.where(good[:, None], N / np.where(good[:, None], length, 1.0), 0.0)
+    out = unit_rows(N)                  # scaled first: huge analytic normals stay finite
+    good = np.any(out != 0, axis=1)
     if not np.all(good):
         out[~good] = vertex_normals(V, F)[~good]
     return out

@@ -67,3 +67,14 @@ def unit(value, name: str) -> np.ndarray:
         raise ValueError(f"{name} must not be the zero vector")
     v = v / m
     return v / np.linalg.norm(v)
+
+
+def unit_rows(a: np.ndarray) -> np.ndarray:
+    """Each row of `a` (N, 3) scaled to unit length as `unit` does (by its largest component
+    first); rows that are zero or not finite become zero."""
+    a = np.asarray(a, dtype=np.float64)
+    m = np.max(np.abs(a), axis=1, keepdims=True)
+    good = np.isfinite(m) & (m > 0)
+    b = np.divide(a, m, out=np.zeros_like(a), where=good)
+    length = np.linalg.norm(b, axis=1, keepdims=True)
+    return np.divide(b, length, out=np.zeros_like(a), where=good)
