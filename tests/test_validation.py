@@ -470,6 +470,13 @@ def test_framing_errors(kw, message):
         tr.Camera.framing(s, **kw)
 
 
+def test_framing_what_float64_cannot_place_is_an_error():
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1e308)
+    with pytest.raises(ValueError, match="cannot frame the scene: a camera .* not representable"):
+        tr.Camera.framing(s)
+
+
 def test_framing_a_point_is_an_error():
     s = tr.Scene()
     s.add_mesh([[1, 2, 3]] * 3, [[0, 1, 2]])
@@ -585,3 +592,63 @@ def test_cli_info(tmp_path):
 def test_cli_version():
     status, out, _ = cli("--version")
     assert status == 0 and out.strip() == f"tracer {tr.__version__}"
+
+
+# ---- hypothesis: camera, rotation and scale extremes ------------------------------------------
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+SETTINGS = dict(deadline=None, derandomize=True, database=None, max_examples=60)
+EXPONENTS = st.integers(-320, 307)
+DIRECTIONS = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
+    lambda v: max(map(abs, v)) > 1e-3)
+
+
+@settings(**SETTINGS)
+@given(direction=DIRECTIONS, e=EXPONENTS)
+def test_property_unit_is_scale_invariant(direction, e):
+    v = np.asarray(direction)
+    scaled = v * 10.0 ** e
+    if not np.any(scaled):
+        return                                   # scaled below the smallest subnormal
+    u = unit(scaled, "v")
+    assert abs(np.linalg.norm(u) - 1) < 1e-15
+    # subnormals keep fewer bits: compare to what the scaled vector still holds
+    tol = 1e-15 if abs(e) < 300 else 1e-2
+    np.testing.assert_allclose(u, unit(v, "v"), atol=tol)
+
+
+@settings(**SETTINGS)
+@given(up=DIRECTIONS, e_up=EXPONENTS, e_origin=st.integers(-300, 300))
+def test_property_camera_frame_is_orthonormal_at_any_scale(up, e_up, e_origin):
+    origin = np.array([0.3, -0.2, 1.0]) * 10.0 ** e_origin
+    up_vec = np.asarray(up) * 10.0 ** e_up
+    try:
+        cam = tr.Camera(origin=origin, target=(0, 0, 0), up=up_vec)
+    except ValueError as exc:                    # parallel or zero: said so, nothing else
+        assert "parallel" in str(exc) or "zero vector" in str(exc)
+        return
+    F = np.array(cam.frame())
+    assert np.all(np.isfinite(F))
+    np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(F[0], -unit(origin, "o"), atol=1e-15)
+
+
+@settings(**SETTINGS)
+@given(axis=DIRECTIONS, e=st.integers(-300, 300), degrees=st.floats(-720, 720))
+def test_property_rotation_axis_length_does_not_matter(axis, e, degrees):
+    from tracer.shapes import axis_angle_matrix
+    R = axis_angle_matrix(np.asarray(axis) * 10.0 ** e, degrees)
+    np.testing.assert_allclose(R, axis_angle_matrix(axis, degrees), atol=1e-14)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
+
+
+@settings(**SETTINGS)
+@given(e=st.integers(-150, 150), offset=st.integers(-150, 150), aspect=st.floats(0.2, 5))
+def test_property_framing_at_any_scale(e, offset, aspect):
+    s = tr.Scene()
+    s.add_sphere(np.array([1.0, -2.0, 0.5]) * 10.0 ** offset, 10.0 ** e)
+    cam = tr.Camera.framing(s, direction=(1, -1, -1), fov=50, aspect=aspect)
+    x, y, z = _project(cam, _corners(s), aspect)
+    assert np.all(z > 0)
+    assert np.all(np.abs(x) <= 1 + 1e-9) and np.all(np.abs(y) <= 1 + 1e-9)

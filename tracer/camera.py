@@ -107,7 +107,12 @@ class Camera:
         half_v = math.radians(float(fov)) / 2.0
         half_h = math.atan(math.tan(half_v) * aspect)
         distance = margin * radius / math.sin(min(half_v, half_h))
-        return cls(origin=center - distance * d, target=center, up=up, fov=fov)
+        with np.errstate(over="ignore"):
+            origin = center - distance * d
+        if not np.all(np.isfinite(origin)) or np.array_equal(origin, center):
+            raise ValueError(f"cannot frame the scene: a camera {distance:g} from its centre "
+                             f"{center.tolist()} is not representable in float64")
+        return cls(origin=origin, target=center, up=up, fov=fov)
 
     def rays(self, width: int, height: int, spp: int = 1):
         """Primary rays: origins and unit directions, shape (height, width, spp, 3)."""
