@@ -107,7 +107,7 @@ class Camera:
         half_v = math.radians(float(fov)) / 2.0
         half_h = math.atan(math.tan(half_v) * aspect)
         distance = margin * radius / math.sin(min(half_v, half_h))
-        with np.errstate(over="ignore"):
+        with np.errstate(over="ignore", invalid="ignore"):
             origin = center - distance * d
         if not np.all(np.isfinite(origin)) or np.array_equal(origin, center):
             raise ValueError(f"cannot frame the scene: a camera {distance:g} from its centre "
