@@ -409,6 +409,19 @@ def test_adding_geometry_during_queries_from_another_thread():
     assert queries[0] > 10 and len(s.geometries) == k + 1
 
 
+def test_a_scene_with_its_lock_pickles_and_copies():
+    import copy
+    import pickle
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0)
+    s.intersect([[0, 0, 5]], [[0, 0, -1]])                  # C structures cached
+    for t in (pickle.loads(pickle.dumps(s)), copy.copy(s)):
+        assert t._lock is not s._lock and not t._cores and not t._accels
+        assert t.intersect([[0, 0, 5]], [[0, 0, -1]]).t[0] == 4.0
+        t.add_sphere((3, 0, 0), 0.5)                        # the copy's own lock works
+        assert len(t.geometries) == 2 and len(s.geometries) == 1
+
+
 # ---- 13: framing -------------------------------------------------------------------------------
 def _corners(scene):
     lo, hi = scene.bounds()

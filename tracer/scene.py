@@ -148,6 +148,19 @@ class Scene:
         # Queries keep their pair alive and run on it after releasing the lock.
         self._lock = threading.RLock()
 
+    def __getstate__(self):
+        """For pickle and copy: the geometry and lights (lists of their own, so that adding to a
+        copy leaves the original alone), without the lock or the C structures (capsules cannot
+        be pickled; they are rebuilt on the first query)."""
+        state = dict(self.__dict__, _geoms=list(self._geoms), _lights=list(self._lights),
+                     _cores={}, _accels={})
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._lock = threading.RLock()
+
     # ---- construction -------------------------------------------------------------------
     def _add(self, geom: Geometry) -> int:
         with self._lock:
