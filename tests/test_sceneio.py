@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from tracer.sceneio import (DEFAULT_SETTINGS, SHAPES, SceneFileError, load_obj, load_ply,
-                            load_scene, plane_mesh)
+from tracer.meshio import load_obj, load_ply
+from tracer.sceneio import DEFAULT_SETTINGS, SHAPES, SceneFileError, load_scene, plane_mesh
 
 SCENES = Path(__file__).resolve().parents[1] / "experiments" / "scenes"
 
@@ -224,7 +224,7 @@ ERRORS = [
     ("[[meshes]]\nvertices = [[0, 0], [1, 0]]\nfaces = [[0, 1, 1]]\n",
      "meshes[0].vertices", "[x, y, z] triples"),
     ("[[meshes]]\nfile = 'missing.obj'\n", "meshes[0].file", "no such mesh file"),
-    ("[[meshes]]\nfile = 'mesh.stl'\n", "meshes[0].file", "valid: .obj, .ply"),
+    ("[[meshes]]\nfile = 'mesh.3ds'\n", "meshes[0].file", "valid: .obj, .ply, .stl"),
     ("[[meshes]]\nfile = 'm.obj'\nfaces = [[0, 1, 2]]\n", "meshes[0].faces", "not both"),
     ("[[meshes]]\nfile = 'm.obj'\nscale = 0\n", "meshes[0].scale", "positive number"),
     ("[[meshes]]\nfile = 'm.obj'\nrotate = { axis = [0, 0, 0], degrees = 10 }\n",

@@ -9,9 +9,10 @@
 """
 from .camera import Camera
 from .materials import Diffuse, Glass, Mirror
+from .meshio import load_mesh
 from .render import render
 from .scene import Hits, Scene, accelerator_params, accelerators
 
 __all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
-           "accelerators", "accelerator_params"]
+           "accelerators", "accelerator_params", "load_mesh"]
 __version__ = "0.1.0"

@@ -19,8 +19,8 @@ A file names only what it uses; every key has a default except the few marked "r
     intensity = 50
     [[spheres]]                   # center = [0, 0, 0], radius = 1, material = "NAME"
     [[meshes]]                    # vertices = [[x, y, z], ...] with faces = [[i, j, k], ...]
-                                  # (0-based), or file = "mesh.obj" / "mesh.ply" (relative to the
-                                  # scene file); smooth = false; material; and a transform
+                                  # (0-based), or file = "mesh.obj" / ".ply" / ".stl" (relative to
+                                  # the scene file); smooth = false; material; and a transform
                                   # applied to the vertices as translate(rotate(scale(v))):
                                   # scale = s or [sx, sy, sz], rotate = {axis = [x, y, z],
                                   # degrees = a} or a 3x3 rotation matrix, translate = [x, y, z]
@@ -54,6 +54,7 @@ import numpy as np
 
 from . import camera as _camera
 from . import materials as _materials
+from .meshio import FileProblem, load_mesh, read_limited
 from .scene import Scene, accelerators
 from .shapes import CURVES
 
@@ -66,6 +67,8 @@ DEFAULT_SETTINGS = {
     "precision": "float64",
 }
 
+SCENE_FILE_LIMIT = 64 << 20   # bytes: a scene file is read whole; inline meshes past this
+                              # belong in a mesh file
 REQUIRED = object()   # default of a key that an entry must give
 
 
@@ -350,7 +353,8 @@ def build_mesh(scene: Scene, values: dict, material, where: Where) -> int:
         vertices, faces = load_mesh_file(values["file"], where.at("file"))
     else:
         if values["vertices"] is None:
-            raise where.error("a mesh needs file = \"PATH.obj|.ply\" or vertices and faces")
+            raise where.error("a mesh needs file = \"PATH.obj|.ply|.stl\" or vertices and "
+                              "faces")
         if values["faces"] is None:
             raise where.at("faces").error("missing required key (vertices are given); expected "
                                           + triangles.expected)
@@ -465,17 +469,17 @@ def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Came
     path = Path(path)
     top = Where(path)
     try:
-        text = path.read_bytes()
-    except FileNotFoundError:
-        raise top.error("no such scene file") from None
-    except OSError as exc:
-        raise top.error(f"cannot read the scene file: {exc.strerror or exc}") from None
+        text = read_limited(path, "scene file", SCENE_FILE_LIMIT)
+    except FileProblem as exc:
+        raise top.error(exc.reason) from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        data = tomllib.loads(text.decode("utf-8-sig"))     # -sig: skip a byte-order mark
     except UnicodeDecodeError as exc:
         raise top.error(f"not UTF-8 text: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise top.error(f"invalid TOML: {exc}") from None
+    except RecursionError:
+        raise top.error("invalid TOML: arrays or tables nested too deeply") from None
 
     for name in data:
         if name not in SECTIONS:
@@ -527,241 +531,8 @@ def _material(name, materials: dict, where: Where):
 
 # ---- mesh files ---------------------------------------------------------------------------
 def load_mesh_file(name: str, where: Where) -> tuple[np.ndarray, np.ndarray]:
-    """Load an OBJ or PLY file named relative to the scene file."""
-    path = (where.file.parent / name)
-    loaders = {".obj": load_obj, ".ply": load_ply}
-    loader = loaders.get(path.suffix.lower())
-    if loader is None:
-        raise where.error(f"unknown mesh format {path.suffix or '(no suffix)'!r} of {name!r}; "
-                          f"valid: {', '.join(loaders)}")
-    if not path.is_file():
-        raise where.error(f"no such mesh file: {path}")
+    """Load an OBJ, PLY or STL file (tracer.meshio) named relative to the scene file."""
     try:
-        return loader(path)
+        return load_mesh(where.file.parent / name)
     except ValueError as exc:
         raise where.error(str(exc)) from exc
-    except OSError as exc:
-        raise where.error(f"cannot read {path}: {exc.strerror or exc}") from exc
-
-
-def fan_triangulate(polygons) -> np.ndarray:
-    """Triangles (F, 3) of polygons given as index sequences: (p0, pk, pk+1) for each k."""
-    tris = [(p[0], p[k], p[k + 1]) for p in polygons for k in range(1, len(p) - 1)]
-    return np.array(tris, dtype=np.int64).reshape(-1, 3)
-
-
-def load_obj(path) -> tuple[np.ndarray, np.ndarray]:
-    """Wavefront OBJ: `v` and `f` lines (f i, i/t, i//n or i/t/n; 1-based, negative indices
-    count back from the last vertex so far); polygons are fan-triangulated. Other statements
-    (vt, vn, g, o, s, usemtl, ...) are ignored. Returns (vertices (V, 3), faces (F, 3))."""
-    vertices, polygons, face_lines = [], [], []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for lineno, line in enumerate(f, 1):
-            parts = line.split("#", 1)[0].split()
-            if not parts:
-                continue
-            if parts[0] == "v":
-                try:
-                    vertices.append([float(x) for x in parts[1:4]])
-                except ValueError:
-                    vertices.append([])
-                if len(vertices[-1]) != 3 or not all(map(math.isfinite, vertices[-1])):
-                    raise ValueError(f"{path}:{lineno}: expected 'v x y z' with finite "
-                                     f"numbers, got {line.strip()!r}")
-            elif parts[0] == "f":
-                polygon = []
-                for token in parts[1:]:
-                    try:
-                        index = int(token.split("/")[0])
-                    except ValueError:
-                        raise ValueError(f"{path}:{lineno}: bad vertex reference {token!r} in "
-                                         f"{line.strip()!r}") from None
-                    if index == 0:
-                        raise ValueError(f"{path}:{lineno}: vertex index 0 (OBJ indices start "
-                                         f"at 1, or count back from -1)")
-                    if index < 0:
-                        index += len(vertices) + 1
-                        if index < 1:
-                            raise ValueError(f"{path}:{lineno}: relative index {token!r} "
-                                             f"reaches before the first vertex")
-                    polygon.append(index - 1)
-                if len(polygon) < 3:
-                    raise ValueError(f"{path}:{lineno}: a face needs at least 3 vertices, got "
-                                     f"{line.strip()!r}")
-                polygons.append(polygon)
-                face_lines.append(lineno)
-    for polygon, lineno in zip(polygons, face_lines):
-        if max(polygon) >= len(vertices):
-            raise ValueError(f"{path}:{lineno}: vertex index {max(polygon) + 1} out of range "
-                             f"(the file has {len(vertices)} vertices)")
-    return np.array(vertices, dtype=np.float64).reshape(-1, 3), fan_triangulate(polygons)
-
-
-PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
-PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
-
-
-@dataclass
-class PlyElement:
-    name: str
-    count: int
-    properties: list   # (name, type) for scalars, (name, (count type, item type)) for lists
-
-
-def _ply_header(data: bytes, path):
-    """Parse a PLY header: (format, elements, offset of the body)."""
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise ValueError(f"{path}: not a PLY file (expected 'ply' ... 'end_header')")
-    body = data.index(b"\n", end) + 1
-    fmt, elements = None, []
-    for lineno, raw in enumerate(data[:end].decode("latin-1").splitlines()[1:], 2):
-        words = raw.split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        try:
-            if words[0] == "format":
-                fmt = words[1]
-                if fmt not in PLY_FORMATS:
-                    raise ValueError(f"format {fmt!r} (valid: {', '.join(PLY_FORMATS)})")
-            elif words[0] == "element":
-                elements.append(PlyElement(words[1], int(words[2]), []))
-            elif words[0] == "property" and words[1] == "list":
-                elements[-1].properties.append(
-                    (words[4], (PLY_TYPES[words[2]], PLY_TYPES[words[3]])))
-            elif words[0] == "property":
-                elements[-1].properties.append((words[2], PLY_TYPES[words[1]]))
-            else:
-                raise ValueError("unknown header line")
-        except (IndexError, KeyError, ValueError) as exc:
-            why = f" ({exc})" if isinstance(exc, ValueError) else ""
-            raise ValueError(f"{path}: bad PLY header line {lineno}: "
-                             f"{raw.strip()!r}{why}") from None
-    if fmt is None:
-        raise ValueError(f"{path}: PLY header has no format line")
-    return fmt, elements, body
-
-
-def _ply_read_binary(element: PlyElement, data: bytes, pos: int, endian: str):
-    """One element of a binary PLY body: ({property: values}, next position). Scalar
-    properties become arrays; list properties become (count, k) arrays when every row has the
-    same length k, else lists of arrays."""
-    def dt(t):
-        return np.dtype(endian + t)
-    if all(isinstance(t, str) for _, t in element.properties):
-        dtype = np.dtype([(name, dt(t)) for name, t in element.properties])
-        rows = np.frombuffer(data, dtype, count=element.count, offset=pos)
-        return {name: rows[name] for name, _ in element.properties}, pos + rows.nbytes
-    # Fast path: assume every list has the first row's length, then check that it did.
-    if element.count:
-        fields, at = [], pos
-        for name, t in element.properties:
-            if isinstance(t, str):
-                fields.append((name, dt(t)))
-                at += dt(t).itemsize
-            else:
-                k = int(np.frombuffer(data, dt(t[0]), count=1, offset=at)[0])
-                fields.append((name + "#count", dt(t[0])))
-                fields.append((name, dt(t[1]), (k,)))
-                at += dt(t[0]).itemsize + k * dt(t[1]).itemsize
-        dtype = np.dtype(fields)
-        if pos + dtype.itemsize * element.count <= len(data):
-            rows = np.frombuffer(data, dtype, count=element.count, offset=pos)
-            if all(np.all(rows[name + "#count"] == rows[name].shape[1])
-                   for name, t in element.properties if not isinstance(t, str)):
-                return ({name: rows[name] for name, _ in element.properties},
-                        pos + rows.nbytes)
-    # General path: row by row.
-    values = {name: [] for name, _ in element.properties}
-    for _ in range(element.count):
-        for name, t in element.properties:
-            if isinstance(t, str):
-                values[name].append(np.frombuffer(data, dt(t), count=1, offset=pos)[0])
-                pos += dt(t).itemsize
-            else:
-                k = int(np.frombuffer(data, dt(t[0]), count=1, offset=pos)[0])
-                pos += dt(t[0]).itemsize
-                values[name].append(np.frombuffer(data, dt(t[1]), count=k, offset=pos))
-                pos += k * dt(t[1]).itemsize
-    return values, pos
-
-
-def _ply_read_ascii(element: PlyElement, tokens: list, pos: int):
-    """One element of an ASCII PLY body, as _ply_read_binary returns it."""
-    values = {name: [] for name, _ in element.properties}
-    if all(isinstance(t, str) for _, t in element.properties):
-        n = len(element.properties)
-        rows = np.array(tokens[pos:pos + n * element.count], dtype=np.float64)
-        if rows.size != n * element.count:
-            raise ValueError("file ends early")
-        rows = rows.reshape(element.count, n)
-        return {name: rows[:, j] for j, (name, _) in enumerate(element.properties)}, \
-            pos + rows.size
-    for _ in range(element.count):
-        for name, t in element.properties:
-            if isinstance(t, str):
-                values[name].append(float(tokens[pos]))
-                pos += 1
-            else:
-                k = int(tokens[pos])
-                values[name].append(np.array(tokens[pos + 1:pos + 1 + k], dtype=np.float64))
-                if len(values[name][-1]) != k:
-                    raise ValueError("file ends early")
-                pos += 1 + k
-    return values, pos
-
-
-def load_ply(path) -> tuple[np.ndarray, np.ndarray]:
-    """Stanford PLY, ascii or binary (little- or big-endian): the `vertex` element's x, y, z
-    and the `face` element's vertex_indices (or vertex_index) lists, fan-triangulated; other
-    elements and properties are read past. Returns (vertices (V, 3), faces (F, 3))."""
-    data = Path(path).read_bytes()
-    fmt, elements, pos = _ply_header(data, path)
-    tokens = data[pos:].split() if fmt == "ascii" else None
-    pos = 0 if fmt == "ascii" else pos
-    found = {}
-    for element in elements:
-        try:
-            if fmt == "ascii":
-                found[element.name], pos = _ply_read_ascii(element, tokens, pos)
-            else:
-                found[element.name], pos = _ply_read_binary(element, data, pos, PLY_FORMATS[fmt])
-        except (ValueError, IndexError) as exc:
-            raise ValueError(f"{path}: cannot read PLY element {element.name!r}: "
-                             f"{exc or 'file ends early'}") from None
-    vertex = found.get("vertex")
-    if vertex is None or not {"x", "y", "z"} <= set(vertex):
-        raise ValueError(f"{path}: PLY file needs a 'vertex' element with x, y, z properties")
-    vertices = np.stack([np.asarray(vertex[c], dtype=np.float64) for c in "xyz"], axis=1)
-    if not np.all(np.isfinite(vertices)):
-        raise ValueError(f"{path}: PLY vertices must be finite (found NaN or inf)")
-    face = found.get("face", {})
-    lists = face.get("vertex_indices", face.get("vertex_index"))
-    if lists is None:
-        if face:
-            raise ValueError(f"{path}: PLY 'face' element has no vertex_indices list")
-        return vertices, np.zeros((0, 3), np.int64)
-    if isinstance(lists, np.ndarray) and lists.ndim == 2:
-        polygons = lists                   # every face has the same number of vertices
-    else:
-        polygons = [np.asarray(p) for p in lists]
-    sizes = [polygons.shape[1]] if isinstance(polygons, np.ndarray) else map(len, polygons)
-    for i, k in enumerate(sizes):
-        if k < 3:
-            raise ValueError(f"{path}: PLY face {i} has {k} vertices; at least 3 needed")
-    flat = np.concatenate([np.ravel(p) for p in polygons]) if len(polygons) else np.zeros(0)
-    bad = (flat != np.round(flat)) | (flat < 0) | (flat >= len(vertices))
-    if np.any(bad):
-        raise ValueError(f"{path}: PLY face vertex index {flat[bad][0]:g} out of range "
-                         f"(the file has {len(vertices)} vertices)")
-    if isinstance(polygons, np.ndarray):
-        p = polygons.astype(np.int64)
-        faces = np.stack([np.stack([p[:, 0], p[:, j], p[:, j + 1]], axis=1)
-                          for j in range(1, p.shape[1] - 1)], axis=1).reshape(-1, 3)
-        return vertices, faces
-    return vertices, fan_triangulate([p.astype(np.int64).tolist() for p in polygons])
