@@ -1,24 +1,25 @@
-"""`tracer check`: a scene file judged by Embree (hits) and Mitsuba 3 (image).
-
-    tracer check SCENE.toml [--size WxH] [--spp N] [--accel NAME ...] [--precision P ...]
-                            [--depth N] [--rays N] [--seed S] [-o DIR]
+"""`tracer check`: a scene judged by Embree (hits) and Mitsuba 3 (image).
 
 For every chosen accelerator and precision it shoots the camera rays (pixel centres) plus
 random secondary rays (from the camera rays' hit points into the hemisphere, from inside the
 scene's bounds, and aimed at triangle edges and vertices) at the scene's triangles through the
 tracer and through Embree, and, when the scene has analytic shapes, the same rays at the whole
 scene through the accelerator and through the tracer's brute force (Embree has no analytic
-shapes). It renders the scene with the tracer and with Mitsuba 3, writes both images and a
-difference image into DIR, prints one table with the tolerances and their reasons, and exits
-with status 1 when a tolerance is broken (2 for a bad scene file or bad arguments).
+shapes). It renders the scene with the tracer and with Mitsuba 3 and writes both images and a
+labelled difference image into a folder.
 
-From Python: `check_scene(scene, camera, ...)` returns the whole result as a dict;
-`format_report(result)` is the printed text; `add_arguments(parser)` adds the options to an
-argparse parser, and `main(argv)` takes a list of strings or a parsed Namespace.
+Brute force and the quadrant scheme test on the order of every primitive per ray: on scenes
+of more than SLOW_PRIMS primitives they are checked on a subsample of the rays (at most
+SLOW_TESTS ray-primitive tests) and their images are skipped, which the report says
+(`full=True` checks everything).
+
+    result = check_scene(scene, camera, ...)      # the whole result as a dict
+    print(format_report(result))                   # the printed table and verdict
+
+The command line (arguments, exit statuses) is tracer/cli.py's `tracer check`.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -26,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tracer.cli import nonnegative_int, parse_size   # the argument types of `tracer render`
-
 from . import MissingReference
 from . import compare
 
-EXIT_OK, EXIT_TOLERANCE, EXIT_USAGE = 0, 1, 2
+SLOW_ACCELS = ("brute", "quadrant")   # per-ray cost grows with the scene's primitive count
+SLOW_PRIMS = 20_000                   # above this many primitives they are subsampled...
+SLOW_TESTS = 200_000_000              # ...to at most this many ray-primitive tests for hits
 
 # The tolerances, each with its reason (printed with the table; README copies them).
 TOLERANCES = {
@@ -150,46 +151,84 @@ def _time_render(fn, repeats):
     return out, float(np.median(times)) if times else math.nan
 
 
-def check_hits(scene, O, D, accels, precisions, accel_params=None):
+def primitive_count(scene) -> int:
+    """Triangles plus analytic shapes: what brute force tests per ray."""
+    return sum(len(g.faces) if g.kind == "mesh" else 1 for g in scene.geometries)
+
+
+def slow_on(scene, accel, full=False) -> bool:
+    """Whether `accel` is subsampled (hits) and skipped (images) on this scene."""
+    return not full and accel in SLOW_ACCELS and primitive_count(scene) > SLOW_PRIMS
+
+
+def ray_subset(n_rays, n_prims):
+    """Evenly spread indices of at most SLOW_TESTS / n_prims rays (at least 256)."""
+    m = max(256, SLOW_TESTS // max(n_prims, 1))
+    return np.arange(n_rays) if m >= n_rays else np.linspace(0, n_rays - 1, m).astype(np.int64)
+
+
+def check_hits(scene, O, D, accels, precisions, accel_params=None, full=False, step=None):
     """Rows of hit agreement: per accelerator and precision, against Embree on the float32
-    triangles, and against brute force on the whole scene when it has analytic shapes."""
+    triangles, and against brute force on the whole scene when it has analytic shapes.
+    Accelerators that slow_on() the scene use ray_subset()'s rays (row["subsampled"] says so),
+    as does the brute-force reference then. `step(label)` is called before each comparison."""
     from . import embree
 
     accel_params = accel_params or {}
+    step = step or (lambda label: None)
     rows = []
     _, others = embree.mesh_geometries(scene)
     tri_scene, _ = embree.triangle_scene(scene)
     have_tris = any(len(g.faces) for g in tri_scene.geometries)
-    ref_tri = embree.intersect(tri_scene, O, D) if have_tris else None
-    ref_brute = {}
+    every = np.arange(len(O))
+    few = ray_subset(len(O), primitive_count(scene))
+    refs = {}            # (reference, precision, subsampled) -> Hits
+
+    def reference(kind, precision, rays):
+        key = (kind, precision, len(rays))
+        if key not in refs:
+            if kind == "embree":
+                refs[key] = embree.intersect(tri_scene, O[rays], D[rays])
+            else:
+                refs[key] = scene.intersect(O[rays], D[rays], accel="brute", precision=precision)
+        return refs[key]
+
+    brute_rays = few if slow_on(scene, "brute", full) else every
     for accel in accels:
         params = accel_params.get(accel, {})
+        rays = few if slow_on(scene, accel, full) else every
         for precision in precisions:
             if have_tris:
-                ours = tri_scene.intersect(O, D, accel=accel, precision=precision, **params)
-                rep = compare.hits(ours, ref_tri, O, D, scene=tri_scene)
+                step(f"hits {accel} {precision} vs embree")
+                ours = tri_scene.intersect(O[rays], D[rays], accel=accel, precision=precision,
+                                           **params)
+                rep = compare.hits(ours, reference("embree", precision, rays), O[rays], D[rays],
+                                   scene=tri_scene)
                 rows.append(dict(accel=accel, precision=precision, reference="embree",
-                                 geometry="triangles", **rep))
+                                 geometry="triangles", subsampled=len(rays) < len(O), **rep))
             if others and accel != "brute":
-                if precision not in ref_brute:
-                    ref_brute[precision] = scene.intersect(O, D, accel="brute", precision=precision)
-                ours = scene.intersect(O, D, accel=accel, precision=precision, **params)
-                rep = compare.hits(ours, ref_brute[precision], O, D, scene=scene)
+                step(f"hits {accel} {precision} vs brute")
+                sub = brute_rays if len(brute_rays) < len(rays) else rays
+                ours = scene.intersect(O[sub], D[sub], accel=accel, precision=precision, **params)
+                rep = compare.hits(ours, reference("brute", precision, sub), O[sub], D[sub],
+                                   scene=scene)
                 rows.append(dict(accel=accel, precision=precision, reference="brute",
-                                 geometry="all", **rep))
+                                 geometry="all", subsampled=len(sub) < len(O), **rep))
     return rows
 
 
 def check_images(scene, camera, width, height, spp, max_depth, accels, precisions, out_dir,
-                 name, accel_params=None, repeats=3):
+                 name, accel_params=None, repeats=3, step=None):
     """Rows of image agreement (one per accelerator and precision) against one Mitsuba render,
-    and the paths written."""
+    and the paths written. `step(label)` is called before each render."""
     import tracer as tr
 
     from . import mitsuba as ref_mitsuba
 
     accel_params = accel_params or {}
+    step = step or (lambda label: None)
     timing = {}
+    step("image mitsuba")
     ref = ref_mitsuba.render(scene, camera, width, height, spp=spp, max_depth=max_depth,
                              timing=timing)
     mitsuba_first = timing["render"]
@@ -209,6 +248,7 @@ def check_images(scene, camera, width, height, spp, max_depth, accels, precision
     for accel in accels:
         params = accel_params.get(accel, {})
         for precision in precisions:
+            step(f"image {accel} {precision}")
             img, seconds = _time_render(
                 lambda: tr.render(scene, camera, width, height, spp=spp, max_depth=max_depth,
                                   accel=accel, precision=precision, progress=False, **params),
@@ -229,10 +269,13 @@ def check_images(scene, camera, width, height, spp, max_depth, accels, precision
 
 def check_scene(scene, camera, width=64, height=48, spp=4, max_depth=5, accels=None,
                 precisions=("float64",), n_rays=4096, seed=0, out_dir=None, name="scene",
-                accel_params=None, images=True, repeats=3) -> dict:
-    """The whole check as a dict: settings, hit rows, image rows, failures (a list of
-    messages) and ok."""
+                accel_params=None, images=True, repeats=3, full=False, progress=None) -> dict:
+    """The whole check as a dict: settings, hit rows, image rows, `not_comparable` (why no
+    image was compared, if none was), `skipped` (what slow_on() left out), failures (a list
+    of messages) and ok (no failure). `accel_params`: accelerator -> its parameters.
+    `progress`: a bar on stderr (None: only on a terminal)."""
     import tracer as tr
+    from tqdm import tqdm
 
     from . import mitsuba as ref_mitsuba
 
@@ -241,19 +284,47 @@ def check_scene(scene, camera, width=64, height=48, spp=4, max_depth=5, accels=N
                   accels=accels, precisions=list(precisions), rays=n_rays, seed=seed)
     from . import embree
     result["analytic"] = [f"{i} ({k})" for i, k in embree.mesh_geometries(scene)[1]]
-    O, D, kinds = probe_rays(scene, camera, width, height, n_rays, seed)
-    result["ray_kinds"] = {k: int(np.count_nonzero(kinds == k)) for k in np.unique(kinds)}
-    t0 = time.perf_counter()
-    result["hits"] = check_hits(scene, O, D, accels, precisions, accel_params)
-    result["hits_s"] = time.perf_counter() - t0
-    bad = ref_mitsuba.unsupported_geometries(scene)
-    result["not_comparable"] = [f"geometry {i} ({k}) has no Mitsuba counterpart" for i, k in bad]
-    result["images"], result["paths"] = [], {}
-    if images and not bad:
-        result["images"], result["paths"] = check_images(
-            scene, camera, width, height, spp, max_depth, accels, precisions, out_dir, name,
-            accel_params, repeats)
-        result["mitsuba"] = ref_mitsuba.info()
+    slow = [a for a in accels if slow_on(scene, a, full)]
+    images_to_do = [a for a in accels if a not in slow] if images else []
+    n_steps = len(accels) * len(precisions) * (1 + bool(result["analytic"])) + \
+        (1 + len(images_to_do) * len(precisions) if images_to_do else 0)
+    bar = tqdm(total=n_steps, desc="tracer check", unit="step", file=sys.stderr, leave=False,
+               disable=None if progress is None else not progress)
+
+    def step(label):
+        bar.set_postfix_str(label, refresh=False)
+        bar.update(1)
+
+    try:
+        O, D, kinds = probe_rays(scene, camera, width, height, n_rays, seed)
+        result["ray_kinds"] = {k: int(np.count_nonzero(kinds == k)) for k in np.unique(kinds)}
+        n_prims = primitive_count(scene)
+        n_sub = len(ray_subset(len(O), n_prims))
+        rays = f"on {n_sub} of {len(O)} rays" if n_sub < len(O) else "on every ray"
+        result["skipped"] = [f"{a}: the scene has {n_prims} primitives (> {SLOW_PRIMS}): hits "
+                             f"checked {rays}, image skipped (--full checks everything)"
+                             for a in slow]
+        t0 = time.perf_counter()
+        result["hits"] = check_hits(scene, O, D, accels, precisions, accel_params, full, step)
+        result["hits_s"] = time.perf_counter() - t0
+        bad = ref_mitsuba.unsupported_geometries(scene)
+        result["not_comparable"] = [f"geometry {i} ({k}) has no Mitsuba counterpart (try "
+                                    f"--tessellate N)" for i, k in bad]
+        result["images"], result["paths"] = [], {}
+        if not images:
+            result["not_comparable"].append("images were not asked for")
+        elif not images_to_do:
+            result["not_comparable"].append("every accelerator's image was skipped")
+        elif not bad:
+            try:
+                result["images"], result["paths"] = check_images(
+                    scene, camera, width, height, spp, max_depth, images_to_do, precisions,
+                    out_dir, name, accel_params, repeats, step)
+                result["mitsuba"] = ref_mitsuba.info()
+            except MissingReference as exc:
+                result["not_comparable"].append(str(exc))
+    finally:
+        bar.close()
     result["failures"] = failures(result)
     result["ok"] = not result["failures"]
     return result
@@ -307,7 +378,8 @@ def format_report(result) -> str:
     lines.append("")
     rows = []
     for r in result["hits"]:
-        rows.append([r["accel"], r["precision"], f"{r['reference']} ({r['geometry']})", r["rays"],
+        rows.append([r["accel"], r["precision"], f"{r['reference']} ({r['geometry']})",
+                     f"{r['rays']}{' (subsample)' if r.get('subsampled') else ''}",
                      r["hit_miss"], r["hit_miss_ties"], r["prim"], r["prim_ties"],
                      f"{r['t_err_max']:.1e}", f"{r['t_rel_max']:.1e}",
                      "ok" if r["ok"] else "FAIL"])
@@ -327,7 +399,9 @@ def format_report(result) -> str:
                               f"dE00>{compare.DE_THRESHOLD:g}", "tracer s",
                               "mitsuba s (first / warm)", ""], rows)]
     for msg in result["not_comparable"]:
-        lines.append(f"image: not comparable: {msg}")
+        lines.append(f"image: not compared: {msg}")
+    for msg in result.get("skipped", []):
+        lines.append(f"left out: {msg}")
     if result["paths"]:
         lines.append("images: " + ", ".join(f"{k} {v}" for k, v in result["paths"].items()) +
                      "; difference images *_diff_*.png")
@@ -338,89 +412,8 @@ def format_report(result) -> str:
     if result["failures"]:
         lines.append("FAILED:")
         lines += [f"  {m}" for m in result["failures"]]
+    elif not result["images"]:
+        lines.append("hits: all tolerances hold; image: NOT COMPARED (see above)")
     else:
         lines.append("all tolerances hold")
     return "\n".join(lines)
-
-
-# ---- command line --------------------------------------------------------------------------------
-def _spp(text):
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1 or math.isqrt(n) ** 2 != n:
-        raise argparse.ArgumentTypeError(f"expected a square number of samples (1, 4, 9, ...), "
-                                         f"got {text!r}")
-    return n
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add `tracer check`'s arguments to an argparse parser (or subparser)."""
-    parser.add_argument("scene", type=Path, metavar="SCENE.toml")
-    parser.add_argument("--size", type=parse_size, default=(64, 48), metavar="WxH",
-                        help="image size and camera-ray grid (default 64x48)")
-    parser.add_argument("--spp", type=_spp, default=4, metavar="N",
-                        help="samples per pixel, a square (default 4)")
-    parser.add_argument("--accel", nargs="+", action="extend", metavar="NAME",
-                        help="accelerators to check (default: all of tr.accelerators())")
-    parser.add_argument("--precision", nargs="+", action="extend",
-                        choices=["float32", "float64"], help="precisions (default float64)")
-    parser.add_argument("--depth", type=nonnegative_int, metavar="N",
-                        help="max_depth (default: the scene file's)")
-    parser.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
-                        help="random secondary rays besides the camera rays (default 4096)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
-    parser.add_argument("--tessellate", type=nonnegative_int, metavar="N",
-                        help="check the scene with every analytic shape as a mesh of about N "
-                             "triangles (Mitsuba has no superellipsoids, conoids or cylindroids)")
-    parser.add_argument("-o", "--output", type=Path, default=Path("check-out"), metavar="DIR",
-                        help="folder for the images (default ./check-out)")
-    return parser
-
-
-def build_parser() -> argparse.ArgumentParser:
-    return add_arguments(argparse.ArgumentParser(
-        prog="tracer check", description="Check a scene file's hits against Embree and its "
-        "image against Mitsuba 3; exit status 1 when a tolerance is broken."))
-
-
-def main(argv=None) -> int:
-    """Run `tracer check`; argv is a list of strings (default sys.argv[1:]) or a Namespace."""
-    if isinstance(argv, argparse.Namespace):
-        args = argv
-    else:
-        args = build_parser().parse_args(sys.argv[1:] if argv is None else list(argv))
-    import tracer as tr
-    from tracer.sceneio import SceneFileError, load_scene
-
-    try:
-        scene, camera, settings = load_scene(args.scene, tessellate=getattr(args, "tessellate", None) or None)
-    except SceneFileError as exc:
-        print(f"tracer check: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    accels = list(getattr(args, "accel", None) or tr.accelerators())
-    unknown = [a for a in accels if a not in tr.accelerators()]
-    if unknown:
-        print(f"tracer check: error: unknown accelerator {', '.join(unknown)}; valid: "
-              f"{', '.join(tr.accelerators())}", file=sys.stderr)
-        return EXIT_USAGE
-    width, height = getattr(args, "size", None) or (64, 48)
-    depth = getattr(args, "depth", None)
-    try:
-        result = check_scene(scene, camera, width, height, spp=getattr(args, "spp", None) or 4,
-                             max_depth=settings["max_depth"] if depth is None else depth,
-                             accels=accels,
-                             precisions=getattr(args, "precision", None) or ["float64"],
-                             n_rays=getattr(args, "rays", 4096), seed=getattr(args, "seed", 0),
-                             out_dir=getattr(args, "output", None) or Path("check-out"),
-                             name=Path(args.scene).stem)
-    except MissingReference as exc:
-        print(f"tracer check: error: {exc}", file=sys.stderr)
-        return EXIT_TOLERANCE
-    print(format_report(result))
-    return EXIT_OK if result["ok"] else EXIT_TOLERANCE
-
-
-if __name__ == "__main__":
-    sys.exit(main())

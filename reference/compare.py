@@ -149,21 +149,56 @@ def write_png(path, rgb8: np.ndarray):
 
 
 def diff_image(ours, ref, path, de_max: float = 5.0, exposure: float = 1.0,
-               zoom: int | None = None) -> str:
-    """PNG of three panels side by side: ours | reference | CIEDE2000 heat map (black 0, red,
-    yellow, white >= de_max), each sRGB-encoded and enlarged (nearest pixel) to about 512
-    pixels wide so a person can look at small test images. Returns the path."""
+               zoom: int | None = None, labels=("TRACER", "MITSUBA")) -> str:
+    """PNG of three labelled panels side by side: ours | reference | CIEDE2000 heat map (black
+    0, red, yellow, white >= de_max), each sRGB-encoded and enlarged (nearest pixel) to about
+    512 pixels wide so a person can look at small test images. Returns the path."""
     a = _image(ours, "ours")
     b = _image(ref, "ref")
     de = delta_e_2000(a, b, exposure)
-    gap = np.full((a.shape[0], 2, 3), 64, np.uint8)
-    panels = np.concatenate([srgb8(a, exposure), gap, srgb8(b, exposure), gap,
-                             _heat(de / de_max)], axis=1)
     if zoom is None:
         zoom = max(1, 512 // a.shape[1])
-    panels = np.repeat(np.repeat(panels, zoom, axis=0), zoom, axis=1)
-    write_png(path, panels)
+    panels = []
+    for image, label in ((srgb8(a, exposure), labels[0]), (srgb8(b, exposure), labels[1]),
+                         (_heat(de / de_max), f"DE2000 0-{de_max:g}")):
+        image = np.repeat(np.repeat(image, zoom, axis=0), zoom, axis=1)
+        panels += [np.concatenate([label_strip(label, image.shape[1]), image]),
+                   np.full((image.shape[0] + label_strip("", image.shape[1]).shape[0],
+                            2 * zoom, 3), 64, np.uint8)]
+    write_png(path, np.concatenate(panels[:-1], axis=1))
     return str(path)
+
+
+# A 3x5 pixel font for panel labels: each glyph is five rows of three bits.
+_FONT = dict(zip(
+    "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-.=>() ",
+    """010101111101101 110101110101110 011100100100011 110101101101110 111100110100111
+    111100110100100 011100101101011 101101111101101 111010010010111 001001001101010
+    101101110101101 100100100100111 101111111101101 110101101101101 010101101101010
+    110101110100100 010101101110011 110101110101101 011100010001110 111010010010010
+    101101101101111 101101101101010 101101111111101 101101010101101 101101010010010
+    111001010100111 111101101101111 010110010010111 110001010100111 110001010001110
+    101101111001001 111100110001110 011100111101111 111001010010010 111101111101111
+    111101111001110 000000111000000 000000000000010 000111000111000 100010001010100
+    010100100100010 010001001001010 000000000000000""".split()))
+
+
+def label_strip(text: str, width: int) -> np.ndarray:
+    """A dark (7 s, width, 3) uint8 strip with `text` (letters, digits, - . = > ( ) and space;
+    anything else is drawn as a space) in light grey, s = 1 to 3 pixels a font pixel by the
+    width (one height for every panel of a width), cut off if too long."""
+    text = text.upper()
+    scale = int(np.clip(width // 160, 1, 3))
+    strip = np.full((7 * scale, width, 3), 32, np.uint8)
+    for k, ch in enumerate(text):
+        x0 = (1 + 4 * k) * scale
+        if x0 + 3 * scale > width:
+            break
+        bits = np.array([c == "1" for c in _FONT.get(ch, _FONT[" "])]).reshape(5, 3)
+        glyph = np.repeat(np.repeat(bits, scale, axis=0), scale, axis=1)
+        region = strip[scale:6 * scale, x0:x0 + 3 * scale]
+        region[glyph] = 220
+    return strip
 
 
 # ---- hits ------------------------------------------------------------------------------------

@@ -1,9 +1,8 @@
 """The `tracer` command: render to .png, .exr and .npy, overrides, exit status 2 with the file
-and key on a bad scene, and the hand-off of `check` to reference.check."""
+and key on a bad scene (`check`: tests/test_check_cli.py)."""
 import os
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -123,21 +122,3 @@ def test_bad_option_exits_2_with_a_message(tmp_path, args, message):
     assert run.returncode == 2
     assert message in run.stderr, run.stderr
     assert "Traceback" not in run.stderr
-
-
-def test_check_hands_its_arguments_to_reference_check(monkeypatch):
-    seen = []
-    fake = types.ModuleType("reference.check")
-    fake.main = lambda argv: seen.append(argv) or 3
-    monkeypatch.setitem(sys.modules, "reference", types.ModuleType("reference"))
-    monkeypatch.setitem(sys.modules, "reference.check", fake)
-    assert cli.main(["check", "scene.toml", "--spp", "4", "--help"]) == 3
-    assert seen == [["scene.toml", "--spp", "4", "--help"]]
-
-
-def test_check_without_the_reference_package_says_what_is_missing(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "reference.check", None)   # import now fails
-    assert cli.main(["check", "scene.toml"]) == 1
-    err = capsys.readouterr().err
-    assert "needs the reference package" in err and "pip install" in err
-    assert "reference.check" in err

@@ -99,8 +99,10 @@ def test_diff_image_is_a_png_with_three_panels(tmp_path):
     b = a.copy()
     b[3, 4] = 0.0
     path = compare.diff_image(a, b, tmp_path / "d.png", zoom=2)
+    label = compare.label_strip("TRACER", 32).shape[0]       # each panel's label above it
     px = _read_png(path)
-    assert px.shape == (24, 2 * (3 * 16 + 4), 3)
+    assert px.shape == (label + 24, 2 * (3 * 16 + 4), 3)
+    px = px[label:]
     heat = px[:, 2 * (2 * 16 + 4):]            # third panel, 2x zoom
     assert heat[6, 8].sum() > 300 and heat[0, 0].sum() == 0       # bright where they differ
     np.testing.assert_array_equal(px[:, :32], np.repeat(np.repeat(compare.srgb8(a), 2, 0), 2, 1))

@@ -17,6 +17,7 @@ import pytest
 
 import tracer as tr
 from reference import check, compare
+from tracer import cli
 
 pytestmark = pytest.mark.reference
 
@@ -272,7 +273,7 @@ def test_there_are_shipped_scenes():
 @pytest.mark.slow
 def test_tracer_check_passes_a_shipped_scene_and_writes_images(ref_mitsuba, tmp_path, capsys):
     path = CHECK_SCENE
-    status = check.main([str(path), "--size", "32x24", "--spp", "4", "--rays", "512",
+    status = cli.main(["check", str(path), "--size", "32x24", "--spp", "4", "--rays", "512",
                          "--precision", "float64", "float32", "-o", str(tmp_path)])
     out = capsys.readouterr().out
     assert status == 0, out
@@ -286,8 +287,8 @@ def test_tracer_check_passes_a_shipped_scene_and_writes_images(ref_mitsuba, tmp_
 @pytest.mark.slow
 def test_tracer_check_tessellates_shapes_mitsuba_lacks(ref_mitsuba, tmp_path, capsys):
     path = ROOT / "experiments" / "scenes" / "paper_scene.toml"
-    status = check.main([str(path), "--size", "32x24", "--spp", "1", "--rays", "64", "--accel", "bvh",
-                         "--tessellate", "200", "-o", str(tmp_path)])
+    status = cli.main(["check", str(path), "--size", "32x24", "--spp", "1", "--rays", "64",
+                       "--accel", "bvh", "--tessellate", "200", "-o", str(tmp_path)])
     out = capsys.readouterr().out
     assert status == 0 and "dE00 mean" in out, out
 
@@ -296,8 +297,8 @@ def test_tracer_check_tessellates_shapes_mitsuba_lacks(ref_mitsuba, tmp_path, ca
 def test_tracer_check_fails_on_a_wrong_image(ref_mitsuba, tmp_path, capsys, monkeypatch):
     real = tr.render
     monkeypatch.setattr(tr, "render", lambda *a, **k: real(*a, **k) * np.float32(1.1))
-    status = check.main([str(CHECK_SCENE), "--size", "32x24", "--rays", "64", "--accel", "brute",
-                         "-o", str(tmp_path)])
+    status = cli.main(["check", str(CHECK_SCENE), "--size", "32x24", "--rays", "64",
+                       "--accel", "brute", "-o", str(tmp_path)])
     out = capsys.readouterr().out
     assert status == 1 and "FAILED" in out and "de2000_mean" in out and "_diff_" in out, out
 
@@ -305,9 +306,10 @@ def test_tracer_check_fails_on_a_wrong_image(ref_mitsuba, tmp_path, capsys, monk
 def test_tracer_check_usage_errors(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[[spheres]]\nradius = -1\n")
-    assert check.main([str(bad), "-o", str(tmp_path)]) == check.EXIT_USAGE
+    assert cli.main(["check", str(bad), "-o", str(tmp_path)]) == cli.EXIT_USAGE
     assert "radius" in capsys.readouterr().err
-    assert check.main([str(CHECK_SCENE), "--accel", "nope", "-o", str(tmp_path)]) == check.EXIT_USAGE
+    assert cli.main(["check", str(CHECK_SCENE), "--accel", "nope", "-o", str(tmp_path)]) == \
+        cli.EXIT_USAGE
     assert "valid:" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        check.main([str(CHECK_SCENE), "--spp", "3"])          # not a square
+        cli.main(["check", str(CHECK_SCENE), "--spp", "3"])   # not a square

@@ -2,17 +2,24 @@
 
     tracer render SCENE.toml -o out.png [--accel NAME] [--spp N] [--size WxH] [--depth N]
                                         [--threads N] [--precision float32|float64]
-    tracer check SCENE.toml ...         (reference.check: the tracer against Embree and Mitsuba)
+    tracer check SCENE.toml [--size WxH] [--spp N] [--accel NAME ...] [--precision P ...]
+                            [--accel-param NAME=VALUE] [--depth N] [--rays N] [--seed S]
+                            [--tessellate N] [--full] [-o DIR]
+                                        (the tracer against Embree and Mitsuba: reference.check)
 
 `render` takes its settings from the scene file's [render] table; options given on the command
 line override them. The output format follows the suffix: .png (8-bit sRGB), .exr or .npy
 (linear float radiance). A scene file that cannot be loaded exits with status 2 and a message
-naming the file and key; other bad arguments exit with status 2 too.
+naming the file and key; other bad arguments exit with status 2 too. `check` exits with 0
+when every tolerance holds, 1 when one is broken, 3 when the check is incomplete (a reference
+package is not installed, or the image could not be compared).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -21,11 +28,13 @@ import numpy as np
 
 from .imageio import FORMATS, image_format, write_image
 from .render import render
-from .scene import accelerator_params
+from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 
+EXIT_OK = 0
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
-EXIT_FAILURE = 1   # the render or the output file failed
+EXIT_FAILURE = 1   # the render or the output file failed; `check`: a tolerance is broken
+EXIT_INCOMPLETE = 3   # `check` compared no image: a reference is not installed, or not comparable
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -58,6 +67,14 @@ def nonnegative_int(text: str) -> int:
     return n
 
 
+def square_int(text: str) -> int:
+    n = positive_int(text)
+    if math.isqrt(n) ** 2 != n:
+        raise argparse.ArgumentTypeError(f"expected a square number of samples (1, 4, 9, ...), "
+                                         f"got {text!r}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tracer", description="Whitted ray tracer: render TOML scene files "
@@ -87,11 +104,41 @@ def build_parser() -> argparse.ArgumentParser:
                         "--accel octree (repeatable; tr.accelerator_params(name) lists them)")
     render.set_defaults(run=run_render)
 
-    # `check` belongs to reference/check.py, which parses its own arguments (see main()).
-    commands.add_parser(
-        "check", add_help=False,
-        help="check a scene against Embree and Mitsuba 3 (needs the [reference] extra)")
+    add_check_arguments(commands.add_parser(
+        "check", help="check a scene against Embree and Mitsuba 3 (needs the [reference] extra)",
+        description="Check a scene file's hits against Embree and its image against Mitsuba 3. "
+        "Exit status: 0 every tolerance holds, 1 one is broken, 2 bad arguments or scene file, "
+        "3 incomplete (a reference package is not installed, or no image could be compared)."))
     return parser
+
+
+def add_check_arguments(check: argparse.ArgumentParser) -> None:
+    check.add_argument("scene", type=Path, metavar="SCENE.toml")
+    check.add_argument("--size", type=parse_size, default=(64, 48), metavar="WxH",
+                       help="image size and camera-ray grid (default 64x48)")
+    check.add_argument("--spp", type=square_int, default=4, metavar="N",
+                       help="samples per pixel, a square (default 4)")
+    check.add_argument("--accel", nargs="+", action="extend", metavar="NAME",
+                       help="accelerators to check (default: all of tr.accelerators())")
+    check.add_argument("--accel-param", action="append", default=[], metavar="NAME=VALUE",
+                       help="an accelerator parameter, given to every checked accelerator that "
+                       "has it (repeatable)")
+    check.add_argument("--precision", nargs="+", action="extend",
+                       choices=["float32", "float64"], help="precisions (default float64)")
+    check.add_argument("--depth", type=nonnegative_int, metavar="N",
+                       help="max_depth (default: the scene file's)")
+    check.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
+                       help="random secondary rays besides the camera rays (default 4096)")
+    check.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
+    check.add_argument("--tessellate", type=positive_int, metavar="N",
+                       help="check the scene with every analytic shape as a mesh of about N "
+                       "triangles (Mitsuba has no superellipsoids, conoids or cylindroids)")
+    check.add_argument("--full", action="store_true",
+                       help="check brute force and the quadrant scheme on every ray and image "
+                       "even above 20000 primitives (slow)")
+    check.add_argument("-o", "--output", type=Path, default=Path("check-out"), metavar="DIR",
+                       help="folder for the images (default ./check-out)")
+    check.set_defaults(run=run_check)
 
 
 def accel_params(accel: str, items: list[str]) -> dict:
@@ -115,12 +162,53 @@ def accel_params(accel: str, items: list[str]) -> dict:
     return params
 
 
+def check_accel_params(accels: list[str], items: list[str]) -> dict:
+    """`tracer check --accel-param` strings -> {accelerator: its parameters}: each NAME=VALUE
+    goes to every checked accelerator that has a parameter NAME; one that none has is an
+    error."""
+    params = {accel: {} for accel in accels}
+    for item in items:
+        name = item.partition("=")[0]
+        takers = [a for a in accels if name in accelerator_params(a)]
+        if not takers:
+            raise ValueError(f"--accel-param {name}: no checked accelerator has it; "
+                             + "; ".join(f"{a}: {', '.join(accelerator_params(a)) or 'none'}"
+                                         for a in accels))
+        for accel in takers:
+            params[accel].update(accel_params(accel, [item]))
+    return params
+
+
+def output_problem(path: Path, folder: bool = False) -> str | None:
+    """Why `path` cannot be written (a file, or with folder=True a folder to create), or None:
+    checked before rendering so that a long render is not lost."""
+    path = Path(path)
+    if folder:
+        if path.exists() and not path.is_dir():
+            return f"cannot write into {path}: it is not a folder"
+        existing = next(p for p in [path, *path.parents] if p.exists())
+    else:
+        if path.is_dir():
+            return f"cannot write {path}: it is a folder"
+        existing = path.parent if str(path.parent) else Path(".")
+        if not existing.is_dir():
+            return f"cannot write {path}: no folder {existing}"
+        if path.exists() and not os.access(path, os.W_OK):
+            return f"cannot write {path}: permission denied"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"cannot write {path}: the folder {existing} is not writable"
+    return None
+
+
 def run_render(args) -> int:
     output = args.output or Path(args.scene.stem + ".png")
     try:
         image_format(output)
     except ValueError as exc:
         return _fail(str(exc), EXIT_USAGE)
+    problem = output_problem(output)
+    if problem:
+        return _fail(problem, EXIT_USAGE)
     try:
         scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate)
     except SceneFileError as exc:
@@ -143,6 +231,7 @@ def run_render(args) -> int:
     except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, ...)
         return _fail(str(exc), EXIT_USAGE)
     seconds = time.perf_counter() - t0
+    warn_if_empty(scene, camera, image, settings)
     try:
         write_image(output, image)
     except OSError as exc:
@@ -155,17 +244,73 @@ def run_render(args) -> int:
     return 0
 
 
-def run_check(argv: list[str]) -> int:
-    """Hand `tracer check ARGS` to reference.check.main(ARGS), imported only now, since the
-    reference package needs the [reference] extra (embreex, mitsuba, colour-science)."""
+def warn_if_empty(scene, camera, image, settings) -> None:
+    """A warning on stderr for an all-black image: whether no camera ray hit anything (the
+    camera looks away from the scene) or no light reached what they hit."""
+    if np.any(image):
+        return
+    origins, directions = camera.rays(settings["width"], settings["height"], 1)
+    hits = scene.intersect(origins.reshape(-1, 3), directions.reshape(-1, 3),
+                           accel=settings["accel"], precision=settings["precision"])
+    if np.all(hits.geom_id < 0):
+        why = "no camera ray hits anything: the camera looks away from the scene's geometry"
+    else:
+        why = "no light reaches the visible surfaces (does the scene have [[lights]]?)"
+    print(f"tracer: warning: the image is black: {why}", file=sys.stderr)
+
+
+def run_check(args) -> int:
+    """`tracer check`: reference.check (imported only now: it needs the [reference] extra,
+    embreex, mitsuba and colour-science) judges the scene."""
+    problem = output_problem(args.output, folder=True)
+    if problem:
+        return _fail(problem, EXIT_USAGE)
     try:
-        check = importlib.import_module("reference.check")
-        status = check.main(argv)
-    except ModuleNotFoundError as exc:
+        scene, camera, settings = load_scene(args.scene, tessellate=args.tessellate)
+    except SceneFileError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    valid = accelerators()
+    accels = list(dict.fromkeys(args.accel or valid))
+    unknown = [a for a in accels if a not in valid]
+    if unknown:
+        return _fail(f"unknown accelerator {', '.join(unknown)}; valid: {', '.join(valid)}",
+                     EXIT_USAGE)
+    try:
+        params = check_accel_params(accels, args.accel_param)
+        for accel in (a for a in accels if params[a]):   # a bad value: a usage error, now
+            scene.build(accel, **params[accel])
+    except ValueError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    try:
+        check = reference_check()
+        result = check.check_scene(
+            scene, camera, *args.size, spp=args.spp,
+            max_depth=settings["max_depth"] if args.depth is None else args.depth,
+            accels=accels, precisions=args.precision or ["float64"], n_rays=args.rays,
+            seed=args.seed, out_dir=args.output, name=args.scene.stem, accel_params=params,
+            full=args.full)
+    except ImportError as exc:        # reference.MissingReference is an ImportError too
+        if hasattr(exc, "package"):   # it names the package and the install command
+            return _fail(str(exc), EXIT_INCOMPLETE)
         return _fail(f"'tracer check' needs the reference package and its dependencies "
                      f"(missing module: {exc.name}); install them with: "
-                     f"pip install -e '.[reference]'", EXIT_FAILURE)
-    return int(status or 0)
+                     f"pip install '.[reference]'", EXIT_INCOMPLETE)
+    print(check.format_report(result))
+    if not result["ok"]:
+        return EXIT_FAILURE
+    return EXIT_OK if result["images"] else EXIT_INCOMPLETE
+
+
+def reference_check():
+    """The reference.check module: installed as tracer.reference (pip install), or the
+    repository's top-level reference/ (a checkout on sys.path)."""
+    for name in ("tracer.reference.check", "reference.check"):
+        try:
+            return importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name not in ("tracer.reference", "reference", name):
+                raise
+    raise ModuleNotFoundError("no module named reference.check", name="reference.check")
 
 
 def _fail(message: str, status: int) -> int:
@@ -175,9 +320,6 @@ def _fail(message: str, status: int) -> int:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # reference.check parses its own options: pass everything after `check` through unchanged.
-    if argv and argv[0] == "check":
-        return run_check(argv[1:])
     args = build_parser().parse_args(argv)
     return args.run(args)
 
