@@ -16,4 +16,9 @@ if ! ls /usr/lib/*/libLLVM-19.so >/dev/null 2>&1 && command -v apt-get >/dev/nul
     fi
 fi
 python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+# This project was once installed as the distribution `tracer`; such an install would shadow
+# this one (dacunha-tracer). Only ours says "Whitted ray tracer" (PyPI's `tracer` is unrelated).
+if python -m pip show tracer 2>/dev/null | grep -q "^Summary: A Whitted ray tracer"; then
+    python -m pip uninstall -y -q tracer
+fi
 python -m pip install -q -e ".[${extras}]"
