@@ -8,11 +8,12 @@
     image = tr.render(scene, tr.Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 40), 320, 240)
 """
 from .camera import Camera
+from .imageio import read_image, write_image
 from .materials import Diffuse, Glass, Mirror
 from .meshio import load_mesh
 from .render import render
 from .scene import Hits, Scene, accelerator_params, accelerators
 
 __all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
-           "accelerators", "accelerator_params", "load_mesh"]
+           "accelerators", "accelerator_params", "load_mesh", "read_image", "write_image"]
 __version__ = "0.1.0"
