@@ -66,7 +66,8 @@ def test_check_exit_status(monkeypatch, tmp_path, capsys, result, status):
             "--size", "8x6", "--accel", "bvh", "grid"]
     assert cli.main(args) == status
     assert "REPORT" in capsys.readouterr().out
-    assert calls[0]["accels"] == ["bvh", "grid"] and (calls[0]["width"], calls[0]["height"]) == (8, 6)
+    assert calls[0]["accels"] == ["bvh", "grid"]
+    assert (calls[0]["width"], calls[0]["height"]) == (8, 6)
 
 
 def test_check_without_the_reference_is_status_3(monkeypatch, tmp_path, capsys):
@@ -161,8 +162,8 @@ def test_big_scenes_subsample_brute_force_and_say_so(tmp_path, monkeypatch):
     monkeypatch.setattr(check, "SLOW_TESTS", 300 * 400)     # 300 rays of a 400-triangle sphere
     (tmp_path / "s.toml").write_text("[[lights]]\nposition = [2, 4, 3]\nintensity = 30\n"
                                      "[[spheres]]\ntessellate = 400\n")
-    import tracer as tr
-    scene, camera, _ = __import__("tracer.sceneio").sceneio.load_scene(tmp_path / "s.toml")
+    from tracer.sceneio import load_scene
+    scene, camera, _ = load_scene(tmp_path / "s.toml")
     result = check.check_scene(scene, camera, 16, 12, spp=1, accels=["brute", "bvh"],
                                n_rays=256, out_dir=tmp_path, progress=False)
     rows = {r["accel"]: r for r in result["hits"]}
@@ -171,4 +172,3 @@ def test_big_scenes_subsample_brute_force_and_say_so(tmp_path, monkeypatch):
     assert [r["accel"] for r in result["images"]] == ["bvh"]
     report = check.format_report(result)
     assert "left out: brute" in report and "on 300 of 448 rays" in report and result["ok"]
-    assert tr.accelerators()

@@ -75,6 +75,13 @@ def test_ply_tristrips_become_triangles(tmp_path, fmt):
     np.testing.assert_array_equal(F, [[0, 1, 2], [2, 1, 3], [2, 3, 4], [3, 4, 5]])
 
 
+def test_ply_tristrips_restart_written_unsigned(tmp_path):
+    path = tmp_path / "strips.ply"
+    path.write_bytes(ply("binary_little_endian", TRI, "tristrips",
+                         [[0, 1, 2, 0xFFFFFFFF, 3, 4, 5]], list_type="uint"))
+    np.testing.assert_array_equal(load_mesh(path)[1], [[0, 1, 2], [3, 4, 5]])
+
+
 def reference_fan(rows):
     return np.array([(r[0], r[k], r[k + 1]) for r in rows for k in range(1, len(r) - 1)])
 

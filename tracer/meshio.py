@@ -431,6 +431,8 @@ def load_ply(path) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"{path}: PLY {name!r} element has no vertex_indices list")
         flat, sizes = lists
         low = 0 if name == "face" else -1                   # -1 restarts a strip
+        if name == "tristrips":       # written as an unsigned int, -1 is 2^32 - 1
+            flat = np.where(flat == 0xFFFFFFFF, -1.0, flat.astype(np.float64))
         bad = (flat != np.round(flat)) | (flat < low) | (flat >= len(vertices))
         if np.any(bad):
             raise ValueError(f"{path}: PLY {name} vertex index {flat[bad][0]:g} out of range "
