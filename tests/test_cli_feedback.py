@@ -154,7 +154,7 @@ def test_diff_image_panels_are_labelled(tmp_path):
 
 
 @pytest.mark.reference
-def test_big_scenes_subsample_brute_force_and_say_so(tmp_path, monkeypatch):
+def test_big_scenes_subsample_brute_force_and_say_so(tmp_path, monkeypatch, capsys):
     pytest.importorskip("embreex")
     pytest.importorskip("mitsuba")
     from reference import check
@@ -165,7 +165,9 @@ def test_big_scenes_subsample_brute_force_and_say_so(tmp_path, monkeypatch):
     from tracer.sceneio import load_scene
     scene, camera, _ = load_scene(tmp_path / "s.toml")
     result = check.check_scene(scene, camera, 16, 12, spp=1, accels=["brute", "bvh"],
-                               n_rays=256, out_dir=tmp_path, progress=False)
+                               n_rays=256, out_dir=tmp_path, progress=True)
+    bar = capsys.readouterr().err
+    assert "tracer check" in bar and "4/4" in bar and "image bvh float64" in bar   # last step
     rows = {r["accel"]: r for r in result["hits"]}
     assert rows["brute"]["subsampled"] and rows["brute"]["rays"] == 300
     assert not rows["bvh"]["subsampled"] and rows["bvh"]["rays"] == 256 + 16 * 12

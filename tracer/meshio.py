@@ -303,17 +303,14 @@ def _ply_read_binary(element: PlyElement, data, pos: int, endian: str):
     starts = np.empty(n, np.int64)
     sizes = {name: np.empty(n, np.int64) for name in element.lists()}
     fixed = sum(t.itemsize for _, t in layout if isinstance(t, np.dtype))
-    view = memoryview(data)
-    count_fmt = {name: t[0] for name, t in layout if not isinstance(t, np.dtype)}
-    single = len(count_fmt) == 1 and layout[0][0] in count_fmt and \
-        count_fmt[layout[0][0]] == np.dtype("u1")
+    first_name, first_type = layout[0]
     at = pos
-    if single:            # the usual `face`: a uchar count first; walk bytes, not numpy scalars
-        name, (_, item) = layout[0]
-        step, counts = item.itemsize, sizes[name]
+    if list(sizes) == [first_name] and first_type[0] == np.dtype("u1"):
+        # The usual `face`: one list with a uchar count first; walk bytes, not numpy scalars.
+        step, counts = first_type[1].itemsize, sizes[first_name]
         for r in range(n):
             starts[r] = at
-            k = view[at]
+            k = data[at]
             counts[r] = k
             at += 1 + fixed + k * step
     else:
@@ -412,7 +409,10 @@ def load_ply(path) -> tuple[np.ndarray, np.ndarray]:
         for element in elements:
             try:
                 found[element.name] = read(element)
-            except (ValueError, IndexError) as exc:
+            except IndexError:
+                raise ValueError(f"{path}: cannot read PLY element {element.name!r}: file ends "
+                                 f"early") from None
+            except ValueError as exc:
                 raise ValueError(f"{path}: cannot read PLY element {element.name!r}: "
                                  f"{exc or 'file ends early'}") from None
     vertex = found.get("vertex")
