@@ -311,11 +311,9 @@ def check_scene(scene, camera, width=64, height=48, spp=4, max_depth=5, accels=N
         result["not_comparable"] = [f"geometry {i} ({k}) has no Mitsuba counterpart (try "
                                     f"--tessellate N)" for i, k in bad]
         result["images"], result["paths"] = [], {}
-        if not images:
-            result["not_comparable"].append("images were not asked for")
-        elif not images_to_do:
+        if images and not images_to_do:
             result["not_comparable"].append("every accelerator's image was skipped")
-        elif not bad:
+        elif images and not bad:
             try:
                 result["images"], result["paths"] = check_images(
                     scene, camera, width, height, spp, max_depth, images_to_do, precisions,
