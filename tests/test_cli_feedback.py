@@ -96,6 +96,8 @@ def test_check_accel_param_goes_to_the_accelerators_that_have_it(monkeypatch, tm
     assert cli.main(["check", scene, "-o", str(tmp_path), "--accel", "grid",
                      "--accel-param", "resolution=x"]) == 2
     assert "must be an integer" in capsys.readouterr().err
+    assert cli.main(["check", scene, "-o", str(tmp_path), "--accel-param", "resolution"]) == 2
+    assert "must be NAME=VALUE" in capsys.readouterr().err
     assert len(calls) == 1
 
 
@@ -104,7 +106,10 @@ def test_check_refuses_an_output_that_is_a_file(monkeypatch, tmp_path, capsys):
     (tmp_path / "file").write_text("")
     assert cli.main(["check", str(SCENES / "six_spheres.toml"), "-o",
                      str(tmp_path / "file")]) == 2
-    assert "not a folder" in capsys.readouterr().err and not calls
+    assert "not a folder" in capsys.readouterr().err
+    assert cli.main(["check", str(SCENES / "six_spheres.toml"), "-o",
+                     str(tmp_path / "file" / "sub")]) == 2
+    assert "file is not a folder" in capsys.readouterr().err and not calls
 
 
 def test_render_checks_the_output_before_rendering(tmp_path):

@@ -168,7 +168,9 @@ def check_accel_params(accels: list[str], items: list[str]) -> dict:
     error."""
     params = {accel: {} for accel in accels}
     for item in items:
-        name = item.partition("=")[0]
+        name, sep, _ = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--accel-param must be NAME=VALUE, got {item!r}")
         takers = [a for a in accels if name in accelerator_params(a)]
         if not takers:
             raise ValueError(f"--accel-param {name}: no checked accelerator has it; "
@@ -187,10 +189,12 @@ def output_problem(path: Path, folder: bool = False) -> str | None:
         if path.exists() and not path.is_dir():
             return f"cannot write into {path}: it is not a folder"
         existing = next(p for p in [path, *path.parents] if p.exists())
+        if not existing.is_dir():
+            return f"cannot make the folder {path}: {existing} is not a folder"
     else:
         if path.is_dir():
             return f"cannot write {path}: it is a folder"
-        existing = path.parent if str(path.parent) else Path(".")
+        existing = path.parent
         if not existing.is_dir():
             return f"cannot write {path}: no folder {existing}"
         if path.exists() and not os.access(path, os.W_OK):
