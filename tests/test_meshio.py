@@ -207,3 +207,10 @@ def test_toml_byte_order_mark_and_deep_nesting(tmp_path):
         load_scene(deep)
     r = run_cli("render", deep, cwd=tmp_path)
     assert r.returncode == 2 and "nested too deeply" in r.stderr, r.stderr
+
+
+def test_an_inline_empty_mesh_is_an_error(tmp_path):
+    from tracer.sceneio import SceneFileError, load_scene
+    (tmp_path / "s.toml").write_text("[[meshes]]\nvertices = [[0, 0, 0]]\nfaces = []\n")
+    with pytest.raises(SceneFileError, match=r"meshes\[0\]\.faces: an empty mesh"):
+        load_scene(tmp_path / "s.toml")

@@ -359,6 +359,8 @@ def build_mesh(scene: Scene, values: dict, material, where: Where) -> int:
             raise where.at("faces").error("missing required key (vertices are given); expected "
                                           + triangles.expected)
         vertices, faces = values["vertices"], values["faces"]
+        if not len(faces):
+            raise where.at("faces").error("an empty mesh: expected at least one [i, j, k]")
         if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
             bad = faces[(faces < 0) | (faces >= len(vertices))][0]
             raise where.at("faces").error(
