@@ -131,6 +131,8 @@ def test_stl_binary_and_ascii_merge_shared_vertices(tmp_path):
      "not an OBJ file (binary data"),
     ("text.obj", b"hello\nworld\n", "not a mesh: no 'v' lines and no faces"),
     ("empty.ply", ply("ascii", TRI, "face", []), "the mesh has no faces (6 vertices)"),
+    ("frac.ply", ply("ascii", TRI, "face", [[0, 1, 2]]).replace(b"3 0 1 2\n", b"3 0 1 2.5\n"),
+     "list 'vertex_indices' holds a non-integer value"),
     ("bad.stl", b"hello", "not an STL file"),
     ("empty.stl", stl_binary([]), "the mesh has no faces"),
 ])

@@ -346,30 +346,36 @@ def _ply_read_binary(element: PlyElement, data, pos: int, endian: str):
 
 def _ply_read_ascii(element: PlyElement, f):
     """One element of an ASCII PLY body, one line per row, read from f in blocks of
-    ASCII_BLOCK_LINES lines: {property: array}, a list property as (flat values, sizes)."""
-    n_scalar = len(element.properties) - len(element.lists())
+    ASCII_BLOCK_LINES lines: {property: array}, a list property as (flat values, sizes).
+    Scalars and list sizes fill arrays allocated once; the values of an integer list are
+    kept as int64 block by block, so memory stays near the arrays' own size."""
     lists = element.lists()
     if len(lists) > 1:
         raise ValueError(f"element {element.name!r} has {len(lists)} list properties; "
                          f"at most one is supported in ASCII PLY")
-    parts = {name: [] for name, _ in element.properties}
-    left = element.count
-    while left:
-        lines = [f.readline() for _ in range(min(left, ASCII_BLOCK_LINES))]
+    n, n_scalar = element.count, len(element.properties) - len(lists)
+    values = {name: np.empty(n) for name, t in element.properties if isinstance(t, str)}
+    before = next((p for p, (name, _) in enumerate(element.properties) if name in lists), None)
+    if lists:
+        item = np.dtype(dict(element.properties)[lists[0]][1])
+        sizes, chunks = np.empty(n, np.int64), []
+    row = 0
+    while row < n:
+        lines = [f.readline() for _ in range(min(n - row, ASCII_BLOCK_LINES))]
         if not lines[-1]:
             raise ValueError("file ends early")
-        left -= len(lines)
+        rows = slice(row, row + len(lines))
+        row += len(lines)
         tokens = np.array(b" ".join(lines).split(), dtype=np.float64)
         if not lists:
             if tokens.size != n_scalar * len(lines):
                 raise ValueError("a row has the wrong number of values")
-            rows = tokens.reshape(len(lines), n_scalar)
-            for j, (name, _) in enumerate(element.properties):
-                parts[name].append(rows[:, j])
+            table = tokens.reshape(len(lines), n_scalar)
+            for j, name in enumerate(values):
+                values[name][rows] = table[:, j]
             continue
         width = np.fromiter((len(line.split()) for line in lines), np.int64, len(lines))
         starts = np.cumsum(width) - width
-        before = [name for name, _ in element.properties].index(lists[0])
         k = width - n_scalar - 1
         if np.any(k < 0) or np.any(tokens[starts + before] != k):
             raise ValueError("a row's list size does not match its number of values")
@@ -377,17 +383,17 @@ def _ply_read_ascii(element: PlyElement, f):
             if p == before:       # the list: its size at column `before`, then k values
                 first = np.repeat(starts + before + 1, k)
                 j = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
-                parts[name].append((tokens[first + j], k))
+                chunk = tokens[first + j]
+                if item.kind in "iu":
+                    if np.any(chunk != np.round(chunk)):
+                        raise ValueError(f"list {name!r} holds a non-integer value")
+                    chunk = chunk.astype(np.int64)
+                chunks.append(chunk)
+                sizes[rows] = k
             else:                 # a scalar, shifted by the list's k values when after it
-                parts[name].append(tokens[starts + p + (k if p > before else 0)])
-    values = {}
-    for name, chunks in parts.items():
-        if name in lists:
-            values[name] = (np.concatenate([c[0] for c in chunks]) if chunks else np.zeros(0),
-                            np.concatenate([c[1] for c in chunks]) if chunks else
-                            np.zeros(0, np.int64))
-        else:
-            values[name] = np.concatenate(chunks) if chunks else np.zeros(0)
+                values[name][rows] = tokens[starts + p + (k if p > before else 0)]
+    if lists:
+        values[lists[0]] = (np.concatenate(chunks) if chunks else np.zeros(0, np.int64), sizes)
     return values
 
 
@@ -433,7 +439,9 @@ def load_ply(path) -> tuple[np.ndarray, np.ndarray]:
         low = 0 if name == "face" else -1                   # -1 restarts a strip
         if name == "tristrips":       # written as an unsigned int, -1 is 2^32 - 1
             flat = np.where(flat == 0xFFFFFFFF, -1.0, flat.astype(np.float64))
-        bad = (flat != np.round(flat)) | (flat < low) | (flat >= len(vertices))
+        bad = (flat < low) | (flat >= len(vertices))
+        if flat.dtype.kind == "f":
+            bad |= flat != np.round(flat)
         if np.any(bad):
             raise ValueError(f"{path}: PLY {name} vertex index {flat[bad][0]:g} out of range "
                              f"(the file has {len(vertices)} vertices)")
