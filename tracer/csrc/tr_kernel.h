@@ -107,6 +107,43 @@ static inline void cross3(real r[3], const real a[3], const real b[3]) {
     r[0] = a[1]*b[2] - a[2]*b[1]; r[1] = a[2]*b[0] - a[0]*b[2]; r[2] = a[0]*b[1] - a[1]*b[0];
 }
 static inline real rmin(real a, real b) { return a < b ? a : b; }
+
+/* Scale-first normalisation (issue 11.7): a vector is divided by a power of two near its
+ * largest component before anything is squared or multiplied, which is exact (no rounding
+ * unless a component underflows) and keeps |v|^2 and cross products from overflowing or
+ * underflowing at any finite scale. */
+static inline real max_abs3(const real v[3]) {
+    const real a = fabs(v[0]), b = fabs(v[1]), c = fabs(v[2]);
+    return a > b ? (a > c ? a : c) : (b > c ? b : c);
+}
+/* v * 2^-e, with 2^e within a factor 2 of max |v_k| (0 for a zero or non-finite vector). */
+static inline int scale_pow2(real v[3]) {
+    const real m = max_abs3(v);
+    if (!(m > 0 && m <= REAL_MAX)) return 0;
+    const int e = ilogb(m);
+    for (int k = 0; k < 3; k++) v[k] = ldexp(v[k], -e);
+    return e;
+}
+/* Scales v by a power of two only if its largest component lies outside [2^-60, 2^60], where
+ * squares and products of two such vectors could overflow or underflow; ordinary vectors
+ * are left alone (bit for bit the old results), at the cost of one comparison. */
+static inline int tame3(real v[3]) {
+    const real m = max_abs3(v);
+    return m >= (real)0x1p-60 && m <= (real)0x1p60 ? 0 : scale_pow2(v);
+}
+/* |v| without overflow or underflow in the squares. */
+static inline real length3(const real v[3]) {
+    real w[3] = { v[0], v[1], v[2] };
+    const int e = tame3(w);
+    const real len = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    return e ? ldexp(len, e) : len;
+}
+/* v / |v| for any finite v (a zero vector stays zero). */
+static inline void normalize3(real v[3]) {
+    tame3(v);
+    const real len = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (len > 0) { v[0] /= len; v[1] /= len; v[2] /= len; }
+}
 static inline real rmax(real a, real b) { return a > b ? a : b; }
 
 static inline void box_empty(tr_box *b) {

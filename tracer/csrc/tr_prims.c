@@ -129,11 +129,6 @@ typedef struct {
     real ns[3];       /* shading normal, unit length (smooth meshes: interpolated) */
 } tr_surface;
 
-static inline void normalize3(real v[3]) {
-    real len = sqrt(dot3(v, v));
-    if (len > 0) { v[0] /= len; v[1] /= len; v[2] /= len; }
-}
-
 /* The API's ng: triangles exactly cross(v1 - v0, v2 - v0) (Embree), analytic shapes the
  * outward unit normal. */
 static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h, real ng[3]) {
@@ -153,8 +148,7 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
     switch (s->kind[i]) {
     case TR_GEOM_MESH: {
         triangle_point(p, h, sf->P, sf->err);
-        triangle_normal(p, sf->ng);
-        normalize3(sf->ng);
+        triangle_unit_normal(p, sf->ng);
         const tr_geom *g = &s->geoms[s->geom[i]];
         if (g->smooth && g->vnormals) {
             const int32_t *f = g->faces + 3 * (int64_t)(i - g->prim0);

@@ -83,9 +83,9 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
         for (int l = 0; l < c->rd->nlights; l++) {
             const double *light = c->rd->lights + 6 * l;
             real to[3] = { (real)light[0] - sf.P[0], (real)light[1] - sf.P[1], (real)light[2] - sf.P[2] };
-            const double dist2 = (double)dot3(to, to);
+            const real dist = length3(to);
+            const double dist2 = (double)dist * dist;
             if (!(dist2 > 0)) continue;
-            const real dist = sqrt((real)dist2);
             real wl[3] = { to[0] / dist, to[1] / dist, to[2] / dist };
             const double cos_l = dot3(n, wl);
             if (!(cos_l > 0)) continue;
@@ -93,7 +93,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
             real so[3], sd[3];
             offset_origin(&sf, wl, so);
             for (int k = 0; k < 3; k++) sd[k] = (real)light[k] - so[k];
-            const real slen = sqrt(dot3(sd, sd));
+            const real slen = length3(sd);
             if (!(slen > 0)) continue;
             for (int k = 0; k < 3; k++) sd[k] /= slen;
             tr_ray sr;

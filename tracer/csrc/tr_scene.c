@@ -72,6 +72,11 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
                     const double *v = gd->verts + 3 * (int64_t)gd->faces[3 * f + c];
                     for (int k = 0; k < 3; k++) s->data[off++] = (real)v[k];
                 }
+                real *tri = s->data + off - 9;
+                if (triangle_degenerate(tri)) {       /* zero area: a point, never hit */
+                    memcpy(tri + 3, tri, 3 * sizeof *tri);
+                    memcpy(tri + 6, tri, 3 * sizeof *tri);
+                }
             }
         } else {
             s->kind[prim] = (uint8_t)gd->kind;

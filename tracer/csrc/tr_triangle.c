@@ -20,6 +20,8 @@ static inline void triangle_ray_setup(tr_ray *r) {
     r->Sz = 1 / r->d[kz];
 }
 
+static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim);
+
 TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     /* Translate the vertices to the ray origin, then permute and shear them. */
@@ -45,8 +47,46 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
     if (det == 0) return 0;    /* the ray lies in the triangle's plane, or a degenerate triangle */
     const real Az = r->Sz * A[kz], Bz = r->Sz * B[kz], Cz = r->Sz * C[kz];
     const real T = U * Az + V * Bz + W * Cz;
+    /* The edge functions grow as the square of the vertices' distance to the origin, T as the
+     * cube: past ~5e12 (float) or ~5e102 (double) they overflow. Then redo it scaled. */
+    if (!(fabs(T) <= REAL_MAX && fabs(det) <= REAL_MAX)) return triangle_intersect_scaled(v, r, h, prim);
     const real inv = 1 / det;
     const real t = T * inv;
+    if (!hit_accept(h, r, t)) return 0;
+    h->t = t; h->u = V * inv; h->v = W * inv; h->prim = prim;
+    return 1;
+}
+
+/* The same test on the vertices relative to the origin divided by a power of two 2^e near
+ * their largest component (exact), for triangles whose edge functions or T overflowed
+ * (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so the signs,
+ * and with them the watertightness on edges shared with unscaled neighbours, are unchanged;
+ * t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4 (docs/stability.md). */
+static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
+    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    real A[3], B[3], C[3];
+    sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
+    const real m = rmax(max_abs3(A), rmax(max_abs3(B), max_abs3(C)));
+    if (!(m <= REAL_MAX)) return 0;
+    const int e = ilogb(m);
+    for (int k = 0; k < 3; k++) { A[k] = ldexp(A[k], -e); B[k] = ldexp(B[k], -e); C[k] = ldexp(C[k], -e); }
+    const real Ax = A[kx] - r->Sx * A[kz], Ay = A[ky] - r->Sy * A[kz];
+    const real Bx = B[kx] - r->Sx * B[kz], By = B[ky] - r->Sy * B[kz];
+    const real Cx = C[kx] - r->Sx * C[kz], Cy = C[ky] - r->Sy * C[kz];
+    real U = Cx * By - Cy * Bx, V = Ax * Cy - Ay * Cx, W = Bx * Ay - By * Ax;
+#if TR_PRECISION == 32
+    if (U == 0 || V == 0 || W == 0) {
+        U = (real)((double)Cx * By - (double)Cy * Bx);
+        V = (real)((double)Ax * Cy - (double)Ay * Cx);
+        W = (real)((double)Bx * Ay - (double)By * Ax);
+    }
+#endif
+    if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
+    const real det = U + V + W;
+    if (det == 0) return 0;
+    const real T = U * (r->Sz * A[kz]) + V * (r->Sz * B[kz]) + W * (r->Sz * C[kz]);
+    const real inv = 1 / det;
+    const real t = ldexp(T * inv, e);
     if (!hit_accept(h, r, t)) return 0;
     h->t = t; h->u = V * inv; h->v = W * inv; h->prim = prim;
     return 1;
@@ -115,6 +155,39 @@ static inline void triangle_normal(const real *v, real ng[3]) {
     cross3(ng, e1, e2);
 }
 
+/* The unit geometric normal, for shading and the offset rule: the edges are scaled by powers
+ * of two first (tame3), so the cross product neither overflows (float32 from edges of ~4e9,
+ * float64 from ~1e77 before issue 11.7) nor underflows. */
+static inline void triangle_unit_normal(const real *v, real n[3]) {
+    real e1[3], e2[3];
+    sub3(e1, v + 3, v); sub3(e2, v + 6, v);
+    tame3(e1); tame3(e2);
+    cross3(n, e1, e2);
+    normalize3(n);
+}
+
+/* Is the triangle degenerate: its edges e1 = v1 - v0 and e2 = v2 - v0 (as stored, in `real`)
+ * exactly parallel, so that cross(e1, e2) is exactly 0? The products are formed without
+ * rounding (in double for float, as an fma pair for double), on edges scaled by powers of
+ * two, so "exactly" holds at every scale. tr_scene.c collapses such a triangle to its first
+ * vertex at build: the watertight test then finds three edge functions of exactly 0 and never
+ * reports it (issue 11.19: a collinear triangle was hit at a point off the segment). */
+static int triangle_degenerate(const real *v) {
+    real e1[3], e2[3];
+    sub3(e1, v + 3, v); sub3(e2, v + 6, v);
+    scale_pow2(e1); scale_pow2(e2);
+    for (int k = 0; k < 3; k++) {
+        const int a = (k + 1) % 3, b = (k + 2) % 3;
+#if TR_PRECISION == 32
+        if ((double)e1[a] * e2[b] != (double)e1[b] * e2[a]) return 0;
+#else
+        const double p = e1[a] * e2[b], q = e1[b] * e2[a];
+        if (p != q || fma(e1[a], e2[b], -p) != fma(e1[b], e2[a], -q)) return 0;
+#endif
+    }
+    return 1;
+}
+
 /* Groups of up to four triangles tested at once, one per SIMD lane (tr_simd.h): the BVH packs
  * its leaves' triangles this way (Embree's Triangle4 idea; Wald et al., "Embree", SIGGRAPH
  * 2014). Structure of arrays: v[i][k][lane] is axis k of vertex i. Each lane performs
@@ -174,6 +247,21 @@ TR_HOT int triangle4_intersect(const triangle4 *g, int n, const tr_ray *r, tr_hi
     if (!m) return 0;
     const v4 T = v4_add(v4_add(v4_mul(U, v4_mul(Sz, Akz)), v4_mul(V, v4_mul(Sz, Bkz))),
                         v4_mul(W, v4_mul(Sz, Ckz)));
+    /* Lanes whose edge functions or T overflowed (issue 11.7) need the scalar test's scaled
+     * path: then all lanes go through the scalar test, in order, which gives bit for bit the
+     * result of testing them one after another. */
+    const v4 big = v4_set1(REAL_MAX), nbig = v4_set1(-REAL_MAX);
+    const int finite = v4_le(T, big) & v4_le(nbig, T) & v4_le(det, big) & v4_le(nbig, det);
+    if (m & ~finite) {
+        int any = 0;
+        for (int lane = 0; lane < n; lane++) {
+            real tri[9];
+            for (int i = 0; i < 3; i++)
+                for (int k = 0; k < 3; k++) tri[3 * i + k] = g->v[i][k][lane];
+            any |= triangle_intersect(tri, r, h, g->prim[lane]);
+        }
+        return any;
+    }
     const v4 inv = v4_div(v4_set1(1), det), t = v4_mul(T, inv), ht = v4_set1(h->t);
     m &= v4_le(v4_set1(r->tnear), t) & (v4_lt(t, ht) | (h->prim < 0 ? v4_eq(t, ht) : 0));
     if (!m) return 0;
