@@ -41,6 +41,7 @@ typedef struct {
 #define GRID_MAX_CELLS (1 << 25)
 #define GRID_AUTO_MAX 64
 #define GRID_MAX_REFS (1 << 28)
+#define GRID_FINE 8
 
 /* Cell coordinate of a position along axis k, clamped into the grid (NaN -> 0). */
 static inline int grid_cell(const grid *G, int k, real x) {
@@ -106,9 +107,10 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
             const tr_box *b = &s->bounds[i];
             int32_t *rg = range + 6 * (int64_t)i;
             if (!cells_bounded(b)) { rg[0] = rg[1] = rg[2] = 0; rg[3] = rg[4] = rg[5] = -1; continue; }
+            const real pad = cells_prim_pad(b, longest);
             for (int k = 0; k < 3; k++) {
-                rg[k] = grid_cell(G, k, b->lo[k] - G->pad);
-                rg[3 + k] = grid_cell(G, k, b->hi[k] + G->pad);
+                rg[k] = grid_cell(G, k, b->lo[k] - pad);
+                rg[3 + k] = grid_cell(G, k, b->hi[k] + pad);
             }
             nrefs += (int64_t)(rg[3] - rg[0] + 1) * (rg[4] - rg[1] + 1) * (rg[5] - rg[2] + 1);
         }

@@ -88,7 +88,7 @@ typedef struct {
 
 typedef struct {
     const tr_scene *s;
-    real pad;
+    real pad, ext;             /* the root's padding; its largest extent (cells_prim_pad) */
     int max_objects, max_depth;
     ob_node *nodes;
     int32_t nnodes, capnodes;
@@ -101,8 +101,9 @@ typedef struct {
 
 static int ob_overlap(const ob_build *B, const tr_box *box, int32_t i) {
     const tr_box *b = &B->s->bounds[i];
+    const real pad = cells_prim_pad(b, B->ext);
     for (int k = 0; k < 3; k++)
-        if (b->lo[k] - B->pad > box->hi[k] || b->hi[k] + B->pad < box->lo[k]) return 0;
+        if (b->lo[k] - pad > box->hi[k] || b->hi[k] + pad < box->lo[k]) return 0;
     return 1;
 }
 
@@ -130,11 +131,23 @@ static int ob_push(ob_build *B, ob_node *nd, int32_t i) {
     return 1;
 }
 
+/* Is the box too fine to split: would its children be narrower (on some axis) than twice the
+ * rounding slack of their coordinates? Such children cannot separate objects (every padded
+ * object overlaps several of them) and only spend the reference budget: far from the origin in
+ * float32 that happens long before max_depth (issue 11.21). */
+static int ob_too_fine(const ob_build *B, const tr_box *box) {
+    const real pad = cells_prim_pad(box, B->ext);
+    for (int k = 0; k < 3; k++)
+        if ((box->hi[k] - box->lo[k]) / 2 < 2 * pad) return 1;
+    return 0;
+}
+
 /* Split leaf ni if it is over-full and the split separates something (see the file head). */
 static void ob_try_split(ob_build *B, int32_t ni) {
     ob_node *nd = &B->nodes[ni];
     const int32_t n = nd->n;
     if (B->nomem || n <= B->max_objects || nd->depth >= B->max_depth || nd->stuck) return;
+    if (ob_too_fine(B, &nd->box)) return;
     tr_box cb[8];
     for (int o = 0; o < 8; o++) oct_child_box(&nd->box, o, &cb[o]);
     if (n > B->member_cap) {
@@ -247,6 +260,7 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     B.budget = 32 * (int64_t)n + 4096;
     B.refs = n - T->nextra;
     for (int k = 0; k < 3; k++) { root.lo[k] -= B.pad; root.hi[k] += B.pad; }
+    B.ext = cells_extent(&root);
     ob_new_node(&B, &root, 0);
     for (int32_t i = 0; i < n && !B.nomem; i++)
         if (cells_bounded(&s->bounds[i])) ob_insert(&B, i);

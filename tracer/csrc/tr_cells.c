@@ -9,7 +9,29 @@ static inline int cells_parallel(const tr_ray *r, int k) { return !(fabs(r->d[k]
 /* Slack of a ray parameter t when deciding "the hit lies before the cell's exit". */
 static inline real cells_margin(real t) { return 32 * REAL_EPS * fabs(t); }
 
-/* Rounding slack of the structure: a few ulps of the world's coordinates. */
+/* Rounding slack around one primitive's bounds b when deciding which cells it overlaps
+ * (issue 11.21). It must cover the rounding of the cell planes near b as the traversal
+ * computes them (lo + j w in the grid: u |plane| + u |j w|; stored box planes in the octree),
+ * the build's rounding in finding b's cells (floor((x - lo) / w): 3 u of the world's extent,
+ * and u |x| for x = b -+ pad), and the entry point of a ray starting near the world: in all
+ * u (2 max |b| + 5 ext), with u the unit roundoff and ext the world's largest extent; the
+ * slack is u (2 max |b| + 8 ext), about one ulp of b's own coordinates. The world-based slack
+ * it replaces, 64 u (max |world| + ext), was 1.7 units at (148376, 1234, -223423) in float32,
+ * wider than the cells there, and the octree and the grid tested ~7000 triangles per ray
+ * against ~10 at the origin. */
+static inline real cells_prim_pad(const tr_box *b, real ext) {
+    real m = 0;
+    for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(b->lo[k]), fabs(b->hi[k])));
+    const real pad = REAL_EPS * (2 * m + 8 * ext);
+    return pad > 0 ? pad : (real)FLT_MIN;
+}
+
+/* The largest extent of a box. */
+static inline real cells_extent(const tr_box *w) {
+    return rmax(w->hi[0] - w->lo[0], rmax(w->hi[1] - w->lo[1], w->hi[2] - w->lo[2]));
+}
+
+/* Rounding slack of the structure's outer box: a few ulps of the world's coordinates. */
 static real cells_pad(const tr_box *w) {
     real m = 0;
     for (int k = 0; k < 3; k++) m = rmax(m, rmax(fabs(w->lo[k]), fabs(w->hi[k])) + (w->hi[k] - w->lo[k]));

@@ -134,17 +134,31 @@ static inline void triangle_bounds(const real *v, tr_box *b) {
  * to the triangle's extent: + 4 gamma(7) extent on every axis, which also keeps the bound from
  * vanishing for a triangle lying in a coordinate plane. */
 #define TRIANGLE_NEXT_TEST 4
+#define TRIANGLE_ASPECT_SCALE 16
+/* The triangle's aspect ratio L / h = L^2 / |e1 x e2| (L its longest edge, h the height onto
+ * it), at least 1; REAL_MAX for a zero-area triangle (never hit). Edges scaled first. */
+static inline real triangle_aspect(const real e1[3], const real e2[3]) {
+    real a[3] = { e1[0], e1[1], e1[2] }, b[3] = { e2[0], e2[1], e2[2] }, c[3], n[3];
+    const real m = rmax(max_abs3(a), max_abs3(b));
+    if (!(m > 0 && m <= REAL_MAX)) return 1;
+    const int e = ilogb(m);
+    for (int k = 0; k < 3; k++) { a[k] = ldexp(a[k], -e); b[k] = ldexp(b[k], -e); c[k] = b[k] - a[k]; }
+    cross3(n, a, b);
+    const real L2 = rmax(dot3(a, a), rmax(dot3(b, b), dot3(c, c))), area2 = sqrt(dot3(n, n));
+    if (!(area2 > 0)) return REAL_MAX;
+    return rmax(1, L2 / (TRIANGLE_ASPECT_SCALE * area2));
+}
 static inline void triangle_point(const real *v, const tr_hit *h, real P[3], real err[3]) {
     real e1[3], e2[3];
     sub3(e1, v + 3, v); sub3(e2, v + 6, v);
     real ext = 0;
     for (int k = 0; k < 3; k++)
         ext = rmax(ext, rmax(rmax(v[k], v[3 + k]), v[6 + k]) - rmin(rmin(v[k], v[3 + k]), v[6 + k]));
+    const real next = GAMMA(7) * TRIANGLE_NEXT_TEST * ext * triangle_aspect(e1, e2);
     for (int k = 0; k < 3; k++) {
         const real du = h->u * e1[k], dv = h->v * e2[k];
         P[k] = v[k] + (du + dv);
-        err[k] = GAMMA(1) * fabs(P[k]) + GAMMA(5) * (fabs(du) + fabs(dv))
-               + GAMMA(7) * TRIANGLE_NEXT_TEST * ext;
+        err[k] = GAMMA(1) * fabs(P[k]) + GAMMA(5) * (fabs(du) + fabs(dv)) + next;
     }
 }
 
