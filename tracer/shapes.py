@@ -29,6 +29,11 @@ import numpy as np
 # Parameter-vector lengths of the C core's kinds (SE_NREALS, RULED_NREALS).
 SUPERELLIPSOID_NREALS = 23
 RULED_NREALS = 29
+# Radii the analytic superellipsoid accepts (docs/shapes.md, "Radius range"): the float32
+# kernels store 1/a and a, and the double root finder resolves a crossing of the thinnest axis
+# only to ~1e-16 of the ray's distance (thinner shapes got no hit at all, issue 11.8).
+SE_RADIUS_RANGE = (1e-30, 1e30)
+SE_MIN_RADIUS_RATIO = 1e-12
 # Exponents the analytic superellipsoid accepts (docs/shapes.md, "Exponent range").
 EXPONENT_RANGE = (0.01, 5.0)
 CURVES = ("ellipse", "parabola", "serpentine")
@@ -236,7 +241,16 @@ class Superellipsoid:
                    _exponent(e1, "e1"), _exponent(e2, "e2"), rotation_matrix(rotation))
 
     def params(self) -> np.ndarray:
-        """The C core's data: c, M = diag(1/a) R^T (object from world), W = R diag(a), 2/e1, 2/e2."""
+        """The C core's data: c, M = diag(1/a) R^T (object from world), W = R diag(a), 2/e1, 2/e2.
+        Only radii the analytic solver resolves are accepted (docs/shapes.md, "Radius range")."""
+        lo, hi = float(self.radii.min()), float(self.radii.max())
+        if not (SE_RADIUS_RANGE[0] <= lo and hi <= SE_RADIUS_RANGE[1]):
+            raise ValueError(f"radii of an analytic superellipsoid must lie in [{SE_RADIUS_RANGE[0]:g}, "
+                             f"{SE_RADIUS_RANGE[1]:g}], got {self.radii.tolist()} (use tessellate=N)")
+        if lo < SE_MIN_RADIUS_RATIO * hi:
+            raise ValueError(f"radii of an analytic superellipsoid must be within a factor "
+                             f"{1 / SE_MIN_RADIUS_RATIO:g} of each other, got {self.radii.tolist()} "
+                             "(use tessellate=N)")
         M = (self.R / self.radii).T
         W = self.R * self.radii
         p = np.concatenate([self.center, M.ravel(), W.ravel(), [2.0 / self.e1, 2.0 / self.e2]])
