@@ -1324,6 +1324,235 @@ def case_ior_one(quick=True, refs=()):
     return row
 
 
+# ---- issue 11: huge coordinates, degenerate and thin shapes, far-away accelerators ----------------------
+# The largest exact power-of-two scale each precision's scene takes (coordinates up to 3 x scale
+# must stay below REAL_MAX / 4; docs/stability.md, "Limits"); the images stop at 2^500, where
+# the camera's frame (np.linalg.norm) and 1/r^2 still fit in double.
+HUGE_EXP = {"float32": 122, "float64": 1018}
+HUGE_RENDER_EXP = {"float32": 122, "float64": 500}
+
+
+def _huge_exponents(prec, top):
+    return sorted(set(list(range(0, top, 7)) + [top]))
+
+
+def _huge_scene(sc):
+    s = tr.Scene()
+    V, F = icosphere(1, 0.6 * sc, (0.2 * sc, 0.1 * sc, -0.3 * sc))
+    s.add_mesh(V, F)
+    s.add_mesh(np.array([[-2, -1, -1], [2, -1, -1], [0, -1, 2.0]]) * sc, np.array([[0, 1, 2]]))
+    s.add_sphere((-0.9 * sc, 0.2 * sc, 0.4 * sc), 0.35 * sc)
+    return s
+
+
+def case_huge_coordinates(quick=True, refs=()):
+    """Scale invariance up to the largest coordinates: a mesh, a floor triangle and a sphere
+    scaled by powers of two 2^0 .. 2^122 (float32) or 2^1018 (float64), rays scaled with them.
+    Scaling by a power of two is exact, so every hit must be the scale-1 hit, with t scaled
+    exactly (before issue 11.7 float32 triangles were lost from 5e12 and float64 ones from 1e103,
+    and float64 spheres of radius 1e155 were never hit)."""
+    n = 400 if quick else 4000
+    rng = np.random.default_rng(SEED + 20)
+    O = rng.uniform(-1.5, 1.5, (n, 3)) + [0, 0, 3.0]
+    O[: n // 4] = rng.uniform(-0.2, 0.2, (n // 4, 3)) + [0.2, 0.1, -0.3]     # inside the mesh
+    D = unit(rng.uniform(-1, 1, (n, 3)) * [1, 1, 0.3] + [0, 0, -1])
+    row = Row("huge coordinates: mesh, triangle and sphere scaled by 2^0 .. 2^122 (f32), 2^1018 (f64)",
+              "fraction of rays whose hit or t / scale differs from the scale-1 ray", limit=0.0,
+              note=f"{n} rays per scale, a quarter from inside the mesh; every accelerator")
+    for prec in PRECISIONS:
+        base = _huge_scene(1.0).intersect(O, D, precision=prec)
+        bad = total = 0
+        for e in _huge_exponents(prec, HUGE_EXP[prec]):
+            sc = 2.0 ** e
+            scene = _huge_scene(sc)
+            for accel in tr.accelerators():
+                h = scene.intersect(O * sc, D, precision=prec, accel=accel)
+                same = (h.geom_id == base.geom_id) & (h.prim_id == base.prim_id) & (
+                    (base.geom_id < 0) | (h.t / sc == base.t))
+                bad += int(np.count_nonzero(~same))
+                total += n
+        row.put(prec, bad / total)
+    return row
+
+
+def case_huge_images(quick=True, refs=()):
+    """Renders of the same scene scaled by 2^0 .. 2^122 (float32) or 2^500 (float64), the light's
+    intensity by scale^2: the image must not change (before issue 11.7 float32 rendered black
+    from 4e9, where |ng|^2 overflowed, and float64 from 1e77)."""
+    w = 16 if quick else 48
+    row = Row("huge coordinates: images at scales up to 2^122 (f32), 2^500 (f64)",
+              "largest relative L1 difference to the scale-1 image", limit=1e-5,
+              note=f"{w}x{w} pixels, diffuse mesh, floor and sphere, one point light")
+    for prec in PRECISIONS:
+        worst, base = 0.0, None
+        for e in _huge_exponents(prec, HUGE_RENDER_EXP[prec]):
+            sc = 2.0 ** e
+            scene = _huge_scene(sc)
+            scene.add_point_light((1.5 * sc, 2.5 * sc, 3 * sc), intensity=(40 * sc * sc,) * 3)
+            cam = tr.Camera((0.5 * sc, 0.8 * sc, 4 * sc), (0, 0, 0), (0, 1, 0), 50)
+            img = np.asarray(tr.render(scene, cam, w, w, precision=prec), float)
+            if base is None:
+                base = img
+            worst = max(worst, float(np.abs(img - base).sum() / max(base.sum(), 1e-300)))
+        row.put(prec, worst)
+    return row
+
+
+def case_zero_area(quick=True, refs=()):
+    """Collinear triangles (a vertex on the line of the other two, or repeated) never hit: rays
+    aimed at points of the segment and around it, every accelerator (issue 11.19: a float64 ray
+    hit one at t = 0.93506, with ng = 0, at a point off the segment)."""
+    n = 300 if quick else 3000
+    rng = np.random.default_rng(SEED + 21)
+    tris = [np.array([(1, 2, 3), (1, 5, 3), (1, 2.5, 3)], float)]
+    for k in (0.25, 0.5, 1.5, -0.75, 0.0, 1.0):
+        a, b = rng.integers(-8, 8, 3).astype(float), rng.integers(-8, 8, 3).astype(float)
+        tris.append(np.array([a, b, a + k * (b - a)]))
+    V = np.concatenate(tris)
+    F = np.arange(len(V)).reshape(-1, 3)
+    scene = tr.Scene()
+    scene.add_mesh(V, F)
+    seg = rng.integers(0, len(tris), n)
+    lam = rng.uniform(-0.2, 1.2, n)
+    P = V[3 * seg] + lam[:, None] * (V[3 * seg + 1] - V[3 * seg]) + rng.normal(size=(n, 3)) * 1e-9
+    O = P + unit(rng.normal(size=(n, 3))) * 5
+    O[0], P[0] = (0, 1, 0), (1, 4.5, 3)                     # the issue's ray: o + d = (1, 4.5, 3)
+    row = Row("zero-area (collinear) triangles", "fraction of rays that hit one (any accelerator)",
+              limit=0.0, note=f"{len(tris)} segments, {n} rays at and around them, "
+                              "among them the issue's o=(0,1,0), d=(1,3.5,3)")
+    for prec in PRECISIONS:
+        hits = [scene.intersect(O, P - O, precision=prec, accel=a).geom_id >= 0 for a in tr.accelerators()]
+        row.put(prec, _frac(np.any(hits, axis=0)))
+    if "embree" in refs:
+        e, _, _ = embree_hits(scene, O, P - O)
+        row.embree = _frac(e.geom_id >= 0)
+    return row
+
+
+def case_far_sphere_normals(quick=True, refs=()):
+    """Normals of a unit sphere hit along +z from (x, y, -D), D = 1e3 .. 1e7, against the exact
+    normal at the exact hit point (x, y, -sqrt(1 - x^2 - y^2)) of the rounded ray (issue 11.20:
+    float32 formed the point from the rounded t, 0.11 degrees off at 1e5, 5.9 at 1e7)."""
+    n = 200 if quick else 2000
+    rng = np.random.default_rng(SEED + 22)
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0)
+    row = Row("normals of a unit sphere seen from 1e3 to 1e7 radii",
+              "largest angle (degrees) between the normal and the exact one", limit=1e-4,
+              note=f"{n} rays per distance along +z, at |(x, y)| <= 0.95; the limit is ~30 float32 "
+                   "roundings of a unit vector")
+    for prec in PRECISIONS:
+        worst = 0.0
+        for dist in (1e3, 1e5, 1e6, 1e7):
+            r = 0.95 * np.sqrt(rng.uniform(0, 1, n))
+            a = rng.uniform(0, 2 * np.pi, n)
+            xy = np.stack([r * np.cos(a), r * np.sin(a)], 1).astype(REAL[prec]).astype(float)
+            O = np.column_stack([xy, np.full(n, -dist)])
+            h = scene.intersect(O, np.tile([0, 0, 1.0], (n, 1)), precision=prec)
+            exact = np.column_stack([xy, -np.sqrt(1 - (xy ** 2).sum(1))])
+            ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(h.ng, exact), axis=1),
+                                        (h.ng * exact).sum(1)))
+            worst = max(worst, _max(ang) if (h.geom_id >= 0).all() else 180.0)
+        row.put(prec, worst)
+    return row
+
+
+def random_slivers(rng, count, aspects=(1e1, 1e2, 1e3, 1e4, 1e5, 1e6)):
+    """Triangles of the given aspect ratios (longest edge / height), random size, position and
+    orientation, the apex anywhere along the long edge."""
+    out = []
+    for i in range(count):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        L = np.linalg.norm(b - a)
+        perp = unit(np.cross(b - a, rng.normal(size=3)))
+        c = a + rng.uniform(0.05, 0.95) * (b - a) + perp * L / aspects[i % len(aspects)]
+        out.append(np.array([a, b, c]) * 10 ** rng.uniform(-2, 2))
+    return out
+
+
+def case_sliver_self_hits(quick=True, refs=()):
+    """Secondary rays spawned on slivers (aspect ratio 10 to 1e6, and the issue's triangle of
+    aspect ~1000) towards random directions must not hit the sliver again (issue 11.18: 0.84 %
+    did, as the offset's extent term ignored the triangle's conditioning)."""
+    n = 500 if quick else 5000
+    rng = np.random.default_rng(SEED + 23)
+    tris = [np.array([[0, 0, 0], [1, 0.6, 0.3], [0.3, 0.1813, 0.0902]])] + random_slivers(rng, 12 if quick else 60)
+    row = Row("self-hits on slivers, aspect ratio 10 to 1e6",
+              "fraction of spawned rays that hit their own triangle", limit=0.0,
+              note=f"{len(tris)} triangles x {n} rays from (0.3, -0.2, 1) off random points, new "
+                   "directions uniform on the sphere")
+    for prec in PRECISIONS:
+        bad = total = 0
+        for V in tris:
+            scene = tr.Scene()
+            scene.add_mesh(V, np.array([[0, 1, 2]]))
+            P = rng.dirichlet([1, 1, 1], n) @ V
+            O = P + np.array([0.3, -0.2, 1.0]) * np.abs(V).max()
+            W = unit(rng.normal(size=(n, 3)))
+            S = scene.spawn(O, P - O, W, precision=prec)
+            ok = np.isfinite(S).all(axis=1)
+            bad += int(np.count_nonzero(scene.occluded(S[ok], W[ok], precision=prec)))
+            total += n
+        row.put(prec, bad / total)
+    return row
+
+
+def uv_sphere(n, radius, center):
+    """Embree verify's sphere: n x n quads in longitude and latitude, 2 n^2 triangles."""
+    th = np.linspace(0, np.pi, n + 1)
+    ph = np.linspace(0, 2 * np.pi, n + 1)[:-1]
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    V = np.stack([np.sin(T) * np.cos(P), np.cos(T), np.sin(T) * np.sin(P)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a, b = i * n + j, i * n + (j + 1) % n
+    c, d = a + n, b + n
+    F = np.concatenate([np.stack([a, c, d], -1).reshape(-1, 3), np.stack([a, d, b], -1).reshape(-1, 3)])
+    return V * radius + center, F
+
+
+def cells_cost(center, prec, n, rng):
+    """Mean primitives tested per ray by the octree and the grid on Embree's watertight sphere
+    (r = 2, 9800 triangles) at `center`, and whether both agree with brute force exactly."""
+    V, F = uv_sphere(70, 2.0, np.asarray(center, float))
+    scene = tr.Scene()
+    scene.add_mesh(V, F)
+    O = center + rng.normal(size=(n, 3)) * [0.5, 0.5, 0.5]
+    O[n // 2:] = center + unit(rng.normal(size=(n - n // 2, 3))) * rng.uniform(2.5, 6, (n - n // 2, 1))
+    D = rng.normal(size=(n, 3))
+    D[n // 2:] = center + rng.normal(size=(n - n // 2, 3)) - O[n // 2:]
+    ref = scene.intersect(O, D, precision=prec, accel="brute")
+    cost, agree = {}, True
+    for accel in ("octree", "grid"):
+        h = scene.intersect(O, D, precision=prec, accel=accel, stats=True)
+        cost[accel] = float(h.prims_tested.mean())
+        agree &= bool(np.array_equal(h.prim_id, ref.prim_id) and np.array_equal(h.t, ref.t))
+    return cost, agree
+
+
+def case_cells_far(quick=True, refs=()):
+    """The octree and the grid far from the origin: primitives tested per ray on Embree's
+    watertight sphere at (148376, 1234, -223423) over the same at the origin (issue 11.21: the
+    cell padding, 64 ulps of the world's coordinates, covered most cells there in float32, and
+    they cost ~7000 tests per ray against ~10)."""
+    n = 2000 if quick else 20000
+    row = Row("octree and grid far from the origin (Embree's sphere at (148376, 1234, -223423))",
+              "tests per ray far away over tests per ray at the origin (worse of octree, grid)",
+              limit=3.0, note=f"{n} rays from inside and outside; both agree with brute force exactly")
+    disagree = 0
+    for prec in PRECISIONS:
+        rng = np.random.default_rng(SEED + 24)
+        near, ok0 = cells_cost(np.zeros(3), prec, n, rng)
+        far, ok1 = cells_cost(FAR, prec, n, rng)
+        disagree += (not ok0) + (not ok1)
+        row.put(prec, max(far[a] / near[a] for a in far))
+        row.extra[f"tests per ray {prec} (octree, grid)"] = (
+            f"origin {near['octree']:.1f}, {near['grid']:.1f}; far {far['octree']:.1f}, {far['grid']:.1f}")
+    row.extra["disagreements with brute force"] = disagree
+    if disagree:
+        row.limit = -1.0
+    return row
+
+
 # ---- the list of cases ----------------------------------------------------------------------------------
 @dataclass
 class Case:
@@ -1365,6 +1594,12 @@ def cases() -> list[Case]:
             out.append(Case(f"sphere-r{r:g}-d{dist:g}", "Tiny and huge shapes",
                             _bind(case_sphere_size, r, dist), mitsuba=True))
     out.append(Case("sliver-1e6", "Tiny and huge shapes", case_sliver, embree=True))
+    out.append(Case("huge-coordinates", "Tiny and huge shapes", case_huge_coordinates))
+    out.append(Case("huge-images", "Tiny and huge shapes", case_huge_images))
+    out.append(Case("zero-area", "Tiny and huge shapes", case_zero_area, embree=True))
+    out.append(Case("far-sphere-normals", "Tiny and huge shapes", case_far_sphere_normals))
+    out.append(Case("sliver-self-hits", "Tiny and huge shapes", case_sliver_self_hits))
+    out.append(Case("cells-far", "Watertightness far from the origin", case_cells_far))
     out.append(Case("tiny-triangle-origin", "Tiny and huge shapes", _bind(case_tiny_triangle, False), embree=True))
     out.append(Case("tiny-triangle-unit", "Tiny and huge shapes", _bind(case_tiny_triangle, True), embree=True))
     if hasattr(tr.Scene, "add_superellipsoid"):
