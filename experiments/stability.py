@@ -1325,15 +1325,17 @@ def case_ior_one(quick=True, refs=()):
 
 
 # ---- issue 11: huge coordinates, degenerate and thin shapes, far-away accelerators ----------------------
-# The largest exact power-of-two scale each precision's scene takes (coordinates up to 3 x scale
-# must stay below REAL_MAX / 4; docs/stability.md, "Limits"); the images stop at 2^500, where
-# the camera's frame (np.linalg.norm) and 1/r^2 still fit in double.
-HUGE_EXP = {"float32": 122, "float64": 1018}
-HUGE_RENDER_EXP = {"float32": 122, "float64": 500}
+# The exact power-of-two scales each precision's scene takes: coordinates up to 3 x scale must
+# stay below REAL_MAX / 4, and the smallest ones normal (docs/stability.md, "Limits"); the
+# images stop at 2^+-500 in float64, where the camera's frame (np.linalg.norm) and 1 / r^2
+# still fit in double.
+HUGE_EXP = {"float32": (-120, 122), "float64": (-1000, 1018)}
+HUGE_RENDER_EXP = {"float32": (-120, 122), "float64": (-500, 500)}
 
 
-def _huge_exponents(prec, top):
-    return sorted(set(list(range(0, top, 7)) + [top]))
+def _huge_exponents(prec, lo_hi):
+    lo, hi = lo_hi
+    return sorted(set(list(range(lo, hi, 13)) + [0, hi]))
 
 
 def _huge_scene(sc):
@@ -1346,8 +1348,9 @@ def _huge_scene(sc):
 
 
 def case_huge_coordinates(quick=True, refs=()):
-    """Scale invariance up to the largest coordinates: a mesh, a floor triangle and a sphere
-    scaled by powers of two 2^0 .. 2^122 (float32) or 2^1018 (float64), rays scaled with them.
+    """Scale invariance from the smallest to the largest coordinates: a mesh, a floor triangle and
+    a sphere scaled by powers of two 2^-120 .. 2^122 (float32) or 2^-1000 .. 2^1018 (float64),
+    rays scaled with them.
     Scaling by a power of two is exact, so every hit must be the scale-1 hit, with t scaled
     exactly (before issue 11.7 float32 triangles were lost from 5e12 and float64 ones from 1e103,
     and float64 spheres of radius 1e155 were never hit)."""
@@ -1356,7 +1359,8 @@ def case_huge_coordinates(quick=True, refs=()):
     O = rng.uniform(-1.5, 1.5, (n, 3)) + [0, 0, 3.0]
     O[: n // 4] = rng.uniform(-0.2, 0.2, (n // 4, 3)) + [0.2, 0.1, -0.3]     # inside the mesh
     D = unit(rng.uniform(-1, 1, (n, 3)) * [1, 1, 0.3] + [0, 0, -1])
-    row = Row("huge coordinates: mesh, triangle and sphere scaled by 2^0 .. 2^122 (f32), 2^1018 (f64)",
+    row = Row("tiny and huge coordinates: mesh, triangle and sphere scaled by 2^-120 .. 2^122 (f32), "
+              "2^-1000 .. 2^1018 (f64)",
               "fraction of rays whose hit or t / scale differs from the scale-1 ray", limit=0.0,
               note=f"{n} rays per scale, a quarter from inside the mesh; every accelerator")
     for prec in PRECISIONS:
@@ -1376,11 +1380,11 @@ def case_huge_coordinates(quick=True, refs=()):
 
 
 def case_huge_images(quick=True, refs=()):
-    """Renders of the same scene scaled by 2^0 .. 2^122 (float32) or 2^500 (float64), the light's
-    intensity by scale^2: the image must not change (before issue 11.7 float32 rendered black
+    """Renders of the same scene scaled by 2^-120 .. 2^122 (float32) or 2^-500 .. 2^500 (float64),
+    the light's intensity by scale^2: the image must not change (before issue 11.7 float32 rendered black
     from 4e9, where |ng|^2 overflowed, and float64 from 1e77)."""
     w = 16 if quick else 48
-    row = Row("huge coordinates: images at scales up to 2^122 (f32), 2^500 (f64)",
+    row = Row("tiny and huge coordinates: images at scales 2^-120 .. 2^122 (f32), 2^-500 .. 2^500 (f64)",
               "largest relative L1 difference to the scale-1 image", limit=1e-5,
               note=f"{w}x{w} pixels, diffuse mesh, floor and sphere, one point light")
     for prec in PRECISIONS:

@@ -22,6 +22,11 @@ static inline void triangle_ray_setup(tr_ray *r) {
 
 static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim);
 
+/* |x| where products keep all their bits: from TRIANGLE_TINY (the smallest normal number over
+ * the unit roundoff) to REAL_MAX. 0, NaN and inf are outside. */
+#define TRIANGLE_TINY ((real)(TR_PRECISION == 32 ? 0x1p-102 : 0x1p-969))
+static inline int triangle_in_range(real x) { return fabs(x) >= TRIANGLE_TINY && fabs(x) <= REAL_MAX; }
+
 TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     /* Translate the vertices to the ray origin, then permute and shear them. */
@@ -44,12 +49,14 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
 #endif
     if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
     const real det = U + V + W;
-    if (det == 0) return 0;    /* the ray lies in the triangle's plane, or a degenerate triangle */
+    /* The edge functions grow as the square of the vertices' distance to the ray origin, T as
+     * the cube: past ~5e12 (float) or ~5e102 (double) they overflow, and at small scales they
+     * lose bits to underflow (T from ~1e-11 in float). Out of range, the test is redone
+     * scaled; det = 0 there means the ray lies in the triangle's plane, or the triangle is
+     * degenerate: no hit. */
     const real Az = r->Sz * A[kz], Bz = r->Sz * B[kz], Cz = r->Sz * C[kz];
     const real T = U * Az + V * Bz + W * Cz;
-    /* The edge functions grow as the square of the vertices' distance to the origin, T as the
-     * cube: past ~5e12 (float) or ~5e102 (double) they overflow. Then redo it scaled. */
-    if (!(fabs(T) <= REAL_MAX && fabs(det) <= REAL_MAX)) return triangle_intersect_scaled(v, r, h, prim);
+    if (!triangle_in_range(det) || !triangle_in_range(T)) return triangle_intersect_scaled(v, r, h, prim);
     const real inv = 1 / det;
     const real t = T * inv;
     if (!hit_accept(h, r, t)) return 0;
@@ -58,8 +65,8 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
 }
 
 /* The same test on the vertices relative to the origin divided by a power of two 2^e near
- * their largest component (exact), for triangles whose edge functions or T overflowed
- * (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so the signs,
+ * their largest component (exact), for triangles whose edge functions or T overflowed or whose
+ * det underflowed to 0 (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so the signs,
  * and with them the watertightness on edges shared with unscaled neighbours, are unchanged;
  * t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4 (docs/stability.md). */
 static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
@@ -67,7 +74,7 @@ static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, 
     real A[3], B[3], C[3];
     sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
     const real m = rmax(max_abs3(A), rmax(max_abs3(B), max_abs3(C)));
-    if (!(m <= REAL_MAX)) return 0;
+    if (!(m > 0 && m <= REAL_MAX)) return 0;
     const int e = ilogb(m);
     for (int k = 0; k < 3; k++) { A[k] = ldexp(A[k], -e); B[k] = ldexp(B[k], -e); C[k] = ldexp(C[k], -e); }
     const real Ax = A[kx] - r->Sx * A[kz], Ay = A[ky] - r->Sy * A[kz];
@@ -257,16 +264,19 @@ TR_HOT int triangle4_intersect(const triangle4 *g, int n, const tr_ray *r, tr_hi
     const int neg = v4_lt(U, zero) | v4_lt(V, zero) | v4_lt(W, zero);
     const int pos = v4_lt(zero, U) | v4_lt(zero, V) | v4_lt(zero, W);
     const v4 det = v4_add(v4_add(U, V), W);
-    int m = lanes & ~(neg & pos) & ~v4_eq(det, zero);
+    int m = lanes & ~(neg & pos);
     if (!m) return 0;
     const v4 T = v4_add(v4_add(v4_mul(U, v4_mul(Sz, Akz)), v4_mul(V, v4_mul(Sz, Bkz))),
                         v4_mul(W, v4_mul(Sz, Ckz)));
-    /* Lanes whose edge functions or T overflowed (issue 11.7) need the scalar test's scaled
+    /* Lanes whose det or T left the range where products keep their bits (issue 11.7; also
+     * det = 0: a ray in the triangle's plane, or a degenerate triangle) need the scalar test's scaled
      * path: then all lanes go through the scalar test, in order, which gives bit for bit the
      * result of testing them one after another. */
     const v4 big = v4_set1(REAL_MAX), nbig = v4_set1(-REAL_MAX);
-    const int finite = v4_le(T, big) & v4_le(nbig, T) & v4_le(det, big) & v4_le(nbig, det);
-    if (m & ~finite) {
+    const v4 tiny = v4_set1(TRIANGLE_TINY), ntiny = v4_set1(-TRIANGLE_TINY);
+    const int in_range = v4_le(T, big) & v4_le(nbig, T) & v4_le(det, big) & v4_le(nbig, det)
+                       & (v4_le(tiny, T) | v4_le(T, ntiny)) & (v4_le(tiny, det) | v4_le(det, ntiny));
+    if (m & ~in_range) {
         int any = 0;
         for (int lane = 0; lane < n; lane++) {
             real tri[9];
