@@ -8,6 +8,9 @@
    t = inf and ids -1; hit points lie on the surface they report; occluded agrees with
    intersect; every accelerator agrees with brute force; the dtype and memory layout of the
    input arrays do not change the answer.
+3. Scale extremes (issue 11): scaling the scene by any power of two its precision holds changes
+   no hit; rays spawned on slivers of aspect ratio up to 1e6 never hit them again; collinear
+   triangles are never hit, by any accelerator.
 
 Examples are derandomised (the same on every run) and no example database is written; a
 failure prints the falsifying example, which is its own seed.
@@ -20,7 +23,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+from hypothesis import HealthCheck, assume, given, settings, strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
 
 import tracer as tr  # noqa: E402
@@ -184,6 +187,87 @@ def test_spawned_origins_are_finite_and_off_the_surface(r, precision):
         eps = np.finfo(np.float32 if precision == "float32" else np.float64).eps
         slack = 64 * eps * (EXTENT + np.linalg.norm(P[hit], axis=1))
         assert np.all(np.sum((S[hit] - P[hit]) * (side * n[hit]), axis=1) > -slack)
+
+
+# ---- 3. scale extremes (issue 11, items 7, 18, 19) ------------------------------------------------------
+def _scaled_scene(sc):
+    """SCENE's spheres and meshes scaled by sc (the analytic shapes have radius limits)."""
+    s = tr.Scene()
+    s.add_sphere((0.3 * sc, -0.2 * sc, 0.1 * sc), 0.7 * sc)
+    s.add_sphere((-1.1 * sc, 0.4 * sc, -0.3 * sc), 0.35 * sc)
+    for g in (2, 3):
+        V, F = SCENE.mesh(g)
+        s.add_mesh(V * sc, F)
+    return s
+
+
+EXPONENTS = {"float32": (-120, 120), "float64": (-1000, 1000)}
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@settings(max_examples=25, **SETTINGS)
+@given(r=rays(), data=st.data())
+def test_scaling_by_a_power_of_two_changes_no_hit(precision, r, data):
+    # Scaling scene and origins by 2^e is exact, so from the smallest normal coordinates to
+    # REAL_MAX / 4 every hit must be the same, with t scaled exactly (docs/stability.md, Limits).
+    O, D, _, _ = r
+    e = data.draw(st.integers(*EXPONENTS[precision]), label="exponent")
+    accel = data.draw(st.sampled_from(ACCELS), label="accel")
+    sc = 2.0 ** e
+    base = _scaled_scene(1.0).intersect(O, D, precision=precision, accel=accel)
+    h = _scaled_scene(sc).intersect(O * sc, D, precision=precision, accel=accel)
+    np.testing.assert_array_equal(h.geom_id, base.geom_id)
+    np.testing.assert_array_equal(h.prim_id, base.prim_id)
+    np.testing.assert_array_equal(h.t / sc, base.t)
+
+
+@st.composite
+def slivers(draw):
+    """A triangle of aspect ratio (longest edge / height) 10 to 1e6, anywhere in size and place."""
+    vec = hnp.arrays(np.float64, 3, elements=st.floats(-4, 4))
+    a, b, w = draw(vec), draw(vec), draw(vec)
+    n = np.cross(b - a, w)
+    assume(np.linalg.norm(b - a) > 1e-3 and np.linalg.norm(n) > 1e-3 * np.linalg.norm(b - a))
+    aspect = 10.0 ** draw(st.floats(1, 6))
+    c = a + draw(st.floats(0.02, 0.98)) * (b - a) + n / np.linalg.norm(n) * np.linalg.norm(b - a) / aspect
+    scale = 2.0 ** draw(st.integers(-20, 20))
+    return np.array([a, b, c]) * scale
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@settings(max_examples=40, **SETTINGS)
+@given(V=slivers(), seed=st.integers(0, 2**32 - 1))
+def test_rays_spawned_on_a_sliver_never_hit_it_again(precision, V, seed):
+    rng = np.random.default_rng(seed)
+    s = tr.Scene()
+    s.add_mesh(V, np.array([[0, 1, 2]]))
+    P = rng.dirichlet([1, 1, 1], 64) @ V
+    O = P + unit(rng.normal(size=3)) * np.abs(V).max()
+    W = unit(rng.normal(size=(64, 3)))
+    S = s.spawn(O, P - O, W, precision=precision)
+    ok = np.isfinite(S).all(axis=1)
+    assert not s.occluded(S[ok], W[ok], precision=precision).any()
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(a=hnp.arrays(np.int64, 3, elements=st.integers(-50, 50)),
+       b=hnp.arrays(np.int64, 3, elements=st.integers(-50, 50)),
+       k=st.integers(-8, 12), e=st.integers(-60, 60), seed=st.integers(0, 2**32 - 1))
+def test_collinear_triangles_are_never_hit(a, b, k, e, seed):
+    # A vertex on the line of the other two (k / 4 along it; k = 0 or 4 repeats one): zero area.
+    rng = np.random.default_rng(seed)
+    V = np.array([a, b, a + (b - a) * (k / 4)], float) * 2.0 ** e
+    s = tr.Scene()
+    s.add_mesh(V, np.array([[0, 1, 2]]))
+    P = V[0] + rng.uniform(-0.2, 1.2, (32, 1)) * (V[1] - V[0])
+    O = P + rng.normal(size=(32, 3)) * 2.0 ** e
+    for precision in PRECISIONS:
+        for accel in ACCELS:
+            assert not (s.intersect(O, P - O, precision=precision, accel=accel).geom_id >= 0).any(), accel
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 # ---- 1. never a crash (in a child process) --------------------------------------------------------------

@@ -101,3 +101,31 @@ def test_images_do_not_trail_mitsuba(case):
         assert row.passed(), _describe(row)
     else:
         assert row.against(row.mitsuba) != "trails", f"{_describe(row)}; Mitsuba {row.mitsuba!r}"
+
+
+# ---- issue 11.8: thin analytic superellipsoids are hit, or rejected with a range ------------------------
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_thinnest_accepted_superellipsoid_is_hit_by_every_ray_aimed_at_it(precision):
+    import tracer as tr
+    rng = np.random.default_rng(3)
+    n = 300
+    xy = rng.uniform(-0.6, 0.6, (n, 2))                 # well inside the unit disc footprint
+    O = np.column_stack([xy, np.full(n, 3.0)])
+    s = tr.Scene()
+    s.add_superellipsoid(radii=(1, 1, 1e-12), e1=1.0, e2=1.0)
+    for accel in tr.accelerators():
+        h = s.intersect(O, np.tile([0, 0, -1.0], (n, 1)), precision=precision, accel=accel)
+        assert (h.geom_id == 0).all(), accel
+        np.testing.assert_allclose(h.t, 3.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("radii", [(1, 1, 1e-13), (1, 1e-20, 1), (1e-40, 1e-40, 1e-40), (1e31, 1e31, 1e31)])
+def test_superellipsoid_radii_outside_the_solvers_range_are_rejected(radii):
+    import tracer as tr
+    s = tr.Scene()
+    with pytest.raises(ValueError, match=r"radii of an analytic superellipsoid .*tessellate=N"):
+        s.add_superellipsoid(radii=radii)
+    if max(radii) <= 1:                                  # the mesh has no such limit, and is hit
+        s.add_superellipsoid(radii=radii, tessellate=200)
+        h = s.intersect([[0.1 * radii[0], 0.2 * radii[1], 3.0 * max(radii)]], [[0, 0, -1.0]])
+        assert h.geom_id[0] == 0
