@@ -184,8 +184,11 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
  * then rounded one ulp further away per axis, where err (per axis) is the shape's bound on
  * the rounding error of P plus its bound on the rounding of the next intersection test of the
  * same surface from the offset origin (after pbrt-v3's error analysis):
- *   triangles: gamma(7) max_i |v_ik|  +  4 gamma(7) (the triangle's extent);
+ *   triangles: gamma(1) |P_k| + gamma(5) (|u e1_k| + |v e2_k|)
+ *              +  4 gamma(7) (the triangle's extent) max(1, L / (16 h))   (tr_triangle.c);
  *   spheres:   gamma(5) (|r n_k| + |c_k|)  +  4 gamma(7) r.
+ * L / h, the longest edge over the height onto it, is the triangle's conditioning: the next
+ * test's error of the distance to a sliver grows with it (issue 11.18).
  * The first term scales with the coordinates' magnitude, the second with the shape's size, so
  * the rule holds from tiny to huge scenes and far from the origin. (Until issue 7 the whole
  * bound was multiplied by 4: far from the origin, where P's rounding dominates, that started

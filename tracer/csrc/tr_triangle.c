@@ -139,7 +139,10 @@ static inline void triangle_bounds(const real *v, tr_box *b) {
  * origin, where it dominates (a floor at 1e5 in float32: 1 ulp against 3.5). The next ray's
  * test of this triangle works on the vertices relative to its origin and rounds in proportion
  * to the triangle's extent: + 4 gamma(7) extent on every axis, which also keeps the bound from
- * vanishing for a triangle lying in a coordinate plane. */
+ * vanishing for a triangle lying in a coordinate plane. On a sliver that rounding is amplified
+ * by the conditioning L / h (longest edge over height): the term is multiplied by
+ * max(1, L / (16 h)), which measured keeps 0 self-hits up to L / h = 1e6 at half its size
+ * (docs/stability.md; the factor the old term needed grew as about (L / h) / 100). */
 #define TRIANGLE_NEXT_TEST 4
 #define TRIANGLE_ASPECT_SCALE 16
 /* The triangle's aspect ratio L / h = L^2 / |e1 x e2| (L its longest edge, h the height onto
