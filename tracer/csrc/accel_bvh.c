@@ -187,8 +187,10 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
             int32_t i = J.begin, j = J.end - 1;
             while (i <= j) {
                 const tr_box *pb = &s->bounds[b->idx[i]];
-                int bi = (int)((centroid(pb, best_axis) - cb.lo[best_axis]) * scale);
-                if (bi >= nbins) bi = nbins - 1;
+                /* As in the binning above: NaN (0 * inf, when nbins / ext overflows for a
+                 * tiny float32 scene) goes to bin 0, never through an undefined int cast. */
+                const real x = (centroid(pb, best_axis) - cb.lo[best_axis]) * scale;
+                const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
                 if (bi <= best_bin) i++;
                 else { int32_t t = b->idx[i]; b->idx[i] = b->idx[j]; b->idx[j] = t; j--; }
             }

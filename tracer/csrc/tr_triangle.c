@@ -65,10 +65,11 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
 }
 
 /* The same test on the vertices relative to the origin divided by a power of two 2^e near
- * their largest component (exact), for triangles whose edge functions or T overflowed or whose
- * det underflowed to 0 (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so the signs,
- * and with them the watertightness on edges shared with unscaled neighbours, are unchanged;
- * t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4 (docs/stability.md). */
+ * their largest component (exact), for triangles whose det or T overflowed or lost bits to
+ * underflow (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so
+ * the signs, and with them the watertightness on edges shared with unscaled neighbours, are
+ * unchanged; t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4
+ * (docs/stability.md, "Limits"). */
 static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     real A[3], B[3], C[3];
@@ -146,7 +147,9 @@ static inline void triangle_bounds(const real *v, tr_box *b) {
 #define TRIANGLE_NEXT_TEST 4
 #define TRIANGLE_ASPECT_SCALE 16
 /* The triangle's aspect ratio L / h = L^2 / |e1 x e2| (L its longest edge, h the height onto
- * it), at least 1; REAL_MAX for a zero-area triangle (never hit). Edges scaled first. */
+ * it) over TRIANGLE_ASPECT_SCALE, at least 1; edges scaled first. A cross product that rounds
+ * to 0 (exactly collinear triangles never get here: tr_scene.c collapses them) is beyond the
+ * precision's resolution: 1 / u, which makes the offset about two extents, finite. */
 static inline real triangle_aspect(const real e1[3], const real e2[3]) {
     real a[3] = { e1[0], e1[1], e1[2] }, b[3] = { e2[0], e2[1], e2[2] }, c[3], n[3];
     const real m = rmax(max_abs3(a), max_abs3(b));
@@ -155,7 +158,7 @@ static inline real triangle_aspect(const real e1[3], const real e2[3]) {
     for (int k = 0; k < 3; k++) { a[k] = ldexp(a[k], -e); b[k] = ldexp(b[k], -e); c[k] = b[k] - a[k]; }
     cross3(n, a, b);
     const real L2 = rmax(dot3(a, a), rmax(dot3(b, b), dot3(c, c))), area2 = sqrt(dot3(n, n));
-    if (!(area2 > 0)) return REAL_MAX;
+    if (!(area2 > 0)) return 1 / REAL_EPS;
     return rmax(1, L2 / (TRIANGLE_ASPECT_SCALE * area2));
 }
 static inline void triangle_point(const real *v, const tr_hit *h, real P[3], real err[3]) {
