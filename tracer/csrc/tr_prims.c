@@ -129,11 +129,6 @@ typedef struct {
     real ns[3];       /* shading normal, unit length (smooth meshes: interpolated) */
 } tr_surface;
 
-static inline void normalize3(real v[3]) {
-    real len = sqrt(dot3(v, v));
-    if (len > 0) { v[0] /= len; v[1] /= len; v[2] /= len; }
-}
-
 /* The API's ng: triangles exactly cross(v1 - v0, v2 - v0) (Embree), analytic shapes the
  * outward unit normal. */
 static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h, real ng[3]) {
@@ -153,8 +148,7 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
     switch (s->kind[i]) {
     case TR_GEOM_MESH: {
         triangle_point(p, h, sf->P, sf->err);
-        triangle_normal(p, sf->ng);
-        normalize3(sf->ng);
+        triangle_unit_normal(p, sf->ng);
         const tr_geom *g = &s->geoms[s->geom[i]];
         if (g->smooth && g->vnormals) {
             const int32_t *f = g->faces + 3 * (int64_t)(i - g->prim0);
@@ -190,8 +184,11 @@ static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr
  * then rounded one ulp further away per axis, where err (per axis) is the shape's bound on
  * the rounding error of P plus its bound on the rounding of the next intersection test of the
  * same surface from the offset origin (after pbrt-v3's error analysis):
- *   triangles: gamma(7) max_i |v_ik|  +  4 gamma(7) (the triangle's extent);
+ *   triangles: gamma(1) |P_k| + gamma(5) (|u e1_k| + |v e2_k|)
+ *              +  4 gamma(7) (the triangle's extent) max(1, L / (16 h))   (tr_triangle.c);
  *   spheres:   gamma(5) (|r n_k| + |c_k|)  +  4 gamma(7) r.
+ * L / h, the longest edge over the height onto it, is the triangle's conditioning: the next
+ * test's error of the distance to a sliver grows with it (issue 11.18).
  * The first term scales with the coordinates' magnitude, the second with the shape's size, so
  * the rule holds from tiny to huge scenes and far from the origin. (Until issue 7 the whole
  * bound was multiplied by 4: far from the origin, where P's rounding dominates, that started

@@ -20,6 +20,13 @@ static inline void triangle_ray_setup(tr_ray *r) {
     r->Sz = 1 / r->d[kz];
 }
 
+static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim);
+
+/* |x| where products keep all their bits: from TRIANGLE_TINY (the smallest normal number over
+ * the unit roundoff) to REAL_MAX. 0, NaN and inf are outside. */
+#define TRIANGLE_TINY ((real)(TR_PRECISION == 32 ? 0x1p-102 : 0x1p-969))
+static inline int triangle_in_range(real x) { return fabs(x) >= TRIANGLE_TINY && fabs(x) <= REAL_MAX; }
+
 TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
     /* Translate the vertices to the ray origin, then permute and shear them. */
@@ -42,11 +49,52 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
 #endif
     if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
     const real det = U + V + W;
-    if (det == 0) return 0;    /* the ray lies in the triangle's plane, or a degenerate triangle */
+    /* The edge functions grow as the square of the vertices' distance to the ray origin, T as
+     * the cube: past ~5e12 (float) or ~5e102 (double) they overflow, and at small scales they
+     * lose bits to underflow (T from ~1e-11 in float). Out of range, the test is redone
+     * scaled; det = 0 there means the ray lies in the triangle's plane, or the triangle is
+     * degenerate: no hit. */
     const real Az = r->Sz * A[kz], Bz = r->Sz * B[kz], Cz = r->Sz * C[kz];
     const real T = U * Az + V * Bz + W * Cz;
+    if (!triangle_in_range(det) || !triangle_in_range(T)) return triangle_intersect_scaled(v, r, h, prim);
     const real inv = 1 / det;
     const real t = T * inv;
+    if (!hit_accept(h, r, t)) return 0;
+    h->t = t; h->u = V * inv; h->v = W * inv; h->prim = prim;
+    return 1;
+}
+
+/* The same test on the vertices relative to the origin divided by a power of two 2^e near
+ * their largest component (exact), for triangles whose det or T overflowed or lost bits to
+ * underflow (issue 11.7). Scaling by 2^-e multiplies every edge function by 2^-2e exactly, so
+ * the signs, and with them the watertightness on edges shared with unscaled neighbours, are
+ * unchanged; t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4
+ * (docs/stability.md, "Limits"). */
+static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
+    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    real A[3], B[3], C[3];
+    sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
+    const real m = rmax(max_abs3(A), rmax(max_abs3(B), max_abs3(C)));
+    if (!(m > 0 && m <= REAL_MAX)) return 0;
+    const int e = ilogb(m);
+    for (int k = 0; k < 3; k++) { A[k] = ldexp(A[k], -e); B[k] = ldexp(B[k], -e); C[k] = ldexp(C[k], -e); }
+    const real Ax = A[kx] - r->Sx * A[kz], Ay = A[ky] - r->Sy * A[kz];
+    const real Bx = B[kx] - r->Sx * B[kz], By = B[ky] - r->Sy * B[kz];
+    const real Cx = C[kx] - r->Sx * C[kz], Cy = C[ky] - r->Sy * C[kz];
+    real U = Cx * By - Cy * Bx, V = Ax * Cy - Ay * Cx, W = Bx * Ay - By * Ax;
+#if TR_PRECISION == 32
+    if (U == 0 || V == 0 || W == 0) {
+        U = (real)((double)Cx * By - (double)Cy * Bx);
+        V = (real)((double)Ax * Cy - (double)Ay * Cx);
+        W = (real)((double)Bx * Ay - (double)By * Ax);
+    }
+#endif
+    if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
+    const real det = U + V + W;
+    if (det == 0) return 0;
+    const real T = U * (r->Sz * A[kz]) + V * (r->Sz * B[kz]) + W * (r->Sz * C[kz]);
+    const real inv = 1 / det;
+    const real t = ldexp(T * inv, e);
     if (!hit_accept(h, r, t)) return 0;
     h->t = t; h->u = V * inv; h->v = W * inv; h->prim = prim;
     return 1;
@@ -92,19 +140,38 @@ static inline void triangle_bounds(const real *v, tr_box *b) {
  * origin, where it dominates (a floor at 1e5 in float32: 1 ulp against 3.5). The next ray's
  * test of this triangle works on the vertices relative to its origin and rounds in proportion
  * to the triangle's extent: + 4 gamma(7) extent on every axis, which also keeps the bound from
- * vanishing for a triangle lying in a coordinate plane. */
+ * vanishing for a triangle lying in a coordinate plane. On a sliver that rounding is amplified
+ * by the conditioning L / h (longest edge over height): the term is multiplied by
+ * max(1, L / (16 h)), which measured keeps 0 self-hits up to L / h = 1e6 at half its size
+ * (docs/stability.md; the factor the old term needed grew as about (L / h) / 100). */
 #define TRIANGLE_NEXT_TEST 4
+#define TRIANGLE_ASPECT_SCALE 16
+/* The triangle's aspect ratio L / h = L^2 / |e1 x e2| (L its longest edge, h the height onto
+ * it) over TRIANGLE_ASPECT_SCALE, at least 1; edges scaled first. A cross product that rounds
+ * to 0 (exactly collinear triangles never get here: tr_scene.c collapses them) is beyond the
+ * precision's resolution: 1 / u, which makes the offset about two extents, finite. */
+static inline real triangle_aspect(const real e1[3], const real e2[3]) {
+    real a[3] = { e1[0], e1[1], e1[2] }, b[3] = { e2[0], e2[1], e2[2] }, c[3], n[3];
+    const real m = rmax(max_abs3(a), max_abs3(b));
+    if (!(m > 0 && m <= REAL_MAX)) return 1;
+    const int e = ilogb(m);
+    for (int k = 0; k < 3; k++) { a[k] = ldexp(a[k], -e); b[k] = ldexp(b[k], -e); c[k] = b[k] - a[k]; }
+    cross3(n, a, b);
+    const real L2 = rmax(dot3(a, a), rmax(dot3(b, b), dot3(c, c))), area2 = sqrt(dot3(n, n));
+    if (!(area2 > 0)) return 1 / REAL_EPS;
+    return rmax(1, L2 / (TRIANGLE_ASPECT_SCALE * area2));
+}
 static inline void triangle_point(const real *v, const tr_hit *h, real P[3], real err[3]) {
     real e1[3], e2[3];
     sub3(e1, v + 3, v); sub3(e2, v + 6, v);
     real ext = 0;
     for (int k = 0; k < 3; k++)
         ext = rmax(ext, rmax(rmax(v[k], v[3 + k]), v[6 + k]) - rmin(rmin(v[k], v[3 + k]), v[6 + k]));
+    const real next = GAMMA(7) * TRIANGLE_NEXT_TEST * ext * triangle_aspect(e1, e2);
     for (int k = 0; k < 3; k++) {
         const real du = h->u * e1[k], dv = h->v * e2[k];
         P[k] = v[k] + (du + dv);
-        err[k] = GAMMA(1) * fabs(P[k]) + GAMMA(5) * (fabs(du) + fabs(dv))
-               + GAMMA(7) * TRIANGLE_NEXT_TEST * ext;
+        err[k] = GAMMA(1) * fabs(P[k]) + GAMMA(5) * (fabs(du) + fabs(dv)) + next;
     }
 }
 
@@ -113,6 +180,39 @@ static inline void triangle_normal(const real *v, real ng[3]) {
     real e1[3], e2[3];
     sub3(e1, v + 3, v); sub3(e2, v + 6, v);
     cross3(ng, e1, e2);
+}
+
+/* The unit geometric normal, for shading and the offset rule: the edges are scaled by powers
+ * of two first (tame3), so the cross product neither overflows (float32 from edges of ~4e9,
+ * float64 from ~1e77 before issue 11.7) nor underflows. */
+static inline void triangle_unit_normal(const real *v, real n[3]) {
+    real e1[3], e2[3];
+    sub3(e1, v + 3, v); sub3(e2, v + 6, v);
+    tame3(e1); tame3(e2);
+    cross3(n, e1, e2);
+    normalize3(n);
+}
+
+/* Is the triangle degenerate: its edges e1 = v1 - v0 and e2 = v2 - v0 (as stored, in `real`)
+ * exactly parallel, so that cross(e1, e2) is exactly 0? The products are formed without
+ * rounding (in double for float, as an fma pair for double), on edges scaled by powers of
+ * two, so "exactly" holds at every scale. tr_scene.c collapses such a triangle to its first
+ * vertex at build: the watertight test then finds three edge functions of exactly 0 and never
+ * reports it (issue 11.19: a collinear triangle was hit at a point off the segment). */
+static int triangle_degenerate(const real *v) {
+    real e1[3], e2[3];
+    sub3(e1, v + 3, v); sub3(e2, v + 6, v);
+    scale_pow2(e1); scale_pow2(e2);
+    for (int k = 0; k < 3; k++) {
+        const int a = (k + 1) % 3, b = (k + 2) % 3;
+#if TR_PRECISION == 32
+        if ((double)e1[a] * e2[b] != (double)e1[b] * e2[a]) return 0;
+#else
+        const double p = e1[a] * e2[b], q = e1[b] * e2[a];
+        if (p != q || fma(e1[a], e2[b], -p) != fma(e1[b], e2[a], -q)) return 0;
+#endif
+    }
+    return 1;
 }
 
 /* Groups of up to four triangles tested at once, one per SIMD lane (tr_simd.h): the BVH packs
@@ -170,10 +270,28 @@ TR_HOT int triangle4_intersect(const triangle4 *g, int n, const tr_ray *r, tr_hi
     const int neg = v4_lt(U, zero) | v4_lt(V, zero) | v4_lt(W, zero);
     const int pos = v4_lt(zero, U) | v4_lt(zero, V) | v4_lt(zero, W);
     const v4 det = v4_add(v4_add(U, V), W);
-    int m = lanes & ~(neg & pos) & ~v4_eq(det, zero);
+    int m = lanes & ~(neg & pos);
     if (!m) return 0;
     const v4 T = v4_add(v4_add(v4_mul(U, v4_mul(Sz, Akz)), v4_mul(V, v4_mul(Sz, Bkz))),
                         v4_mul(W, v4_mul(Sz, Ckz)));
+    /* Lanes whose det or T left the range where products keep their bits (issue 11.7; also
+     * det = 0: a ray in the triangle's plane, or a degenerate triangle) need the scalar test's scaled
+     * path: then all lanes go through the scalar test, in order, which gives bit for bit the
+     * result of testing them one after another. */
+    const v4 big = v4_set1(REAL_MAX), nbig = v4_set1(-REAL_MAX);
+    const v4 tiny = v4_set1(TRIANGLE_TINY), ntiny = v4_set1(-TRIANGLE_TINY);
+    const int in_range = v4_le(T, big) & v4_le(nbig, T) & v4_le(det, big) & v4_le(nbig, det)
+                       & (v4_le(tiny, T) | v4_le(T, ntiny)) & (v4_le(tiny, det) | v4_le(det, ntiny));
+    if (m & ~in_range) {
+        int any = 0;
+        for (int lane = 0; lane < n; lane++) {
+            real tri[9];
+            for (int i = 0; i < 3; i++)
+                for (int k = 0; k < 3; k++) tri[3 * i + k] = g->v[i][k][lane];
+            any |= triangle_intersect(tri, r, h, g->prim[lane]);
+        }
+        return any;
+    }
     const v4 inv = v4_div(v4_set1(1), det), t = v4_mul(T, inv), ht = v4_set1(h->t);
     m &= v4_le(v4_set1(r->tnear), t) & (v4_lt(t, ht) | (h->prim < 0 ? v4_eq(t, ht) : 0));
     if (!m) return 0;
