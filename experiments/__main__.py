@@ -1,15 +1,21 @@
-"""python -m experiments [all|NAME ...] [--quick] [--out DIR]
+"""python -m experiments [all|NAME ...] [--quick] [--out DIR] [--workers N | --scheduler ADDR]
 
 Regenerates results/: each experiment writes results/NAME.md and .csv (and plots). `all` runs
 every experiment in order; Ctrl-C stops after the current one finishes writing nothing partial,
-and keeps what the finished ones wrote."""
+and keeps what the finished ones wrote. The experiments that sweep configurations (speedup,
+claims, tradeoffs, bench_core, validation) run them as tasks: in this process by default (no
+Dask needed), on a Dask LocalCluster of N worker processes with --workers N, or on an existing
+Dask cluster with --scheduler tcp://HOST:8786 (tracer.distributed)."""
 from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import sys
 import time
 from pathlib import Path
+
+from tracer import distributed
 
 from .common import RESULTS
 
@@ -37,6 +43,7 @@ def main(argv=None) -> int:
     p.add_argument("names", nargs="*", default=["all"], help=f"all, or some of: {', '.join(EXPERIMENTS)}")
     p.add_argument("--quick", action="store_true", help="small sizes and few repeats (minutes, not half an hour)")
     p.add_argument("--out", type=Path, default=RESULTS, help="output directory (default: results/)")
+    distributed.add_options(p)
     a = p.parse_args(argv)
     names = list(EXPERIMENTS) if a.names == ["all"] else a.names
     unknown = [n for n in names if n not in EXPERIMENTS]
@@ -44,13 +51,23 @@ def main(argv=None) -> int:
         p.error(f"unknown experiment(s) {', '.join(unknown)}; valid: all, {', '.join(EXPERIMENTS)}")
     done = []
     t_all = time.perf_counter()
+    name = None
     try:
-        for name in names:
-            t0 = time.perf_counter()
-            print(f"[experiments] {name} ({'quick' if a.quick else 'full'}) ...", flush=True)
-            importlib.import_module(EXPERIMENTS[name]).run(quick=a.quick, out_dir=a.out)
-            done.append(name)
-            print(f"[experiments] {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
+        with distributed.executor(a.workers, a.scheduler) as ex:
+            print(f"[experiments] running on: {ex.description}", flush=True)
+            for name in names:
+                t0 = time.perf_counter()
+                print(f"[experiments] {name} ({'quick' if a.quick else 'full'}) ...", flush=True)
+                run = importlib.import_module(EXPERIMENTS[name]).run
+                # The experiments that sweep configurations take the executor.
+                kw = {"ex": ex} if "ex" in inspect.signature(run).parameters else {}
+                run(quick=a.quick, out_dir=a.out, **kw)
+                done.append(name)
+                print(f"[experiments] {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
+    except ValueError as exc:           # a bad --scheduler address, or Dask missing
+        if name is None:
+            p.exit(2, f"{p.prog}: error: {exc}\n")
+        raise
     except KeyboardInterrupt:
         print(f"\n[experiments] interrupted during {name}; finished and kept: {', '.join(done) or 'none'}",
               file=sys.stderr)

@@ -446,3 +446,76 @@ def log_axes(ax, x: bool = True, y: bool = True):
             lo, hi = lim()
             if lo > 0 and hi / lo > 10:
                 axis.set_minor_formatter(NullFormatter())
+
+
+# ---- every registered accelerator, and the few special cases -----------------------------------
+# The experiments loop over tr.accelerators(): an accelerator added to the registry (in C, or
+# from Python with tr.register_accelerator) gets its rows at its defaults with no change here.
+# This table holds only what differs:
+#   sweep: parameters an experiment runs at every listed value (all combinations), not just
+#          the default;
+#   camera_plane: the accelerator takes the projection plane facing the camera (quadrant_plane);
+#   linear: its cost per ray grows with the number of primitives, so the timings at large N run
+#           it on a subset of the rays.
+SPECIAL = {
+    "brute": dict(linear=True),
+    "quadrant": dict(camera_plane=True, linear=True, sweep={"stop_rule": ["exact", "paper"]}),
+    "octree": dict(sweep={"stop_rule": ["exact", "paper"], "traversal": ["graph", "parametric"]}),
+}
+
+
+def special(accel: str, key: str, default=None):
+    """The SPECIAL entry `key` of an accelerator (default when it has none)."""
+    return SPECIAL.get(accel, {}).get(key, default)
+
+
+def configurations(fixed: dict | None = None, sweep: bool = True) -> list[tuple[str, dict]]:
+    """(accel, params) for every registered accelerator, brute force first: the defaults, or
+    with sweep, every combination of its SPECIAL sweep values (the first one named varying
+    fastest), the parameters in the registry's order. `fixed`: parameter -> value for
+    every accelerator that has that parameter (it is then not swept)."""
+    import itertools
+
+    import tracer as tr
+    names = ["brute"] + [a for a in tr.accelerators() if a != "brute"]
+    out = []
+    for accel in names:
+        own = list(tr.accelerator_params(accel))
+        fix = {k: v for k, v in (fixed or {}).items() if k in own}
+        axes = {k: v for k, v in (special(accel, "sweep", {}) if sweep else {}).items() if k not in fix}
+        for combo in itertools.product(*reversed(list(axes.values()))):
+            params = dict(fix, **dict(zip(reversed(list(axes)), combo)))
+            out.append((accel, {k: params[k] for k in own if k in params}))
+    return out
+
+
+def with_plane(accel: str, params: dict, camera) -> dict:
+    """The parameters as passed: an accelerator with camera_plane gets the camera's plane."""
+    return dict(params, plane=quadrant_plane(camera)) if special(accel, "camera_plane") else dict(params)
+
+
+# ---- where the configurations run (tracer.distributed) -----------------------------------------
+def _apply(fn, args):
+    return fn(*args)
+
+
+def run_tasks(ex, tasks: list, desc: str = "tasks") -> list:
+    """The results of fn(*args) for every (fn, args) in tasks, in the order given, computed by
+    the executor `ex` (tracer.distributed: in this process when None, else on Dask workers).
+    fn must be a module-level function (it is pickled by name). A task that failed raises its
+    exception here, naming the task."""
+    from tracer.distributed import Failed, InProcess
+    ex = ex or InProcess()
+    out = [None] * len(tasks)
+    for i, res in progress(ex.run(_apply, list(tasks)), total=len(tasks), desc=desc, unit="task"):
+        if isinstance(res, Failed):
+            fn, args = tasks[i]
+            raise RuntimeError(f"{desc}: task {fn.__name__} failed: {res}") from res.exc
+        out[i] = res
+    return out
+
+
+def host() -> str:
+    """The machine a task ran on (timing rows name it)."""
+    import socket
+    return socket.gethostname()

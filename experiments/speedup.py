@@ -1,8 +1,13 @@
 """The paper's Graph 1 and its 1.5x / 4.5x (section 2.3): the paper's kind of scene as polygons,
 rendered Whitted-style by brute force (the paper's "canonical" method), the quadrant scheme,
-the octree (both stop rules, both traversals), and beside them a uniform grid and a BVH.
+the octree (both stop rules, both traversals), and beside them every other registered
+accelerator (a uniform grid, a BVH, and any added one: common.configurations).
 
-    python -m experiments speedup [--quick]
+    python -m experiments speedup [--quick] [--workers N | --scheduler ADDR]
+
+Each scheme's checks and build, part 1's interleaved renders and each size of part 2 are
+tasks on the executor (common.run_tasks); times that are divided by each other are measured in
+the same task.
 
 Part 1 (results/speedup.md, speedup.png): one render per scheme at a stated resolution and
 depth, with Havran-style columns (build, rays by type, primitives tested and cells visited per
@@ -21,29 +26,24 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, config_label, describe_scene,
-                     interleaved_medians, paper_scene, primitive_count, progress, pyplot,
-                     quadrant_plane, ray_columns, subset, whitted_rays, write_results, wrong_pixels, save_figure)
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, config_label, configurations,
+                     describe_scene, host, interleaved_medians, paper_scene, primitive_count, progress,
+                     pyplot, quadrant_plane, ray_columns, run_tasks, save_figure, special, subset,
+                     whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "speedup"
 PAPER = {"quadrant": 1.5, "octree": 4.5}      # section 2.3: "approximately 1.5 and 4.5 times"
 
-# The schemes of part 1, in the table's order.
-SCHEMES = [("brute", {}),
-           ("quadrant", {"stop_rule": "exact"}),
-           ("quadrant", {"stop_rule": "paper"}),
-           ("octree", {"stop_rule": "exact", "traversal": "graph"}),
-           ("octree", {"stop_rule": "paper", "traversal": "graph"}),
-           ("octree", {"stop_rule": "exact", "traversal": "parametric"}),
-           ("octree", {"stop_rule": "paper", "traversal": "parametric"}),
-           ("grid", {}),
-           ("bvh", {})]
-# Part 2 leaves out the paper stop rule (it changes answers, not the growth with N).
-SCALING = [("brute", {}), ("quadrant", {"stop_rule": "exact"}),
-           ("octree", {"stop_rule": "exact", "traversal": "graph"}),
-           ("octree", {"stop_rule": "exact", "traversal": "parametric"}),
-           ("grid", {}), ("bvh", {})]
-GROWING = ("brute", "quadrant")               # timed on a ray subset in part 2
+# Part 1: every registered accelerator, with the parameters common.SPECIAL sweeps (the stop
+# rules, the octree's traversals); part 2 leaves out the paper stop rule (it changes answers,
+# not the growth with N) and times the accelerators SPECIAL marks linear on a ray subset.
+def schemes():
+    return configurations()
+
+
+def scaling_schemes():
+    return configurations(fixed={"stop_rule": "exact"})
+
 
 QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, check_rays=2000,
              scaling_n=[100, 1000, 10000, 100000], scaling_size=(48, 36),
@@ -53,86 +53,123 @@ FULL = dict(tessellate=400, width=320, height=240, max_depth=5, repeats=5, check
             scaling_budget=1e8, scaling_repeats=3, scaling_check=1000, min_time=0.3)
 
 
-def _params(accel, params, camera):
-    """The accelerator parameters as passed: the quadrant scheme gets the camera's plane."""
-    return dict(params, plane=quadrant_plane(camera)) if accel == "quadrant" else dict(params)
-
-
-def render_table(cfg):
-    """Part 1: rows of the scheme table, the scene's description and the paper scene label."""
+def _check_rays(cfg):
+    """The paper scene, its camera and the brute-force check on a fixed subset of the first
+    two ray generations of the render (the same in every task)."""
     scene, camera, label = paper_scene(cfg["tessellate"])
-    w, h, depth = cfg["width"], cfg["height"], cfg["max_depth"]
-    O, D, _ = whitted_rays(scene, camera, w, h)
+    O, D, _ = whitted_rays(scene, camera, cfg["width"], cfg["height"])
     pick = subset(len(O), cfg["check_rays"], seed=1)
-    check = BruteCheck(scene, O[pick], D[pick])
-    rows, fns, images, first = [], {}, {}, {}
-    for accel, params in progress(SCHEMES, desc="speedup: check, build, render", unit="scheme"):
-        p = _params(accel, params, camera)
+    return scene, camera, label, BruteCheck(scene, O[pick], D[pick])
+
+
+def scheme_task(cfg, accel, params):
+    """Part 1, one scheme's deterministic columns: hits against brute force and the build."""
+    scene, camera, _, check = _check_rays(cfg)
+    p = with_plane(accel, params, camera)
+    disagree = check.label(accel, **p)
+    build = scene.build(accel, **p)
+    return dict(scheme=config_label(accel, params), accel=accel, stop_rule=params.get("stop_rule", ""),
+                traversal=params.get("traversal", ""), primitives=primitive_count(scene),
+                build_s=build["time"], nodes=int(build.get("nodes", 0)),
+                leaves=int(build.get("leaves", 0)), memory_KB=build.get("memory", 0) / 1024,
+                hit_disagreements=disagree)
+
+
+def timing_task(cfg, configs):
+    """Part 1, the renders of every scheme in one task (their times form the speedups): an
+    untimed render each (the image and the ray counters), then interleaved timed rounds."""
+    scene, camera, _ = paper_scene(cfg["tessellate"])
+    w, h, depth = cfg["width"], cfg["height"], cfg["max_depth"]
+    fns, images, first, counters = {}, {}, {}, {}
+    for accel, params in progress(configs, desc="speedup: render", unit="scheme"):
+        p = with_plane(accel, params, camera)
         name = config_label(accel, params)
-        disagree = check.label(accel, **p)
-        build = scene.build(accel, **p)
         stats = {}
         c0 = time.process_time()
         images[name] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
                                  threads=TIMING_THREADS, progress=False, **p)
         first[name] = time.process_time() - c0
+        counters[name] = ray_columns(stats)
         fns[name] = (lambda a=accel, p=p: tr.render(scene, camera, w, h, max_depth=depth, accel=a,
                                                     threads=TIMING_THREADS, progress=False, **p))
-        rows.append(dict(scheme=name, accel=accel, stop_rule=params.get("stop_rule", ""),
-                         traversal=params.get("traversal", ""), primitives=primitive_count(scene),
-                         build_s=build["time"], nodes=int(build.get("nodes", 0)),
-                         leaves=int(build.get("leaves", 0)), memory_KB=build.get("memory", 0) / 1024,
-                         **ray_columns(stats), hit_disagreements=disagree))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc="speedup: timing",
                                 min_time=cfg["min_time"], first=first)
-    t_brute = times[config_label("brute", {})]
-    ref_img = images[config_label("brute", {})]
-    for r in rows:
-        r["render_s"] = times[r["scheme"]]
-        r["wall_s"] = times.wall[r["scheme"]]
-        r["timed_renders"] = cfg["repeats"] * times.loops[r["scheme"]]
+    return dict(cpu=dict(times), wall=times.wall, loops=times.loops, images=images,
+                counters=counters, host=host())
+
+
+def render_table(cfg, scheme_rows, timing):
+    """Part 1: rows of the scheme table, from the schemes' tasks and the timing task."""
+    t_brute = timing["cpu"][config_label("brute", {})]
+    ref_img = timing["images"][config_label("brute", {})]
+    rows = []
+    for r in scheme_rows:
+        name = r["scheme"]
+        r = dict(r, **timing["counters"][name])
+        r["hit_disagreements"] = r.pop("hit_disagreements")
+        r["render_s"] = timing["cpu"][name]
+        r["wall_s"] = timing["wall"][name]
+        r["timed_renders"] = cfg["repeats"] * timing["loops"][name]
         r["speedup"] = t_brute / r["render_s"]
         r["paper_speedup"] = PAPER.get(r["accel"], "")
-        r["wrong_pixels"] = wrong_pixels(images[r["scheme"]], ref_img)
-    return rows, describe_scene(scene), label, quadrant_plane(camera)
-
-
-def scaling_table(cfg):
-    """Part 2: time per closest-hit query against N, one row per (N, scheme)."""
-    rows = []
-    sw, sh = cfg["scaling_size"]
-    for n_target in progress(cfg["scaling_n"], desc="speedup: scaling", unit="scene"):
-        probe, camera, _ = paper_scene(4)
-        n_shapes = sum(1 for g in probe.geometries) - 1          # all but the floor
-        per_shape = max(8, int(round((n_target - 2) / max(n_shapes, 1))))
-        scene, camera, _ = paper_scene(per_shape)
-        n = primitive_count(scene)
-        O, D, _ = whitted_rays(scene, camera, sw, sh)
-        pick = subset(len(O), cfg["scaling_check"], seed=2)
-        check = BruteCheck(scene, O[pick], D[pick])
-        n_sub = int(np.clip(cfg["scaling_budget"] / n, 200, len(O)))
-        sub = subset(len(O), n_sub, seed=3)
-        fns, meta = {}, {}
-        for accel, params in SCALING:
-            p = _params(accel, params, camera)
-            name = config_label(accel, params)
-            build = scene.build(accel, **p)
-            o, d = (O[sub], D[sub]) if accel in GROWING else (O, D)
-            fns[name] = (lambda a=accel, p=p, o=o, d=d:
-                         scene.intersect(o, d, accel=a, threads=TIMING_THREADS, **p))
-            meta[name] = dict(accel=accel, build_s=build["time"], rays_timed=len(o),
-                              hit_disagreements=check.label(accel, **p))
-        times = interleaved_medians(fns, repeats=cfg["scaling_repeats"], warmup=1,
-                                    desc=f"N={n}", min_time=cfg["min_time"])
-        t_brute = times[config_label("brute", {})] / meta[config_label("brute", {})]["rays_timed"]
-        for name, t in times.items():
-            m = meta[name]
-            per_ray = t / m["rays_timed"]
-            rows.append(dict(primitives=n, triangles_per_shape=per_shape, scheme=name,
-                             accel=m["accel"], build_s=m["build_s"], rays=len(O),
-                             rays_timed=m["rays_timed"], us_per_ray=per_ray * 1e6,
-                             speedup=t_brute / per_ray, hit_disagreements=m["hit_disagreements"]))
+        r["wrong_pixels"] = wrong_pixels(timing["images"][name], ref_img)
+        r["host"] = timing["host"]
+        rows.append(r)
     return rows
+
+
+def scaling_task(cfg, n_target, configs):
+    """Part 2 at one size: time per closest-hit query of every scheme (interleaved, in this one
+    task: the speedups divide them), one row per scheme."""
+    sw, sh = cfg["scaling_size"]
+    probe, camera, _ = paper_scene(4)
+    n_shapes = sum(1 for g in probe.geometries) - 1          # all but the floor
+    per_shape = max(8, int(round((n_target - 2) / max(n_shapes, 1))))
+    scene, camera, _ = paper_scene(per_shape)
+    n = primitive_count(scene)
+    O, D, _ = whitted_rays(scene, camera, sw, sh)
+    pick = subset(len(O), cfg["scaling_check"], seed=2)
+    check = BruteCheck(scene, O[pick], D[pick])
+    n_sub = int(np.clip(cfg["scaling_budget"] / n, 200, len(O)))
+    sub = subset(len(O), n_sub, seed=3)
+    fns, meta = {}, {}
+    for accel, params in configs:
+        p = with_plane(accel, params, camera)
+        name = config_label(accel, params)
+        build = scene.build(accel, **p)
+        o, d = (O[sub], D[sub]) if special(accel, "linear") else (O, D)
+        fns[name] = (lambda a=accel, p=p, o=o, d=d:
+                     scene.intersect(o, d, accel=a, threads=TIMING_THREADS, **p))
+        meta[name] = dict(accel=accel, build_s=build["time"], rays_timed=len(o),
+                          hit_disagreements=check.label(accel, **p))
+    times = interleaved_medians(fns, repeats=cfg["scaling_repeats"], warmup=1,
+                                desc=f"N={n}", min_time=cfg["min_time"])
+    t_brute = times[config_label("brute", {})] / meta[config_label("brute", {})]["rays_timed"]
+    rows = []
+    for name, t in times.items():
+        m = meta[name]
+        per_ray = t / m["rays_timed"]
+        rows.append(dict(primitives=n, triangles_per_shape=per_shape, scheme=name,
+                         accel=m["accel"], build_s=m["build_s"], rays=len(O),
+                         rays_timed=m["rays_timed"], us_per_ray=per_ray * 1e6,
+                         speedup=t_brute / per_ray, hit_disagreements=m["hit_disagreements"],
+                         host=host()))
+    return rows
+
+
+def tables(cfg, ex=None):
+    """Both parts as tasks on the executor (None: in this process): one per scheme (hits,
+    build), one timing task for part 1, one per size for part 2. Returns (rows, scaling rows,
+    scene description, scene label, quadrant plane)."""
+    configs, scaling = schemes(), scaling_schemes()
+    tasks = ([(scheme_task, (cfg, a, p)) for a, p in configs] + [(timing_task, (cfg, configs))]
+             + [(scaling_task, (cfg, n, scaling)) for n in cfg["scaling_n"]])
+    out = run_tasks(ex, tasks, desc="speedup")
+    k = len(configs)
+    rows = render_table(cfg, out[:k], out[k])
+    scale = [r for part in out[k + 1:] for r in part]
+    scene, camera, label = paper_scene(cfg["tessellate"])
+    return rows, scale, describe_scene(scene), label, quadrant_plane(camera)
 
 
 def slopes(rows) -> dict:
@@ -188,7 +225,7 @@ def plot_scaling(rows, path):
     k = slopes(rows)
     for i, name in enumerate(dict.fromkeys(r["scheme"] for r in rows)):
         pts = [r for r in rows if r["scheme"] == name]
-        sub = " (ray subset)" if pts[0]["accel"] in GROWING else ""
+        sub = " (ray subset)" if special(pts[0]["accel"], "linear") else ""
         ax.loglog([r["primitives"] for r in pts], [r["us_per_ray"] for r in pts], "o-",
                   color=f"C{i}", label=f"{name}{sub}: ~N^{k.get(name, float('nan')):.2f}")
     ax.set_xlabel("primitives N (triangles)")
@@ -199,12 +236,11 @@ def plot_scaling(rows, path):
     save_figure(fig, path)
 
 
-def run(quick: bool, out_dir: Path, **overrides) -> None:
+def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, QUICK, FULL, overrides)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows, scene_text, label, plane = render_table(cfg)
-    scale = scaling_table(cfg)
+    rows, scale, scene_text, label, plane = tables(cfg, ex)
     plot_bars(rows, out_dir / f"{NAME}.png", cfg)
     plot_scaling(scale, out_dir / f"{NAME}_scaling.png")
 
@@ -251,7 +287,7 @@ state. Scaling (below, and speedup_scaling.png) shows how the ratio depends on N
 Scaling: the same scene with each shape tessellated more finely; rays = the first two
 generations of a {cfg['scaling_size'][0]}x{cfg['scaling_size'][1]} render, traced as closest-hit
 queries on one thread; times (CPU) are medians of {cfg['scaling_repeats']} interleaved rounds after a
-warm-up. Brute force and the quadrant scheme run a fixed random subset of the rays
+warm-up. {' and '.join(sorted({r['accel'] for r in scale if special(r['accel'], 'linear')}))} run a fixed random subset of the rays
 (`rays_timed`, about {cfg['scaling_budget']:.0e} ray-primitive tests), the others all of them.
 Fitted exponents (time per ray ~ N^a): {', '.join(f'{n}: {a:.2f}' for n, a in k.items())}.
 
@@ -261,9 +297,9 @@ Fitted exponents (time per ray ~ N^a): {', '.join(f'{n}: {a:.2f}' for n, a in k.
     cols = ["scheme", "primitives", "build_s", "nodes", "leaves", "memory_KB", "primary", "shadow",
             "reflected", "refracted", "prims_tested_per_ray", "cells_visited_per_ray",
             "nodes_visited_per_ray", "render_s", "wall_s", "timed_renders", "speedup", "paper_speedup",
-            "hit_disagreements", "wrong_pixels"]
+            "hit_disagreements", "wrong_pixels", "host"]
     scale_cols = ["primitives", "scheme", "build_s", "rays", "rays_timed", "us_per_ray", "speedup",
-                  "hit_disagreements"]
+                  "hit_disagreements", "host"]
     params = dict(quick=quick, scene=label, **{k: v for k, v in cfg.items()})
     write_results(NAME, "Speedup of the paper's schemes over brute force (paper 2.3, Graph 1)", params,
                   [("Schemes on the paper's scene as polygons", rows, cols),
