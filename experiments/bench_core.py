@@ -1,13 +1,14 @@
-"""Rays per second of the core: brute force and the BVH, float32 and float64, against Embree.
+"""Rays per second of the core: every registered accelerator, float32 and float64, against Embree.
 
 Scene: a UV sphere of about 80,000 triangles (radius 1). Ray sets: (a) coherent, the pinhole
 camera rays of a square image from z = 3 with tan(fov/2) = 0.25 (every ray hits, as in
 notes/embreex.md), (b) random, origins uniform in the sphere's box with uniform directions.
 All rates are single-threaded and measured in the same run on the same rays (Embree gets the
-same float32-rounded rays); brute force runs a subset of the rays (it tests every triangle).
-Then the BVH build time and the 2-thread scaling. Every timed configuration's hits are
-checked against brute force on a subset. Timings are interleaved: each round runs every
-configuration once (common.interleaved_medians)."""
+same float32-rounded rays); the accelerators whose cost grows with N (common.SPECIAL: brute
+force, the quadrant scheme) run a subset of the rays. Then the builds and the 2-thread scaling.
+Every configuration's hits are checked against brute force on a subset. Timings are
+interleaved: each round runs every configuration once (common.interleaved_medians), all in one
+task per ray set (common.run_tasks)."""
 from __future__ import annotations
 
 import math
@@ -17,7 +18,8 @@ import numpy as np
 
 import tracer as tr
 
-from .common import hit_disagreements, interleaved_medians, median_time, write_results
+from .common import (BruteCheck, config, configurations, host, interleaved_medians, run_tasks, special,
+                     write_results)
 
 
 def embree_run(V, F, O, D):
@@ -34,78 +36,136 @@ def embree_run(V, F, O, D):
     return lambda: scene.run(O32, D32, output=1)
 
 
-def run(quick: bool, out_dir: Path) -> None:
-    n_tri = 80_000
+PRECISIONS = ("float32", "float64")
+N_TRI = 80_000
+
+
+def sizes(quick: bool) -> dict:
     side = 400 if quick else 707              # 160,000 or 500,000 primary rays
-    n_random = side * side
-    repeats = 5 if quick else 9
-    n_brute = 500 if quick else 2000
+    return dict(side=side, n_random=side * side, repeats=5 if quick else 9,
+                n_brute=500 if quick else 2000)
 
+
+def _scene():
     scene = tr.Scene()
-    scene.add_sphere((0, 0, 0), 1.0, tessellate=n_tri)
-    V, F = scene.mesh(0)
-    cam = tr.Camera((0, 0, 3), (0, 0, 0), (0, 1, 0), 2 * math.degrees(math.atan(0.25)))
-    O, D = (a.reshape(-1, 3) for a in cam.rays(side, side))
-    rng = np.random.default_rng(1)
-    O2 = rng.uniform(-1, 1, (n_random, 3))
-    D2 = rng.normal(size=(n_random, 3))
-    D2 /= np.linalg.norm(D2, axis=1, keepdims=True)
-    # Everyone gets the same float32-rounded rays (Embree's inputs).
-    rays = {"coherent": (O.astype(np.float32).astype(float), D.astype(np.float32).astype(float)),
-            "random": (O2.astype(np.float32).astype(float), D2.astype(np.float32).astype(float))}
+    scene.add_sphere((0, 0, 0), 1.0, tessellate=N_TRI)
+    return scene
 
-    build_rows = []
-    for precision in ("float32", "float64"):
-        st = scene.build("bvh", precision=precision)
-        build_rows.append({"precision": precision, "build_s": st["time"], "nodes": int(st["nodes"]),
-                           "leaves": int(st["leaves"]), "max_depth": int(st["max_depth"]),
-                           "memory_MB": st["memory"] / 2**20})
-    rows, embree_rows = [], []
-    for name, (o, d) in rays.items():
-        # Every configuration timed side by side, round after round (interleaved_medians), so a
-        # change of the machine's load shifts all of them alike.
-        fns = {}
-        for precision in ("float32", "float64"):
-            for threads in (1, 2):
-                fns[(precision, threads)] = (lambda p=precision, k=threads:
-                                             scene.intersect(o, d, accel="bvh", precision=p, threads=k))
-        embree = embree_run(V, F, o, d)
-        if embree is not None:
-            fns["embree"] = embree
-        # Wall times: process CPU time would also count the threads Embree's runtime (TBB) keeps
-        # spinning after its calls, charged to whatever runs next.
-        tm = interleaved_medians(fns, repeats, desc=f"bench_core {name}").wall
-        for precision in ("float32", "float64"):
-            check = hit_disagreements(scene, o[:n_brute], d[:n_brute], "bvh", precision)
-            ob, db = o[:n_brute], d[:n_brute]
-            t_brute = median_time(lambda: scene.intersect(ob, db, accel="brute", precision=precision, threads=1),
-                                  1, warmup=0)
-            t1, t2 = tm[(precision, 1)], tm[(precision, 2)]
-            rows.append({"rays": name, "precision": precision, "n_rays": len(o),
-                         "brute_Mrays_s": n_brute / t_brute / 1e6,
-                         "bvh_Mrays_s": len(o) / t1 / 1e6,
-                         "bvh_2threads_Mrays_s": len(o) / t2 / 1e6,
-                         "scaling_2threads": t1 / t2,
-                         "bvh_over_brute": (len(o) / t1) / (n_brute / t_brute),
-                         "disagreements_vs_brute": f"{check}/{n_brute}"})
-        if embree is not None:
-            embree_rows.append({"rays": name, "embree_Mrays_s": len(o) / tm["embree"] / 1e6,
-                                "bvh_float32_over_embree": tm["embree"] / tm[("float32", 1)],
-                                "bvh_float64_over_embree": tm["embree"] / tm[("float64", 1)]})
-    text = (f"UV sphere of {len(F)} triangles; coherent = {side}x{side} pinhole rays from z = 3 "
-            f"(tan(fov/2) = 0.25, all hit); random = {n_random} rays from uniform points in the box "
-            f"[-1, 1]^3 in uniform directions. Single-threaded unless stated; medians of {repeats} "
-            f"rounds after a warm-up, every configuration (and Embree) timed in turn in each round; "
-            "medians of wall time; brute "
-            f"force on the first {n_brute} rays of each set. Embree (embreex 4.4, robust mode, one "
-            "`run(output=1)` call) gets the same float32 rays.")
-    if not embree_rows:
-        text += "\n\nEmbree: embreex is not installed, so its column is missing."
-    write_results("bench_core", "Core throughput: brute force, BVH and Embree",
-                  {"triangles": len(F), "coherent_rays": side * side, "random_rays": n_random,
-                   "repeats": repeats, "brute_rays": n_brute, "quick": quick},
+
+def _rays(cfg, kind):
+    """The float32-rounded rays of a set (everyone, Embree included, gets the same)."""
+    if kind == "coherent":
+        cam = tr.Camera((0, 0, 3), (0, 0, 0), (0, 1, 0), 2 * math.degrees(math.atan(0.25)))
+        O, D = (a.reshape(-1, 3) for a in cam.rays(cfg["side"], cfg["side"]))
+    else:
+        rng = np.random.default_rng(1)
+        O = rng.uniform(-1, 1, (cfg["n_random"], 3))
+        D = rng.normal(size=(cfg["n_random"], 3))
+        D /= np.linalg.norm(D, axis=1, keepdims=True)
+    return O.astype(np.float32).astype(float), D.astype(np.float32).astype(float)
+
+
+def _timed_rays(cfg, accel, o, d):
+    """Accelerators whose cost grows with N (common.SPECIAL linear) run the first n_brute rays."""
+    return (o[:cfg["n_brute"]], d[:cfg["n_brute"]]) if special(accel, "linear") else (o, d)
+
+
+def timing_task(cfg, kind, accels):
+    """One ray set: every accelerator x precision (one and two threads) and Embree, timed side
+    by side in this one task (the ratios to Embree divide them). One row per accelerator x
+    precision, and Embree's."""
+    scene = _scene()
+    o, d = _rays(cfg, kind)
+    fns, n_rays = {}, {}
+    for accel in accels:
+        ot, dt = _timed_rays(cfg, accel, o, d)
+        for precision in PRECISIONS:
+            scene.build(accel, precision=precision)
+            n_rays[(accel, precision)] = len(ot)
+            # Two threads only where the rays are many enough to share.
+            for threads in ((1,) if special(accel, "linear") else (1, 2)):
+                fns[(accel, precision, threads)] = (
+                    lambda a=accel, p=precision, k=threads, ot=ot, dt=dt:
+                    scene.intersect(ot, dt, accel=a, precision=p, threads=k))
+    V, F = scene.mesh(0)
+    embree = embree_run(V, F, o, d)
+    if embree is not None:
+        fns["embree"] = embree
+    # Wall times: process CPU time would also count the threads Embree's runtime (TBB) keeps
+    # spinning after its calls, charged to whatever runs next.
+    tm = interleaved_medians(fns, cfg["repeats"], desc=f"bench_core {kind}").wall
+    embree_rate = len(o) / tm["embree"] if embree is not None else float("nan")
+    rows = []
+    for (accel, precision), n in n_rays.items():
+        t1, t2 = tm[(accel, precision, 1)], tm.get((accel, precision, 2))
+        rows.append({"rays": kind, "accel": accel, "precision": precision, "rays_timed": n,
+                     "Mrays_s": n / t1 / 1e6,
+                     "Mrays_s_2threads": n / t2 / 1e6 if t2 else "",
+                     "scaling_2threads": t1 / t2 if t2 else "",
+                     "over_embree": n / t1 / embree_rate, "host": host()})
+    if embree is not None:
+        rows.append({"rays": kind, "accel": "embree", "precision": "float32", "rays_timed": len(o),
+                     "Mrays_s": embree_rate / 1e6, "Mrays_s_2threads": "", "scaling_2threads": "",
+                     "over_embree": 1.0, "host": host()})
+    return rows
+
+
+def check_task(cfg, precision, accels):
+    """One precision: every accelerator's build and its hits on the first n_brute rays of each
+    set against brute force's."""
+    scene = _scene()
+    sets = {kind: tuple(a[:cfg["n_brute"]] for a in _rays(cfg, kind)) for kind in ("coherent", "random")}
+    checks = {kind: BruteCheck(scene, o, d) for kind, (o, d) in sets.items()}
+    rows = []
+    for accel in accels:
+        st = scene.build(accel, precision=precision)
+        row = {"accel": accel, "precision": precision, "primitives": len(scene.mesh(0)[1]),
+               "build_s": st["time"],
+               "nodes": int(st.get("nodes", 0)), "leaves": int(st.get("leaves", 0)),
+               "max_depth": int(st.get("max_depth", 0)), "memory_MB": st.get("memory", 0) / 2**20}
+        for kind, check in checks.items():
+            row[f"{kind}_disagreements_vs_brute"] = check.label(accel, precision)
+        rows.append(row)
+    return rows
+
+
+def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
+    cfg = config(quick, sizes(True), sizes(False), overrides)
+    accels = [a for a, _ in configurations(sweep=False)]
+    tasks = ([(timing_task, (cfg, kind, accels)) for kind in ("coherent", "random")]
+             + [(check_task, (cfg, precision, accels)) for precision in PRECISIONS])
+    out = run_tasks(ex, tasks, desc="bench_core")
+    rows = out[0] + out[1]
+    checks = {(r["accel"], r["precision"]): r for r in out[2] + out[3]}
+    for r in rows:
+        c = checks.get((r["accel"], r["precision"]))
+        r["disagreements_vs_brute"] = c[f"{r['rays']}_disagreements_vs_brute"] if c else ""
+    build_rows = [{k: v for k, v in r.items() if "disagreements" not in k} for r in out[2] + out[3]]
+    has_embree = any(r["accel"] == "embree" for r in rows)
+    linear = [a for a in accels if special(a, "linear")]
+    text = (f"UV sphere of {build_rows[0]['primitives']} triangles; coherent = {cfg['side']}x{cfg['side']} pinhole "
+            f"rays from z = 3 (tan(fov/2) = 0.25, all hit); random = {cfg['n_random']} rays from "
+            "uniform points in the box [-1, 1]^3 in uniform directions. Every registered accelerator "
+            "in both precisions, single-threaded unless stated; medians of wall time of "
+            f"{cfg['repeats']} rounds after a warm-up, every configuration (and Embree) timed in turn "
+            "in each round, in one task per ray set; "
+            f"{' and '.join(linear)} (cost growing with N) on the first {cfg['n_brute']} rays of each "
+            "set (`rays_timed`), one thread. `over_embree` = the rate (rays per second) over "
+            "Embree's on the same ray set in the same task. Embree (embreex 4.4, robust mode, one "
+            "`run(output=1)` call) gets the same float32 rays. `disagreements_vs_brute`: hits "
+            f"against brute force on the first {cfg['n_brute']} rays of the set.")
+    if not has_embree:
+        text += "\n\nEmbree: embreex is not installed, so its row is missing (over_embree is nan)."
+    r0 = next((r for r in rows if r["accel"] == "bvh" and r["rays"] == "coherent"
+               and r["precision"] == "float32"), None)
+    headline = ""
+    if r0 is not None:
+        headline = f"BVH {r0['Mrays_s']:.2f} Mrays/s single-threaded on coherent rays (float32)"
+        if has_embree:
+            headline += f", {r0['over_embree']:.2f}x Embree's rate"
+    write_results("bench_core", "Core throughput: every accelerator against Embree",
+                  {"triangles": build_rows[0]["primitives"], "coherent_rays": cfg["side"] ** 2, "random_rays": cfg["n_random"],
+                   "repeats": cfg["repeats"], "brute_rays": cfg["n_brute"], "quick": quick},
                   [("Rays per second", rows, list(rows[0])),
-                   ("Against Embree (same rays, one thread each)", embree_rows,
-                    ["rays", "embree_Mrays_s", "bvh_float32_over_embree", "bvh_float64_over_embree"]),
-                   ("BVH build", build_rows, list(build_rows[0]))],
-                  text=text, out_dir=out_dir)
+                   ("Build", build_rows, list(build_rows[0]))],
+                  text=text, out_dir=out_dir, headline=headline)

@@ -50,19 +50,6 @@ def _validation(lines, out_dir):
             + f" ({len(rows)} checks)")
 
 
-def _bench_core(lines, out_dir):
-    rows = read_results_csv("bench_core", out_dir) or []
-    best = [r for r in rows if r.get("section") == "Rays per second" and r.get("rays") == "coherent"
-            and r.get("precision") == "float32"]
-    emb = [r for r in rows if r.get("section", "").startswith("Against Embree") and r.get("rays") == "coherent"]
-    if not best:
-        return ""
-    text = f"BVH {float(best[0]['bvh_Mrays_s']):.2f} Mrays/s single-threaded on coherent rays (float32)"
-    if emb:
-        text += f", {float(emb[0]['bvh_float32_over_embree']):.2f}x Embree's rate"
-    return text
-
-
 def _gallery(lines, out_dir):
     rows = read_results_csv("gallery", out_dir) or []
     if not rows:
@@ -71,7 +58,7 @@ def _gallery(lines, out_dir):
             f"{max(float(r['time_s']) for r in rows):.2f} s")
 
 
-EXTRACT = {"quadrant_table": _quadrant_table, "validation": _validation, "bench_core": _bench_core,
+EXTRACT = {"quadrant_table": _quadrant_table, "validation": _validation,
            "gallery": _gallery}
 
 
