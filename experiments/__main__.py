@@ -49,29 +49,30 @@ def main(argv=None) -> int:
     unknown = [n for n in names if n not in EXPERIMENTS]
     if unknown:
         p.error(f"unknown experiment(s) {', '.join(unknown)}; valid: all, {', '.join(EXPERIMENTS)}")
+    try:
+        ex = (distributed.InProcess() if a.workers is None and a.scheduler is None
+              else distributed.DaskExecutor(a.workers, a.scheduler))
+    except ValueError as exc:           # a bad --scheduler address, or Dask missing
+        p.exit(2, f"{p.prog}: error: {exc}\n")
+    print(f"[experiments] running on: {ex.description}", flush=True)
     done = []
     t_all = time.perf_counter()
-    name = None
     try:
-        with distributed.executor(a.workers, a.scheduler) as ex:
-            print(f"[experiments] running on: {ex.description}", flush=True)
-            for name in names:
-                t0 = time.perf_counter()
-                print(f"[experiments] {name} ({'quick' if a.quick else 'full'}) ...", flush=True)
-                run = importlib.import_module(EXPERIMENTS[name]).run
-                # The experiments that sweep configurations take the executor.
-                kw = {"ex": ex} if "ex" in inspect.signature(run).parameters else {}
-                run(quick=a.quick, out_dir=a.out, **kw)
-                done.append(name)
-                print(f"[experiments] {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
-    except ValueError as exc:           # a bad --scheduler address, or Dask missing
-        if name is None:
-            p.exit(2, f"{p.prog}: error: {exc}\n")
-        raise
+        for name in names:
+            t0 = time.perf_counter()
+            print(f"[experiments] {name} ({'quick' if a.quick else 'full'}) ...", flush=True)
+            run = importlib.import_module(EXPERIMENTS[name]).run
+            # The experiments that sweep configurations take the executor.
+            kw = {"ex": ex} if "ex" in inspect.signature(run).parameters else {}
+            run(quick=a.quick, out_dir=a.out, **kw)
+            done.append(name)
+            print(f"[experiments] {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     except KeyboardInterrupt:
         print(f"\n[experiments] interrupted during {name}; finished and kept: {', '.join(done) or 'none'}",
               file=sys.stderr)
         return 130
+    finally:
+        ex.close()
     print(f"[experiments] all done in {time.perf_counter() - t_all:.1f} s: {', '.join(done)}")
     return 0
 

@@ -1,11 +1,12 @@
 """results/validation.md and .csv: every shipped scene and every accelerator judged by Embree
 (hits) and Mitsuba 3 (image), with the tolerances of `tracer check` (reference/check.py).
 
-    python -m experiments.validation [--quick] [--out results]
+    python -m experiments.validation [--quick] [--out results] [--workers N | --scheduler ADDR]
 
 --quick: 64x48 images, 4 spp, 2048 secondary rays; otherwise each scene's own [render]
 width, height and spp, and 8192 secondary rays. Both precisions. Exit status 1 when a
-tolerance is broken (the files are written either way).
+tolerance is broken (the files are written either way). Each scene is a task on the executor
+(tracer.distributed: in this process by default).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import sys
 from pathlib import Path
 
 from experiments.common import command, header
+from tracer import distributed
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES_DIR = ROOT / "experiments" / "scenes"
@@ -53,44 +55,47 @@ def _versions() -> str:
     return ", ".join(out)
 
 
-def _progress(items, desc):
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return items
-    return tqdm(items, desc=desc, unit="scene", leave=False)
-
-
-def validate(quick: bool, scenes=None, accels=None):
-    """Run the check for every scene: a list of (scene path, check result)."""
-    import tracer as tr
+def check_task(path, name, tessellate, images, quick, accels):
+    """One scene (tessellated or not): the check of reference/check.py, as a dict."""
     from tracer.sceneio import load_scene
 
     from reference import check
+
+    scene, camera, settings = load_scene(path, tessellate=tessellate)
+    if quick:
+        w, h, spp, rays = 64, 48, 4, 2048
+    else:
+        w, h, spp, rays = settings["width"], settings["height"], settings["spp"], 8192
+    return check.check_scene(scene, camera, w, h, spp=spp, max_depth=settings["max_depth"],
+                             accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
+                             out_dir=None, name=name, images=images)
+
+
+def validate(quick: bool, scenes=None, accels=None, ex=None):
+    """Run the check for every scene, each a task on the executor `ex` (None: in this process):
+    a list of (scene path, check result)."""
+    import tracer as tr
+    from tracer.sceneio import load_scene
+
     from reference import mitsuba as ref_mitsuba
+
+    from experiments.common import run_tasks
 
     scenes = sorted(scenes or SCENES_DIR.glob("*.toml"))
     accels = list(accels or tr.accelerators())
-    out = []
-    for path in _progress(scenes, "validation"):
-        scene, camera, settings = load_scene(path)
+    paths, tasks = [], []
+    for path in scenes:
+        scene, _, _ = load_scene(path)
         if ref_mitsuba.unsupported_geometries(scene):
             # Hits of the analytic scene against brute force here; the image comparison on
             # the same scene tessellated (Mitsuba has no superellipsoids, conoids, cylindroids).
-            variants = [(path.stem, scene, False), (f"{path.stem} (tessellate={TESSELLATE})",
-                        load_scene(path, tessellate=TESSELLATE)[0], True)]
+            variants = [(path.stem, None, False), (f"{path.stem} (tessellate={TESSELLATE})", TESSELLATE, True)]
         else:
-            variants = [(path.stem, scene, True)]
-        if quick:
-            w, h, spp, rays = 64, 48, 4, 2048
-        else:
-            w, h, spp, rays = settings["width"], settings["height"], settings["spp"], 8192
-        for name, sc, images in variants:
-            result = check.check_scene(sc, camera, w, h, spp=spp, max_depth=settings["max_depth"],
-                                       accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
-                                       out_dir=None, name=name, images=images)
-            out.append((path, result))
-    return out
+            variants = [(path.stem, None, True)]
+        for name, tessellate, images in variants:
+            paths.append(path)
+            tasks.append((check_task, (path, name, tessellate, images, quick, accels)))
+    return list(zip(paths, run_tasks(ex, tasks, desc="validation")))
 
 
 def _rows(results):
@@ -195,9 +200,9 @@ def write(results, out_dir, quick):
     return failures
 
 
-def run(quick: bool, out_dir) -> None:
+def run(quick: bool, out_dir, ex=None) -> None:
     """Write OUT_DIR/validation.md and .csv (the entry point of `python -m experiments all`)."""
-    failures = write(validate(quick), out_dir, quick)
+    failures = write(validate(quick, ex=ex), out_dir, quick)
     print(f"{NAME}: {'all tolerances hold' if not failures else f'{len(failures)} broken'}"
           f" -> {Path(out_dir) / (NAME + '.md')}")
     for m in failures:
@@ -210,12 +215,20 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="small images and fewer rays")
     p.add_argument("--out", type=Path, default=ROOT / "results", help="output folder")
+    distributed.add_options(p)
     args = p.parse_args(argv)
     try:
-        run(args.quick, args.out)
+        ex = (distributed.InProcess() if args.workers is None and args.scheduler is None
+              else distributed.DaskExecutor(args.workers, args.scheduler))
+    except ValueError as exc:           # a bad --scheduler address, or Dask missing
+        p.exit(2, f"{p.prog}: error: {exc}\n")
+    try:
+        run(args.quick, args.out, ex=ex)
     except KeyboardInterrupt:
         print("interrupted; nothing written", file=sys.stderr)
         return 130
+    finally:
+        ex.close()
     return 1 if run.failures else 0
 
 
