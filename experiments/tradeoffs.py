@@ -3,7 +3,10 @@ float32 against float64; the octree's max_objects and max_depth; the paper's sto
 the exact one; the tessellation level; samples per pixel; and the ray tree's depth with the
 renderer's adaptive depth control (min_weight).
 
-    python -m experiments tradeoffs [--quick]
+    python -m experiments tradeoffs [--quick] [--workers N | --scheduler ADDR]
+
+float32 against float64 covers every registered accelerator (common.configurations); the stop
+rule every one that has one. Each part is a task on the executor (common.run_tasks).
 """
 from __future__ import annotations
 
@@ -14,9 +17,10 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
-                     image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series, primitive_count,
-                     progress, pyplot, six_spheres, subset, whitted_rays, write_results, wrong_pixels, save_figure)
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config, configurations,
+                     host, image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series,
+                     primitive_count, progress, pyplot, run_tasks, save_figure, six_spheres, special,
+                     subset, whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "tradeoffs"
 QUICK = dict(tessellate=400, ray_size=(64, 48), repeats=3, min_time=0.05, check_rays=1000,
@@ -34,6 +38,13 @@ FULL = dict(tessellate=400, ray_size=(160, 120), repeats=5, min_time=0.2, check_
             image_spp=4, spp=[1, 4, 9, 16, 25, 36, 64], spp_reference=400,
             depths=[1, 2, 3, 4, 5, 6, 8, 10], min_weights=[0.0, 1e-4, 1e-3, 1e-2, 0.1, 0.3],
             depth_reference=20)
+
+
+def _hosted(rows):
+    """The rows, each naming the machine it was timed on."""
+    for r in rows:
+        r["host"] = host()
+    return rows
 
 
 def _render(scene, camera, size, **kw):
@@ -57,11 +68,13 @@ def precision(cfg):
     sub = subset(len(O), cfg["brute_rays"], seed=4)
     ref64 = scene.intersect(O, D, accel="brute", precision="float64")
     rows, fns = [], {}
-    for accel in ("brute", "bvh", "octree", "grid"):
+    accels = [(a, with_plane(a, p, camera)) for a, p in configurations(sweep=False)]
+    for accel, params in accels:
         for prec in ("float32", "float64"):
-            o, d = (O[sub], D[sub]) if accel == "brute" else (O, D)
-            got = scene.intersect(o, d, accel=accel, precision=prec)
-            idx = sub if accel == "brute" else slice(None)
+            linear = special(accel, "linear")
+            o, d = (O[sub], D[sub]) if linear else (O, D)
+            got = scene.intersect(o, d, accel=accel, precision=prec, **params)
+            idx = sub if linear else slice(None)
             e = compare.hits(got, _take(ref_embree, idx), o, d, scene=scene)
             f = compare.hits(got, _take(ref64, idx), o, d, scene=scene)
             same = (got.geom_id == ref64.geom_id[idx]) & (got.prim_id == ref64.prim_id[idx]) & (got.geom_id >= 0)
@@ -69,8 +82,8 @@ def precision(cfg):
                 rel = np.abs(got.t[same] - ref64.t[idx][same]) / ref64.t[idx][same]
             rel = rel[np.isfinite(rel)]
             key = f"{accel} {prec}"
-            fns[key] = (lambda a=accel, p=prec, o=o, d=d: scene.intersect(o, d, accel=a, precision=p,
-                                                                          threads=TIMING_THREADS))
+            fns[key] = (lambda a=accel, p=prec, o=o, d=d, kw=params:
+                        scene.intersect(o, d, accel=a, precision=p, threads=TIMING_THREADS, **kw))
             rows.append(dict(accel=accel, precision=prec, rays=len(o),
                              vs_embree_hit_miss=e["hit_miss"], vs_embree_prim=e["prim"],
                              vs_embree_ties=e["hit_miss_ties"] + e["prim_ties"],
@@ -83,7 +96,7 @@ def precision(cfg):
                                 min_time=cfg["min_time"])
     for r in rows:
         r["us_per_ray"] = times[f"{r['accel']} {r['precision']}"] / r["rays"] * 1e6
-    for accel in ("brute", "bvh", "octree", "grid"):
+    for accel, _ in accels:
         t32 = next(r for r in rows if r["accel"] == accel and r["precision"] == "float32")["us_per_ray"]
         t64 = next(r for r in rows if r["accel"] == accel and r["precision"] == "float64")["us_per_ray"]
         for r in rows:
@@ -101,7 +114,16 @@ def precision(cfg):
                         de2000_mean_vs_float64=err["de2000_mean"] if p == "float32" else 0.0,
                         de2000_p99_vs_float64=err["de2000_p99"] if p == "float32" else 0.0)
                    for p in ("float32", "float64")]
-    return rows, render_rows, label
+    return _hosted(rows), _hosted(render_rows), label
+
+
+def precision_task(cfg):
+    """precision(cfg) and "", or empty tables and the reason when the reference extra
+    (Embree) is missing."""
+    try:
+        return (*precision(cfg), "")
+    except ImportError as exc:
+        return [], [], "", str(exc)
 
 
 def _take(h, idx):
@@ -165,7 +187,7 @@ def octree_params(cfg):
                                 min_time=cfg["min_time"])
     for r in rows:
         r["us_per_ray"] = times[f"{r['max_objects']}/{r['max_depth']}"] / len(O) * 1e6
-    return rows, len(O), primitive_count(scene)
+    return _hosted(rows), len(O), primitive_count(scene)
 
 
 def plot_octree(rows, path):
@@ -189,33 +211,41 @@ def plot_octree(rows, path):
 
 
 # ---- stop rule --------------------------------------------------------------------------------
-def stop_rules(cfg):
-    scenes = {"paper scene, polygons": paper_scene(cfg["tessellate"])[:2],
-              "six spheres, polygons": six_spheres(cfg["tessellate"])[:2],
-              "six spheres, analytic": six_spheres(None)[:2]}
-    configs = [("octree", dict(max_objects=m)) for m in cfg["stop_max_objects"]] + [("quadrant", {})]
+STOP_SCENES = {"paper scene, polygons": lambda cfg: paper_scene(cfg["tessellate"])[:2],
+               "six spheres, polygons": lambda cfg: six_spheres(cfg["tessellate"])[:2],
+               "six spheres, analytic": lambda cfg: six_spheres(None)[:2]}
+
+
+def stop_rule_scene(cfg, sname):
+    """One scene of the stop-rule table: every registered accelerator with a stop rule (the
+    octree at each of stop_max_objects), rendered under both rules, timed side by side."""
+    import tracer as tr
+    scene, camera = STOP_SCENES[sname](cfg)
+    configs = [(a, {}) for a in tr.accelerators() if "stop_rule" in tr.accelerator_params(a)]
+    configs = [c for a, p in configs
+               for c in ([("octree", dict(max_objects=m)) for m in cfg["stop_max_objects"]]
+                         if a == "octree" else [(a, p)])]
     rows = []
-    for sname, (scene, camera) in progress(scenes.items(), desc="tradeoffs: stop rule", unit="scene"):
-        O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
-        check = BruteCheck(scene, O, D)
-        fns, imgs = {}, {}
-        for accel, p in configs:
-            for rule in ("exact", "paper"):
-                key = (accel, tuple(p.items()), rule)
-                imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, **p)
-                fns[key] = (lambda a=accel, p=p, rule=rule:
-                            _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
-        times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
-                                    min_time=cfg["stop_min_time"])
-        for accel, p in configs:
-            k = tuple(p.items())
-            te, tp = times[(accel, k, "exact")], times[(accel, k, "paper")]
-            rows.append(dict(scene=sname, accel=accel, max_objects=p.get("max_objects", ""),
-                             exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - tp / te),
-                             wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
-                             wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
-                             pixels=cfg["render_size"][0] * cfg["render_size"][1],
-                             exact_wrong_rays=check.count(accel, stop_rule="exact", **p)))
+    O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
+    check = BruteCheck(scene, O, D)
+    fns, imgs = {}, {}
+    for accel, p in configs:
+        for rule in ("exact", "paper"):
+            key = (accel, tuple(p.items()), rule)
+            imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, **p)
+            fns[key] = (lambda a=accel, p=p, rule=rule:
+                        _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
+    times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
+                                min_time=cfg["stop_min_time"])
+    for accel, p in configs:
+        k = tuple(p.items())
+        te, tp = times[(accel, k, "exact")], times[(accel, k, "paper")]
+        rows.append(dict(scene=sname, accel=accel, max_objects=p.get("max_objects", ""),
+                         exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - tp / te),
+                         wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
+                         wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
+                         pixels=cfg["render_size"][0] * cfg["render_size"][1],
+                         exact_wrong_rays=check.count(accel, stop_rule="exact", **p), host=host()))
     return rows
 
 
@@ -271,7 +301,7 @@ def tessellation(cfg):
             rows.append(dict(triangles_per_shape=n, primitives=primitive_count(scene), accel=a, render_s=t[a],
                              de2000_mean=err["de2000_mean"], de2000_p99=err["de2000_p99"], rmse=err["rmse"],
                              hit_disagreements=check.label(a)))
-    return rows, label
+    return _hosted(rows), label
 
 
 def spp_sweep(cfg):
@@ -285,7 +315,7 @@ def spp_sweep(cfg):
     for s in cfg["spp"]:
         err = image_error(_render(scene, camera, size, spp=s, accel="bvh"), ref)
         rows.append(dict(spp=s, render_s=times[s], **err, hit_disagreements=check))
-    return rows, label
+    return _hosted(rows), label
 
 
 def depth_sweep(cfg):
@@ -308,7 +338,7 @@ def depth_sweep(cfg):
         rays = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
         rows.append(dict(max_depth=d, min_weight=w, render_s=t, rays=rays, pruned=int(st.get("pruned", 0)),
                          **image_error(img, ref), hit_disagreements=check))
-    return rows
+    return _hosted(rows)
 
 
 def plot_images(sets, path):
@@ -365,34 +395,35 @@ def _stop_front(rows):
             r["pareto"] = " ".join(rule for rule, m in (("exact", mask[i]), ("paper", mask[len(pts) + i])) if m)
 
 
-def run(quick: bool, out_dir: Path, **overrides) -> None:
+def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, QUICK, FULL, overrides)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sections, notes = [], []
-    try:
-        prec, prec_render, plabel = precision(cfg)
-    except ImportError as exc:
-        prec, prec_render, plabel = [], [], ""
-        notes.append(f"float32 against float64 skipped: {exc}")
+    # Each part a task (each scene of the stop rule its own); times compared in a table are
+    # measured in the same task.
+    tasks = ([(precision_task, (cfg,)), (octree_params, (cfg,))]
+             + [(stop_rule_scene, (cfg, sname)) for sname in STOP_SCENES]
+             + [(tessellation, (cfg,)), (spp_sweep, (cfg,)), (depth_sweep, (cfg,))])
+    out = run_tasks(ex, tasks, desc="tradeoffs")
+    (prec, prec_render, plabel, skipped), (octs, n_rays, n_prims) = out[0], out[1]
+    stops = [r for part in out[2:2 + len(STOP_SCENES)] for r in part]
+    (tess, tlabel), (spp, slabel), depth = out[2 + len(STOP_SCENES):]
+    if skipped:
+        notes.append(f"float32 against float64 skipped: {skipped}")
     if prec:
         _front(prec, "us_per_ray", "vs_embree_t_err_max")
         plot_precision(prec, out_dir / f"{NAME}_precision.png")
         sections.append(("float32 against float64: queries", prec, list(prec[0])))
         sections.append(("float32 against float64: renders", prec_render, list(prec_render[0])))
-    octs, n_rays, n_prims = octree_params(cfg)
     _front(octs, "memory_KB", "us_per_ray")
     plot_octree(octs, out_dir / f"{NAME}_octree.png")
     sections.append(("Octree max_objects and max_depth", octs, list(octs[0])))
-    stops = stop_rules(cfg)
     _stop_front(stops)
     plot_stop(stops, out_dir / f"{NAME}_stop_rule.png")
     sections.append(("Stop rule: paper against exact", stops, list(stops[0])))
-    tess, tlabel = tessellation(cfg)
     _front(tess, "render_s", "de2000_mean")
-    spp, slabel = spp_sweep(cfg)
     _front(spp, "render_s", "de2000_mean")
-    depth = depth_sweep(cfg)
     _front(depth, "render_s", "de2000_mean")
     plot_images((tess, spp, depth), out_dir / f"{NAME}_images.png")
     sections += [("Tessellation level", tess, list(tess[0])), ("Samples per pixel", spp, list(spp[0])),
