@@ -1,12 +1,13 @@
 """Every quantitative or testable statement of the paper, one row each: what the paper says,
 what we measured (the experiment and its numbers) and a verdict computed from the numbers.
 
-    python -m experiments claims [--quick]
+    python -m experiments claims [--quick] [--workers N | --scheduler ADDR]
 
 Reads results/speedup.csv, results/primitives.csv and results/quadrant_table.md (running those
 experiments first when a file is missing) and measures the rest here: the octants a ray
 crosses, the paper's stop rule, the children's object counts, the cost's growth with
-resolution and depth, and path finding over analytic primitives.
+resolution and depth, and path finding over analytic primitives, each a task on the executor
+(common.run_tasks); the stop rule for every registered accelerator that has one.
 
 Verdicts follow fixed rules written beside each claim in `CLAIMS` below: "holds", "does not
 hold", or "holds only when ...", never chosen by hand.
@@ -22,9 +23,9 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
-                     paper_scene, primitive_count, progress, pyplot, read_results_csv,
-                     six_spheres, whitted_rays, write_results, wrong_pixels, save_figure)
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+                     paper_scene, primitive_count, pyplot, read_results_csv, run_tasks, save_figure,
+                     six_spheres, whitted_rays, write_results, wrong_pixels)
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
@@ -36,11 +37,13 @@ FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=10000
 
 
 # ---- inputs from the other experiments ------------------------------------------------------
-def _needed(name, out_dir, quick):
-    """Rows of results/NAME.csv, running the experiment first if the file is missing."""
+def _needed(name, out_dir, quick, ex=None):
+    """Rows of results/NAME.csv, running the experiment first if the file is missing (on the
+    executor ex when it takes one)."""
     rows = read_results_csv(name, out_dir)
     if rows is None:
-        importlib.import_module(f"experiments.{name}").run(quick=quick, out_dir=out_dir)
+        kw = {"ex": ex} if ex is not None else {}
+        importlib.import_module(f"experiments.{name}").run(quick=quick, out_dir=out_dir, **kw)
         rows = read_results_csv(name, out_dir)
     return rows
 
@@ -90,27 +93,30 @@ def octants(cfg):
         st = scene.build("octree", probe_rays=cfg["probe_rays"], **params)
         out[name] = dict(max_siblings=np.bincount(h.max_siblings, minlength=5),
                          leaves=h.cells_visited.copy(), probe=st, rays=len(O))
-    return out, label, scene
+    return out, label
 
 
-def stop_rule(cfg):
-    """Rays that get another object than brute force's, and pixels that change, under
-    stop_rule="paper" (octree and quadrant), on three scenes."""
-    scenes = {"paper scene, polygons": paper_scene(cfg["tessellate"])[:2],
-              "six spheres, analytic": six_spheres(None)[:2],
-              "six spheres, polygons": six_spheres(cfg["tessellate"])[:2]}
+STOP_SCENES = {"paper scene, polygons": lambda cfg: paper_scene(cfg["tessellate"])[:2],
+               "six spheres, analytic": lambda cfg: six_spheres(None)[:2],
+               "six spheres, polygons": lambda cfg: six_spheres(cfg["tessellate"])[:2]}
+
+
+def stop_rule(cfg, sname):
+    """On one scene: rays that get another object than brute force's, and pixels that change,
+    under stop_rule="paper", for every registered accelerator that has a stop rule."""
+    scene, camera = STOP_SCENES[sname](cfg)
+    accels = [a for a in tr.accelerators() if "stop_rule" in tr.accelerator_params(a)]
     rows = []
     w, h = cfg["width"], cfg["height"]
-    for sname, (scene, camera) in progress(scenes.items(), desc="claims: stop rule", unit="scene"):
-        O, D, _ = whitted_rays(scene, camera, w, h)
-        check = BruteCheck(scene, O, D)
-        for accel in ("octree", "quadrant"):
-            imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
-                                    stop_rule=rule, progress=False) for rule in ("exact", "paper")}
-            rows.append(dict(scene=sname, accel=accel, rays=len(O),
-                             wrong_rays_exact=check.count(accel, stop_rule="exact"),
-                             wrong_rays_paper=check.count(accel, stop_rule="paper"),
-                             pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
+    O, D, _ = whitted_rays(scene, camera, w, h)
+    check = BruteCheck(scene, O, D)
+    for accel in accels:
+        imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
+                                stop_rule=rule, progress=False) for rule in ("exact", "paper")}
+        rows.append(dict(scene=sname, accel=accel, rays=len(O),
+                         wrong_rays_exact=check.count(accel, stop_rule="exact"),
+                         wrong_rays_paper=check.count(accel, stop_rule="paper"),
+                         pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
     return rows
 
 
@@ -195,37 +201,34 @@ def growth(cfg):
         tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
         rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
     times.update(res_times)
-    return times, rays, sizes, primitive_count(scene)
+    return dict(times), rays, sizes, primitive_count(scene)
 
 
-def analytic_paths(cfg):
+def analytic_paths(cfg, n):
     """Path finding over analytic primitives (the paper's conclusion): brute force, the octree
-    and the BVH on N random analytic spheres."""
-    rows = []
-    for n in progress(cfg["n_spheres"], desc="claims: analytic spheres", unit="scene"):
-        if n == 8:
-            scene, camera, _ = six_spheres(None)
-        else:
-            rng = np.random.default_rng(n)
-            scene = tr.Scene()
-            r = 0.6 / n ** (1 / 3)
-            for c in rng.uniform(-2, 2, (n, 3)):
-                scene.add_sphere(c, r * rng.uniform(0.5, 1.5))
-            scene.add_point_light((4, 6, 5), 110)
-            camera = tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
-        w, h = cfg["res_size"]
-        O, D, _ = whitted_rays(scene, camera, w, h)
-        check = BruteCheck(scene, O, D)
-        fns = {a: (lambda a=a: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=a,
-                                         threads=TIMING_THREADS, progress=False))
-               for a in ("brute", "octree", "bvh")}
-        times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n} spheres",
-                                    min_time=cfg["min_time"])
-        rows.append(dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
-                         bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
-                         bvh_speedup=times["brute"] / times["bvh"],
-                         hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}"))
-    return rows
+    and the BVH on N random analytic spheres (their times side by side in this one task)."""
+    if n == 8:
+        scene, camera, _ = six_spheres(None)
+    else:
+        rng = np.random.default_rng(n)
+        scene = tr.Scene()
+        r = 0.6 / n ** (1 / 3)
+        for c in rng.uniform(-2, 2, (n, 3)):
+            scene.add_sphere(c, r * rng.uniform(0.5, 1.5))
+        scene.add_point_light((4, 6, 5), 110)
+        camera = tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
+    w, h = cfg["res_size"]
+    O, D, _ = whitted_rays(scene, camera, w, h)
+    check = BruteCheck(scene, O, D)
+    fns = {a: (lambda a=a: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=a,
+                                     threads=TIMING_THREADS, progress=False))
+           for a in ("brute", "octree", "bvh")}
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n} spheres",
+                                min_time=cfg["min_time"])
+    return dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
+                bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
+                bvh_speedup=times["brute"] / times["bvh"],
+                hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}", host=host())
 
 
 # ---- verdicts -------------------------------------------------------------------------------
@@ -263,18 +266,22 @@ def plot_octants(oct_data, path):
     save_figure(fig, path)
 
 
-def run(quick: bool, out_dir: Path, **overrides) -> None:
+def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, QUICK, FULL, overrides)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    sp = _needed("speedup", out_dir, quick)
+    sp = _needed("speedup", out_dir, quick, ex)
     pr = _needed("primitives", out_dir, quick)
     qt = quadrant_table_counts(out_dir, quick)
-    oct_data, scene_label, _ = octants(cfg)
-    stops = stop_rule(cfg)
-    kids = children(cfg)
-    times, rays_by_depth, sizes, n_growth = growth(cfg)
-    spheres = analytic_paths(cfg)
+    # Each measurement a task (each stop-rule scene and each sphere count its own); times that
+    # are divided by each other are measured in the same task.
+    tasks = ([(octants, (cfg,)), (children, (cfg,)), (growth, (cfg,))]
+             + [(stop_rule, (cfg, sname)) for sname in STOP_SCENES]
+             + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]])
+    out = run_tasks(ex, tasks, desc="claims")
+    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth) = out[:3]
+    stops = [r for part in out[3:3 + len(STOP_SCENES)] for r in part]
+    spheres = out[3 + len(STOP_SCENES):]
     plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
 
     src_sp, src_pr = _source("speedup.md", out_dir), _source("primitives.md", out_dir)
