@@ -5,17 +5,26 @@ brute force counted, and zero disagreements for the schemes that are exact by de
 experiment then fails here rather than in the next reproduction.
 
 The sizes are far too small for the numbers to mean anything; only their form is checked.
+Then the runner: the experiments loop over the registry (common.configurations), and on a
+Dask LocalCluster of 2 processes give the same deterministic columns as in this process.
 """
 from __future__ import annotations
 
 import csv
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from experiments import claims, common, index, primitives, speedup, tradeoffs
+import tracer as tr
+from experiments import bench_core, claims, common, index, primitives, speedup, tradeoffs
 from experiments.__main__ import EXPERIMENTS
+
+ROOT = Path(__file__).resolve().parent.parent
 
 TINY = {
     "speedup": dict(tessellate=30, width=12, height=9, repeats=1, check_rays=150, min_time=0.0,
@@ -232,3 +241,85 @@ def test_speedup_verdicts():
     assert claims.speedup_verdict(20.0, 4.5).startswith("holds only as a lower bound")
     assert claims.speedup_verdict(0.8, 1.5) == "does not hold"
     assert claims.speedup_verdict(2.0, 54.3).startswith("does not hold")
+
+
+# ---- every registered accelerator ---------------------------------------------------------------
+def test_configurations_cover_the_registry_with_the_special_sweeps(monkeypatch):
+    got = common.configurations()
+    assert got[0] == ("brute", {})
+    assert {a for a, _ in got} == set(tr.accelerators())
+    assert ("octree", {"stop_rule": "paper", "traversal": "parametric"}) in got
+    assert len([a for a, _ in got if a == "quadrant"]) == 2
+    fixed = common.configurations(fixed={"stop_rule": "exact"})
+    assert all(p.get("stop_rule", "exact") == "exact" for _, p in fixed)
+    assert len([a for a, _ in fixed if a == "octree"]) == 2
+    # A newly registered accelerator appears at its defaults, with no entry in SPECIAL.
+    names, params = tr.accelerators(), tr.accelerator_params
+    monkeypatch.setattr(tr, "accelerators", lambda: names + ["new_accel"])
+    monkeypatch.setattr(tr, "accelerator_params", lambda a: {"depth": {}} if a == "new_accel" else params(a))
+    assert common.configurations()[-1] == ("new_accel", {})
+
+
+def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
+    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=1, n_brute=10)
+    rows = read_csv(tmp_path / "bench_core.csv")
+    rates = section(rows, "Rays per second")
+    want = {(k, a, p) for k in ("coherent", "random") for a in tr.accelerators() for p in ("float32", "float64")}
+    assert want <= {(r["rays"], r["accel"], r["precision"]) for r in rates}
+    assert_positive(rates, "Mrays_s", "bench_core")
+    assert_checked([r for r in rates if r["accel"] != "embree"], "disagreements_vs_brute", "bench_core")
+    assert all(int(r["rays_timed"]) == 10 for r in rates if r["accel"] in ("brute", "quadrant"))
+    builds = section(rows, "Build")
+    assert {(r["accel"], r["precision"]) for r in builds} == {(a, p) for _, a, p in want}
+    assert common.HEADLINE in (tmp_path / "bench_core.md").read_text()
+
+
+# ---- on a LocalCluster ---------------------------------------------------------------------------
+DETERMINISTIC = {"Schemes": ["scheme", "accel", "primitives", "nodes", "leaves", "memory_KB", "primary",
+                             "shadow", "reflected", "refracted", "prims_tested_per_ray",
+                             "cells_visited_per_ray", "nodes_visited_per_ray", "hit_disagreements",
+                             "wrong_pixels"],
+                 "Scaling": ["primitives", "scheme", "rays", "rays_timed", "hit_disagreements"]}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    pytest.importorskip("distributed")
+    from tracer import distributed
+    ex = distributed.DaskExecutor(workers=2, allowed_failures=1)
+    yield ex
+    ex.close()
+
+
+def test_speedup_on_a_cluster_equals_in_process(tmp_path, cluster):
+    speedup.run(True, tmp_path / "local", **TINY["speedup"])
+    speedup.run(True, tmp_path / "remote", ex=cluster, **TINY["speedup"])
+    local, remote = (read_csv(tmp_path / d / "speedup.csv") for d in ("local", "remote"))
+    for part, cols in DETERMINISTIC.items():
+        a, b = section(local, part), section(remote, part)
+        assert [[r[c] for c in cols] for r in b] == [[r[c] for c in cols] for r in a], part
+        assert all(r["host"] for r in b)
+
+
+def _experiments(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "experiments", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def test_cli_bad_workers_or_scheduler_exit_2(tmp_path):
+    run = _experiments("index", "--out", str(tmp_path), "--workers", "0")
+    assert run.returncode == 2 and "positive integer" in run.stderr and "Traceback" not in run.stderr
+    pytest.importorskip("distributed")
+    run = _experiments("index", "--out", str(tmp_path), "--scheduler", "nohost")
+    assert run.returncode == 2 and "scheduler" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_the_in_process_path_imports_no_dask(tmp_path):
+    code = ("import sys; from experiments.__main__ import main; from experiments import speedup; "
+            f"speedup.run(True, {str(tmp_path)!r}, **{TINY['speedup']!r}); "
+            f"main(['index', '--out', {str(tmp_path)!r}]); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "[]"
