@@ -219,12 +219,12 @@ STOP_SCENES = {"paper scene, polygons": lambda cfg: paper_scene(cfg["tessellate"
 def stop_rule_scene(cfg, sname):
     """One scene of the stop-rule table: every registered accelerator with a stop rule (the
     octree at each of stop_max_objects), rendered under both rules, timed side by side."""
-    import tracer as tr
     scene, camera = STOP_SCENES[sname](cfg)
-    configs = [(a, {}) for a in tr.accelerators() if "stop_rule" in tr.accelerator_params(a)]
-    configs = [c for a, p in configs
-               for c in ([("octree", dict(max_objects=m)) for m in cfg["stop_max_objects"]]
-                         if a == "octree" else [(a, p)])]
+    configs = []
+    for a in tr.accelerators():
+        if "stop_rule" in tr.accelerator_params(a):
+            configs += ([(a, dict(max_objects=m)) for m in cfg["stop_max_objects"]] if a == "octree"
+                        else [(a, {})])
     rows = []
     O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
     check = BruteCheck(scene, O, D)
