@@ -141,10 +141,14 @@ def hit_disagreements(scene, origins, directions, accel, precision="float64", rt
 
 
 def progress(iterable, **kw):
-    """tqdm when it is installed, the plain iterable otherwise."""
+    """tqdm when it is installed, the plain iterable otherwise, and in worker processes (a
+    Dask worker's bars would interleave with the others'; the runner's bar counts the tasks)."""
+    import multiprocessing
     try:
         from tqdm import tqdm
     except ImportError:
+        return iterable
+    if multiprocessing.parent_process() is not None:
         return iterable
     return tqdm(iterable, leave=False, **kw)
 
