@@ -164,8 +164,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         if has_embree:
             headline += f", {r0['over_embree']:.2f}x Embree's rate"
     write_results("bench_core", "Core throughput: every accelerator against Embree",
-                  {"triangles": build_rows[0]["primitives"], "coherent_rays": cfg["side"] ** 2, "random_rays": cfg["n_random"],
-                   "repeats": cfg["repeats"], "brute_rays": cfg["n_brute"], "quick": quick},
+                  {"triangles": build_rows[0]["primitives"], "coherent_rays": cfg["side"] ** 2,
+                   "random_rays": cfg["n_random"], "repeats": cfg["repeats"], "brute_rays": cfg["n_brute"],
+                   "quick": quick},
                   [("Rays per second", rows, list(rows[0])),
                    ("Build", build_rows, list(build_rows[0]))],
                   text=text, out_dir=out_dir, headline=headline)

@@ -15,8 +15,6 @@ hold", or "holds only when ...", never chosen by hand.
 from __future__ import annotations
 
 import importlib
-import re
-import time
 from pathlib import Path
 
 import numpy as np

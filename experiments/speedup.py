@@ -257,6 +257,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     headline = (f"quadrant {q['speedup']:.2f}x and octree {o['speedup']:.1f}x faster than brute force "
                 f"(paper: 1.5x and 4.5x), BVH {b['speedup']:.0f}x, on {q['primitives']} polygons; "
                 f"brute force time per ray ~ N^{k.get(config_label('brute', {}), float('nan')):.2f}")
+    linear = sorted({r["accel"] for r in scale if special(r["accel"], "linear")})
     fmt_n = (lambda v: f"N ~ {v:.0f}" if v else "not within the measured range")
     text = f"""
 Scene: {label}: {scene_text}. Render: {cfg['width']}x{cfg['height']} pixels, 1 sample per
@@ -288,7 +289,7 @@ state. Scaling (below, and speedup_scaling.png) shows how the ratio depends on N
 Scaling: the same scene with each shape tessellated more finely; rays = the first two
 generations of a {cfg['scaling_size'][0]}x{cfg['scaling_size'][1]} render, traced as closest-hit
 queries on one thread; times (CPU) are medians of {cfg['scaling_repeats']} interleaved rounds after a
-warm-up. {' and '.join(sorted({r['accel'] for r in scale if special(r['accel'], 'linear')}))} run a fixed random subset of the rays
+warm-up. {' and '.join(linear)} run a fixed random subset of the rays
 (`rays_timed`, about {cfg['scaling_budget']:.0e} ray-primitive tests), the others all of them.
 Fitted exponents (time per ray ~ N^a): {', '.join(f'{n}: {a:.2f}' for n, a in k.items())}.
 

@@ -10,7 +10,6 @@ rule every one that has one. Each part is a task on the executor (common.run_tas
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
