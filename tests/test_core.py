@@ -333,7 +333,7 @@ def test_float32_and_float64_agree_on_a_scene():
     (lambda s: s.intersect(np.zeros((4, 2)), np.zeros((4, 3))), "origins"),
     (lambda s: s.intersect(np.zeros((4, 3)), np.zeros((5, 3))), "directions"),
     (lambda s: s.intersect(np.zeros((4, 3)), np.zeros((4, 3)), tfar=np.ones(3)), "tfar"),
-    (lambda s: s.intersect(np.zeros((1, 3)), np.ones((1, 3)), accel="kdtree"), "valid: brute"),
+    (lambda s: s.intersect(np.zeros((1, 3)), np.ones((1, 3)), accel="no such accelerator"), "valid: brute"),
     (lambda s: s.intersect(np.zeros((1, 3)), np.ones((1, 3)), leaf_sise=2), "valid: leaf_size"),
     (lambda s: s.intersect(np.zeros((1, 3)), np.ones((1, 3)), leaf_size=0), "leaf_size"),
     (lambda s: s.intersect(np.zeros((1, 3)), np.ones((1, 3)), precision="float16"), "precision"),

@@ -93,3 +93,41 @@ def edge_vertex_rays(V, F, origin):
 
 def hit_points(O, D, hits):
     return O + hits.t[:, None] * D
+
+
+def median_split_tree(bounds, params):
+    """A BVH2 built in numpy for tr.register_accelerator: split at the median centroid along the
+    longest axis of the centroids' box until a node holds at most params["leaf_size"]
+    primitives. Unbounded primitives (inf/NaN bounds) sit at centroid 0 and add nothing to the
+    boxes (the core tests them for every ray)."""
+    import tracer as tr
+    leaf = int(params.get("leaf_size", 4))
+    n = len(bounds)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = np.all(np.isfinite(bounds), axis=(1, 2)) & np.all(bounds[:, 0] <= bounds[:, 1], axis=1)
+        c = np.where(ok[:, None], 0.5 * bounds[:, 0] + 0.5 * bounds[:, 1], 0.0)
+    order = np.arange(n)
+    ranges, parent = [(0, n)], [-1]
+    lo, hi, first, count = [], [], [], []
+    k = 0
+    while k < len(ranges):
+        s, e = ranges[k]
+        idx = order[s:e]
+        b = idx[ok[idx]]
+        if len(b):
+            lo.append(bounds[b, 0].min(axis=0)); hi.append(bounds[b, 1].max(axis=0))
+        else:   # nothing bounded: a point inside the parent's box
+            p = lo[parent[k]] if parent[k] >= 0 else np.zeros(3)
+            lo.append(p.copy()); hi.append(p.copy())
+        if e - s <= leaf:
+            first.append(s); count.append(e - s)
+        else:
+            cc = c[idx]
+            axis = int(np.argmax(cc.max(axis=0) - cc.min(axis=0)))
+            order[s:e] = idx[np.argsort(cc[:, axis], kind="stable")]
+            mid = (s + e) // 2
+            first.append(len(ranges)); count.append(0)
+            ranges += [(s, mid), (mid, e)]
+            parent += [k, k]
+        k += 1
+    return tr.Tree(np.array(lo), np.array(hi), np.array(first), np.array(count), order)

@@ -10,8 +10,11 @@
 from .camera import Camera
 from .materials import Diffuse, Glass, Mirror
 from .render import render
+from .registry import Tree, get_include, load_plugins, register_accelerator
 from .scene import Hits, Scene, accelerator_params, accelerators
 
 __all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
-           "accelerators", "accelerator_params"]
+           "accelerators", "accelerator_params", "register_accelerator", "Tree", "get_include"]
 __version__ = "0.1.0"
+
+load_plugins()   # the entry-point group tracer.accelerators (tracer/registry.py)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _core
+from . import _core, registry
 from . import shapes as _shapes
 from .materials import as_material
 
@@ -264,10 +264,29 @@ class Scene:
         if entry is None:
             core = self._core(bits)
             t0 = time.perf_counter()
-            capsule, stats = _core.accel_build(core, accel, params)
+            if registry.python_build(accel) is not None:
+                capsule, stats = registry.build_tree(core, accel, params, self._prim_bounds(bits))
+            else:
+                capsule, stats = _core.accel_build(core, accel, params)
             stats["time"] = time.perf_counter() - t0
             entry = self._accels[key] = (capsule, stats)
         return entry[0]
+
+    def _prim_bounds(self, bits: int) -> np.ndarray:
+        raw = _core.prim_bounds(self._core(bits))
+        return np.frombuffer(raw, np.float64).reshape(-1, 2, 3).copy()
+
+    def prim_bounds(self, precision: str = "float64") -> np.ndarray:
+        """Each primitive's box as the core sees it in that precision: (N, 2, 3) float64, lo then
+        hi; inf or NaN where a primitive is unbounded there (a float32 sphere at 1e300).
+        Primitives are numbered geometry by geometry, a mesh's triangles in face order."""
+        return self._prim_bounds(_precision(precision))
+
+    def prim_centroids(self, precision: str = "float64") -> np.ndarray:
+        """Centres of prim_bounds(precision): (N, 3) float64 (inf or NaN where unbounded)."""
+        b = self.prim_bounds(precision)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return 0.5 * b[:, 0] + 0.5 * b[:, 1]
 
     def build(self, accel: str = "bvh", precision: str = "float64", **accel_params) -> dict:
         """Build (or rebuild) an accelerator now; returns its build statistics:
@@ -349,14 +368,23 @@ class Scene:
 
 
 def accelerators() -> list[str]:
-    """Names of the accelerators in the C registry."""
-    return [name for name, _ in _core.accelerators()]
+    """Names of the accelerators: the built-in ones, then plugins and Python-built ones in the
+    order they were registered."""
+    return [name for name, *_ in _core.accelerators()]
+
+
+def _range(kind, lo, hi):
+    as_int = kind == "int"
+    return tuple(int(x) if as_int and np.isfinite(x) else x for x in (lo, hi))
 
 
 def accelerator_params(name: str) -> dict:
-    """Parameter definitions of an accelerator: name -> dict(type, default, choices, doc)."""
-    for acc, params in _core.accelerators():
+    """Parameter definitions of an accelerator: name -> dict(type, default, range, choices, doc);
+    range is (lo, hi), inclusive, for numbers and None for a choice."""
+    for acc, _doc, _origin, params in _core.accelerators():
         if acc == name:
-            return {p[0]: {"type": p[1], "default": p[2], "choices": p[3], "doc": p[4]}
+            return {p[0]: {"type": p[1], "default": p[2],
+                           "range": None if p[1] == "choice" else _range(p[1], p[3], p[4]),
+                           "choices": p[5], "doc": p[6]}
                     for p in params}
     raise ValueError(f"unknown accelerator {name!r}; valid: {', '.join(accelerators())}")

@@ -33,9 +33,9 @@ static void brute_occluded(const void *state, const tr_scene *s, const tr_ray *r
 
 static void brute_free(void *state) { (void)state; }
 
-static const tr_param_def brute_params[] = {{0}};
+static const tr_param_def brute_params[] = { TR_PARAM_END };
 
-const tr_accel TR_SUF(tr_accel_brute) = {
-    { "brute", "every ray against every primitive (the oracle)", brute_params, 0 },
+static const tr_accel TR_SUF(tr_accel_brute) = {
+    { "brute", "every ray against every primitive (the oracle)", brute_params },
     brute_build, brute_intersect, brute_occluded, brute_free
 };

@@ -104,8 +104,8 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
 
 static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                            tr_build_stats *st, char *err) {
-    const int leaf_size = (int)p->v[0];
-    const int nbins = (int)p->v[1];
+    const int leaf_size = (int)tr_param(p, "leaf_size");
+    const int nbins = (int)tr_param(p, "bins");
     const int32_t n = s->nprims;
     bvh *b = calloc(1, sizeof *b);
     if (!b) return TR_ERR_NOMEM;
@@ -396,9 +396,10 @@ static const tr_param_def bvh_params[] = {
     { "leaf_size", TR_PARAM_INT, 4, 1, 255, NULL,
       "most primitives in a leaf (smaller leaves are made when the SAH says so)" },
     { "bins", TR_PARAM_INT, 16, 2, BVH_MAX_BINS, NULL, "SAH bins per axis" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_bvh) = {
-    { "bvh", "binned-SAH bounding volume hierarchy", bvh_params, 2 },
+static const tr_accel TR_SUF(tr_accel_bvh) = {
+    { "bvh", "binned-SAH bounding volume hierarchy", bvh_params },
     bvh_build, bvh_intersect, bvh_occluded, bvh_free
 };

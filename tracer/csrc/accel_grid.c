@@ -60,7 +60,7 @@ static tr_status grid_build(const tr_scene *s, const tr_params *p, void **state,
                             tr_build_stats *st, char *err) {
     grid *G = calloc(1, sizeof *G);
     if (!G) return TR_ERR_NOMEM;
-    const int res = (int)p->v[0];
+    const int res = (int)tr_param(p, "resolution");
     const int32_t n = s->nprims;
     tr_box world;
     G->extra = malloc((n ? n : 1) * sizeof *G->extra);
@@ -252,9 +252,10 @@ static void grid_occluded(const void *state, const tr_scene *s, const tr_ray *ra
 static const tr_param_def grid_params[] = {
     { "resolution", TR_PARAM_INT, 0, 0, 1024, NULL,
       "cells along the longest axis (others in proportion); 0: 3 N^(1/3), at most 64 (pbrt-v2)" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_grid) = {
-    { "grid", "uniform grid, 3-D DDA (Amanatides & Woo 1987), mailboxing", grid_params, 1 },
+static const tr_accel TR_SUF(tr_accel_grid) = {
+    { "grid", "uniform grid, 3-D DDA (Amanatides & Woo 1987), mailboxing", grid_params },
     grid_build, grid_intersect, grid_occluded, grid_free
 };

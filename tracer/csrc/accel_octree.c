@@ -227,11 +227,11 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     if (!T) return TR_ERR_NOMEM;
     ob_build B = { 0 };
     B.s = s;
-    B.max_objects = (int)p->v[0];
-    B.max_depth = (int)p->v[1];
-    T->paper = (int)p->v[2] == 1;
-    T->graph = (int)p->v[3] == 0;
-    const int probe = (int)p->v[4];
+    B.max_objects = (int)tr_param(p, "max_objects");
+    B.max_depth = (int)tr_param(p, "max_depth");
+    T->paper = (int)tr_param(p, "stop_rule") == 1;
+    T->graph = (int)tr_param(p, "traversal") == 0;
+    const int probe = (int)tr_param(p, "probe_rays");
     const int32_t n = s->nprims;
     tr_box root;
     T->extra = malloc((n ? n : 1) * sizeof *T->extra);
@@ -564,10 +564,11 @@ static const tr_param_def oct_params[] = {
     { "probe_rays", TR_PARAM_INT, 0, 0, 1000000, NULL,
       "measure the octants crossed by this many fixed random rays at build time "
       "(build statistics probe_*)" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_octree) = {
+static const tr_accel TR_SUF(tr_accel_octree) = {
     { "octree", "the paper's dynamic octree (section 2.2), adjacency-graph or parametric walk",
-      oct_params, 5 },
+      oct_params },
     oct_build, oct_intersect, oct_occluded, oct_free
 };

@@ -67,8 +67,8 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
                             tr_build_stats *st, char *err) {
     quad *Q = calloc(1, sizeof *Q);
     if (!Q) return TR_ERR_NOMEM;
-    Q->paper = (int)p->v[0] == 1;
-    const int plane = (int)p->v[1];           /* xy | yz | zx */
+    Q->paper = (int)tr_param(p, "stop_rule") == 1;
+    const int plane = (int)tr_param(p, "plane");           /* xy | yz | zx */
     Q->au = plane; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
     const int32_t n = s->nprims;
     tr_box world;
@@ -244,9 +244,10 @@ static const tr_param_def quad_params[] = {
       "paper: stop at the first quadrant with any hit (the paper's rule)" },
     { "plane", TR_PARAM_CHOICE, 0, 0, 0, "xy|yz|zx",
       "projection plane (in-plane axes u, v); xy is the image plane of a camera looking along z" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_quadrant) = {
-    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params, 2 },
+static const tr_accel TR_SUF(tr_accel_quadrant) = {
+    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params },
     quad_build, quad_intersect, quad_occluded, quad_free
 };

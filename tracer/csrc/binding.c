@@ -72,16 +72,18 @@ static void accel_destructor(PyObject *cap) {
 static scene_obj *as_scene(PyObject *cap) { return PyCapsule_GetPointer(cap, "tracer.scene"); }
 static accel_obj *as_accel(PyObject *cap) { return PyCapsule_GetPointer(cap, "tracer.accel"); }
 
-/* ---- accelerators() -> [(name, [(param, type, default, choices, doc), ...]), ...] ------- */
+/* ---- accelerators() -> [(name, doc, origin, [(param, type, default, lo, hi, choices, doc), ...])]
+ * in registry order. */
 static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
     PyObject *list = PyList_New(0);
     if (!list) return NULL;
     static const char *types[] = { "int", "real", "choice" };
-    for (int i = 0; tr_accels_f64[i]; i++) {
-        const tr_accel_info *info = tr_accels_f64[i];
+    for (int i = 0; i < tr_accel_count(); i++) {
+        const tr_accel_entry *e = tr_accel_at(i);
+        const tr_accel_info *info = e->info;
         PyObject *params = PyList_New(0);
         if (!params) { Py_DECREF(list); return NULL; }
-        for (int k = 0; k < info->nparams; k++) {
+        for (int k = 0; k < e->nparams; k++) {
             const tr_param_def *d = &info->params[k];
             PyObject *def;
             if (d->type == TR_PARAM_CHOICE) {
@@ -94,14 +96,14 @@ static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
             } else {
                 def = PyFloat_FromDouble(d->def);
             }
-            PyObject *item = Py_BuildValue("(ssNzs)", d->name, types[d->type], def,
+            PyObject *item = Py_BuildValue("(ssNddzs)", d->name, types[d->type], def, d->lo, d->hi,
                                            d->choices, d->doc ? d->doc : "");
             if (!item || PyList_Append(params, item) != 0) {
                 Py_XDECREF(item); Py_DECREF(params); Py_DECREF(list); return NULL;
             }
             Py_DECREF(item);
         }
-        PyObject *entry = Py_BuildValue("(sN)", info->name, params);
+        PyObject *entry = Py_BuildValue("(sssN)", info->name, info->doc, e->origin, params);
         if (!entry || PyList_Append(list, entry) != 0) { Py_XDECREF(entry); Py_DECREF(list); return NULL; }
         Py_DECREF(entry);
     }
@@ -188,59 +190,52 @@ static PyObject *py_scene_bounds(PyObject *self, PyObject *cap) {
     return Py_BuildValue("((ddd)(ddd))", lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]);
 }
 
-/* ---- accel_build(scene, name, params) -> (capsule, stats) ------------------------------- */
-static PyObject *py_accel_build(PyObject *self, PyObject *args) {
-    PyObject *scap, *pdict;
-    const char *name;
-    if (!PyArg_ParseTuple(args, "OsO!", &scap, &name, &PyDict_Type, &pdict)) return NULL;
-    scene_obj *s = as_scene(scap);
-    if (!s) return NULL;
+/* The registry entry of `name`, or NULL with a ValueError listing the valid names. */
+static const tr_accel_entry *find_accel(const char *name) {
     int index = tr_accel_index(name);
-    if (index < 0) {
-        PyObject *names = PyUnicode_FromString("");
-        for (int i = 0; tr_accels_f64[i] && names; i++) {
-            PyObject *n = PyUnicode_FromFormat("%U%s%s", names, i ? ", " : "", tr_accels_f64[i]->name);
-            Py_DECREF(names); names = n;
-        }
-        if (names) {
-            PyErr_Format(PyExc_ValueError, "unknown accelerator '%s'; valid: %U", name, names);
-            Py_DECREF(names);
-        }
-        return NULL;
+    if (index >= 0) return tr_accel_at(index);
+    PyObject *names = PyUnicode_FromString("");
+    for (int i = 0; i < tr_accel_count() && names; i++) {
+        PyObject *n = PyUnicode_FromFormat("%U%s%s", names, i ? ", " : "", tr_accel_at(i)->info->name);
+        Py_DECREF(names); names = n;
     }
-    const tr_accel_info *info = tr_accels_f64[index];
-    tr_params p;
-    tr_params_default(info, &p);
+    if (names) {
+        PyErr_Format(PyExc_ValueError, "unknown accelerator '%s'; valid: %U", name, names);
+        Py_DECREF(names);
+    }
+    return NULL;
+}
+
+/* Defaults, then the values of a {name: value} dict, checked against the table. */
+static int parse_params(const tr_accel_info *info, PyObject *pdict, tr_params *p) {
+    tr_params_default(info, p);
     char err[TR_ERRLEN] = "";
     PyObject *key, *value;
     Py_ssize_t pos = 0;
     while (PyDict_Next(pdict, &pos, &key, &value)) {
         const char *k = PyUnicode_AsUTF8(key);
-        if (!k) return NULL;
+        if (!k) return -1;
         tr_status rc;
         if (PyUnicode_Check(value)) {
             const char *v = PyUnicode_AsUTF8(value);
-            if (!v) return NULL;
-            rc = tr_param_set(info, &p, k, v, 0, 1, err);
+            if (!v) return -1;
+            rc = tr_param_set(info, p, k, v, 0, 1, err);
         } else if (PyBool_Check(value) || !PyNumber_Check(value)) {
             PyObject *r = PyObject_Repr(value);
-            rc = tr_param_set(info, &p, k, r ? PyUnicode_AsUTF8(r) : "?", 0, 1, err);
+            rc = tr_param_set(info, p, k, r ? PyUnicode_AsUTF8(r) : "?", 0, 1, err);
             Py_XDECREF(r);
         } else {
             double d = PyFloat_AsDouble(value);
-            if (d == -1.0 && PyErr_Occurred()) return NULL;
-            rc = tr_param_set(info, &p, k, NULL, d, 0, err);
+            if (d == -1.0 && PyErr_Occurred()) return -1;
+            rc = tr_param_set(info, p, k, NULL, d, 0, err);
         }
-        if (rc != TR_OK) return raise_status(rc, err);
+        if (rc != TR_OK) { raise_status(rc, err); return -1; }
     }
-    tr_build_stats st = { 0 };
-    void *accel = NULL;
-    tr_status rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, &accel, &st, err)
-                       : tr_accel_build_f64(s->scene, index, &p, &accel, &st, err);
-    Py_END_ALLOW_THREADS
-    if (rc != TR_OK) return raise_status(rc, err);
+    return 0;
+}
+
+/* A new accelerator capsule and the stats dict: (capsule, stats). Takes ownership of accel. */
+static PyObject *accel_result(scene_obj *s, PyObject *scap, void *accel, const tr_build_stats *st) {
     accel_obj *a = PyMem_Malloc(sizeof *a);
     if (!a) {
         if (s->bits == 32) tr_accel_free_f32(accel); else tr_accel_free_f64(accel);
@@ -251,13 +246,42 @@ static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     PyObject *cap = PyCapsule_New(a, "tracer.accel", accel_destructor);
     if (!cap) { Py_DECREF(scap); return NULL; }
     PyObject *stats = PyDict_New();
-    for (int i = 0; stats && i < st.n; i++) {
-        PyObject *v = PyFloat_FromDouble(st.value[i]);
-        if (!v || PyDict_SetItemString(stats, st.name[i], v) != 0) { Py_XDECREF(v); Py_CLEAR(stats); break; }
+    for (int i = 0; stats && i < st->n; i++) {
+        PyObject *v = PyFloat_FromDouble(st->value[i]);
+        if (!v || PyDict_SetItemString(stats, st->name[i], v) != 0) { Py_XDECREF(v); Py_CLEAR(stats); break; }
         Py_DECREF(v);
     }
     if (!stats) { Py_DECREF(cap); return NULL; }
     return Py_BuildValue("(NN)", cap, stats);
+}
+
+/* ---- accel_build(scene, name, params) -> (capsule, stats) ------------------------------- */
+static PyObject *py_accel_build(PyObject *self, PyObject *args) {
+    PyObject *scap, *pdict;
+    const char *name;
+    if (!PyArg_ParseTuple(args, "OsO!", &scap, &name, &PyDict_Type, &pdict)) return NULL;
+    scene_obj *s = as_scene(scap);
+    if (!s) return NULL;
+    const tr_accel_entry *e = find_accel(name);
+    if (!e) return NULL;
+    if (e->kind == TR_ACCEL_PYTHON) {
+        PyErr_Format(PyExc_ValueError, "accelerator '%s' is built in Python (Scene.build calls its "
+                     "build function, then tree_build)", name);
+        return NULL;
+    }
+    tr_params p;
+    if (parse_params(e->info, pdict, &p) != 0) return NULL;
+    const int index = tr_accel_index(name);
+    char err[TR_ERRLEN] = "";
+    tr_build_stats st = { 0 };
+    void *accel = NULL;
+    tr_status rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, &accel, &st, err)
+                       : tr_accel_build_f64(s->scene, index, &p, &accel, &st, err);
+    Py_END_ALLOW_THREADS
+    if (rc != TR_OK) return raise_status(rc, err);
+    return accel_result(s, scap, accel, &st);
 }
 
 /* Scene and accelerator capsules of the same precision. */
@@ -423,11 +447,206 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
                          "cells_visited", (long long)st.cells, "prims_tested", (long long)st.prims);
 }
 
+/* ---- prim_bounds(scene) -> (N, 2, 3) float64 bytes: each primitive's box as the core sees it */
+static PyObject *py_prim_bounds(PyObject *self, PyObject *cap) {
+    scene_obj *s = as_scene(cap);
+    if (!s) return NULL;
+    const int64_t n = s->bits == 32 ? tr_scene_nprims_f32(s->scene) : tr_scene_nprims_f64(s->scene);
+    PyObject *out = PyBytes_FromStringAndSize(NULL, (Py_ssize_t)(6 * n * sizeof(double)));
+    if (!out) return NULL;
+    double *p = (double *)PyBytes_AS_STRING(out);
+    if (s->bits == 32) tr_scene_prim_bounds_f32(s->scene, p); else tr_scene_prim_bounds_f64(s->scene, p);
+    return out;
+}
+
+/* ---- accelerators from Python and from other packages (tracer/registry.py) ---------------- */
+
+/* params(name, values) -> {param: value} with every parameter, checked (choices as strings). */
+static PyObject *py_params(PyObject *self, PyObject *args) {
+    const char *name;
+    PyObject *pdict;
+    if (!PyArg_ParseTuple(args, "sO!", &name, &PyDict_Type, &pdict)) return NULL;
+    const tr_accel_entry *e = find_accel(name);
+    if (!e) return NULL;
+    tr_params p;
+    if (parse_params(e->info, pdict, &p) != 0) return NULL;
+    PyObject *out = PyDict_New();
+    for (int k = 0; out && k < e->nparams; k++) {
+        const tr_param_def *d = &e->info->params[k];
+        PyObject *v;
+        if (d->type == TR_PARAM_CHOICE) {
+            const char *c = d->choices;
+            for (int j = 0; j < (int)p.v[k] && c; j++) { c = strchr(c, '|'); if (c) c++; }
+            const char *bar = c ? strchr(c, '|') : NULL;
+            v = PyUnicode_FromStringAndSize(c ? c : "", c ? (bar ? bar - c : (Py_ssize_t)strlen(c)) : 0);
+        } else {
+            v = d->type == TR_PARAM_INT ? PyLong_FromDouble(p.v[k]) : PyFloat_FromDouble(p.v[k]);
+        }
+        if (!v || PyDict_SetItemString(out, d->name, v) != 0) { Py_XDECREF(v); Py_CLEAR(out); }
+        else Py_DECREF(v);
+    }
+    return out;
+}
+
+/* A copy of a Python string that lives as long as the process (registry entries never go). */
+static const char *keep_string(PyObject *str) {
+    const char *s = PyUnicode_AsUTF8(str);
+    if (!s) return NULL;
+    char *copy = PyMem_RawMalloc(strlen(s) + 1);
+    if (!copy) { PyErr_NoMemory(); return NULL; }
+    strcpy(copy, s);
+    return copy;
+}
+
+/* register_python(name, doc, [(param, type, default, lo, hi, choices or None, doc), ...]) */
+static PyObject *py_register_python(PyObject *self, PyObject *args) {
+    PyObject *name, *doc, *plist;
+    if (!PyArg_ParseTuple(args, "UUO!", &name, &doc, &PyList_Type, &plist)) return NULL;
+    const Py_ssize_t np = PyList_GET_SIZE(plist);
+    if (np > TR_MAX_PARAMS - 1) {
+        PyErr_Format(PyExc_ValueError, "params: at most %d parameters, got %zd", TR_MAX_PARAMS - 1, np);
+        return NULL;
+    }
+    tr_param_def *defs = PyMem_RawCalloc(np + 1, sizeof *defs);
+    tr_accel_info *info = PyMem_RawCalloc(1, sizeof *info);
+    if (!defs || !info) { PyMem_RawFree(defs); PyMem_RawFree(info); return PyErr_NoMemory(); }
+    for (Py_ssize_t k = 0; k < np; k++) {
+        PyObject *pname, *pdoc, *choices;
+        int type;
+        tr_param_def *d = &defs[k];
+        if (!PyArg_ParseTuple(PyList_GET_ITEM(plist, k), "UidddOU", &pname, &type, &d->def, &d->lo,
+                              &d->hi, &choices, &pdoc)) goto fail;
+        d->type = (tr_param_type)type;
+        if (!(d->name = keep_string(pname)) || !(d->doc = keep_string(pdoc))) goto fail;
+        if (choices != Py_None && !(d->choices = keep_string(choices))) goto fail;
+    }
+    info->params = defs;
+    if (!(info->name = keep_string(name)) || !(info->doc = keep_string(doc))) goto fail;
+    char err[TR_ERRLEN] = "";
+    tr_status rc = tr_registry_add(info, TR_ACCEL_PYTHON, NULL, NULL, "Python, tr.register_accelerator", err);
+    if (rc != TR_OK) { raise_status(rc, err); goto fail; }
+    Py_RETURN_NONE;
+fail:   /* the strings already copied are a few bytes: kept */
+    PyMem_RawFree(defs); PyMem_RawFree(info);
+    return NULL;
+}
+
+/* register_plugin(capsule, origin) -> name: a tr_plugin from another package (tracer/accel.h). */
+static PyObject *py_register_plugin(PyObject *self, PyObject *args) {
+    PyObject *cap;
+    const char *origin;
+    if (!PyArg_ParseTuple(args, "Os", &cap, &origin)) return NULL;
+    if (!PyCapsule_IsValid(cap, TR_PLUGIN_CAPSULE)) {
+        PyErr_Format(PyExc_ValueError, "%s: expected a PyCapsule named '%s' holding a tr_plugin, "
+                     "got %R", origin, TR_PLUGIN_CAPSULE, cap);
+        return NULL;
+    }
+    const tr_plugin *pl = PyCapsule_GetPointer(cap, TR_PLUGIN_CAPSULE);
+    if (!pl) return NULL;
+    if (pl->abi_version != TR_ACCEL_ABI_VERSION) {
+        PyErr_Format(PyExc_ValueError, "%s: built against tracer accelerator ABI %d, but this tracer "
+                     "has ABI %d; rebuild the package against this tracer (tracer.get_include())",
+                     origin, pl->abi_version, TR_ACCEL_ABI_VERSION);
+        return NULL;
+    }
+    if (!pl->f32.build || !pl->f32.intersect || !pl->f32.occluded || !pl->f32.free ||
+        !pl->f64.build || !pl->f64.intersect || !pl->f64.occluded || !pl->f64.free) {
+        PyErr_Format(PyExc_ValueError, "%s: its tr_plugin table has a NULL function", origin);
+        return NULL;
+    }
+    char err[TR_ERRLEN] = "";
+    tr_status rc = tr_registry_add(&pl->info, TR_ACCEL_PLUGIN, pl, pl, origin, err);
+    if (rc != TR_OK) {
+        PyErr_Format(PyExc_ValueError, "%s: %s", origin, err);
+        return NULL;
+    }
+    return PyUnicode_FromString(pl->info.name);
+}
+
+/* tree_build(scene, lo, hi, first, count, prims) -> (capsule, stats); a bad tree: ValueError. */
+static PyObject *py_tree_build(PyObject *self, PyObject *args) {
+    PyObject *scap, *lo, *hi, *first, *count, *prims;
+    if (!PyArg_ParseTuple(args, "OOOOOO", &scap, &lo, &hi, &first, &count, &prims)) return NULL;
+    scene_obj *s = as_scene(scap);
+    if (!s) return NULL;
+    buffers b = { .n = 0 };
+    Py_buffer probe;
+    if (get_buffer(first, &probe, 'q', -1, 0, "first") != 0) return NULL;
+    tr_tree_desc t;
+    t.nnodes = probe.len / (Py_ssize_t)sizeof(int64_t);
+    PyBuffer_Release(&probe);
+    if (get_buffer(prims, &probe, 'q', -1, 0, "prims") != 0) return NULL;
+    t.nrefs = probe.len / (Py_ssize_t)sizeof(int64_t);
+    PyBuffer_Release(&probe);
+    if (!(t.lo = buf(&b, lo, 'd', 3 * t.nnodes, 0, "lo")) || !(t.hi = buf(&b, hi, 'd', 3 * t.nnodes, 0, "hi")) ||
+        !(t.first = buf(&b, first, 'q', t.nnodes, 0, "first")) ||
+        !(t.count = buf(&b, count, 'q', t.nnodes, 0, "count")) ||
+        !(t.prims = buf(&b, prims, 'q', t.nrefs, 0, "prims"))) {
+        release(&b);
+        return NULL;
+    }
+    char err[TR_ERRLEN] = "";
+    tr_build_stats st = { 0 };
+    void *accel = NULL;
+    tr_status rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = s->bits == 32 ? tr_tree_build_f32(s->scene, &t, &accel, &st, err)
+                       : tr_tree_build_f64(s->scene, &t, &accel, &st, err);
+    Py_END_ALLOW_THREADS
+    release(&b);
+    if (rc != TR_OK) return raise_status(rc, err);
+    return accel_result(s, scap, accel, &st);
+}
+
+/* ---- _registry_check(case): the import-time registry checks on deliberately bad built-in
+ * lists (tests/test_registry.py); returns the error message. */
+static const tr_param_def bad_unterminated[TR_MAX_PARAMS + 1] = {
+    { "p0" }, { "p1" }, { "p2" }, { "p3" }, { "p4" }, { "p5" }, { "p6" }, { "p7" }, { "p8" },
+    { "p9" }, { "p10" }, { "p11" }, { "p12" }, { "p13" }, { "p14" }, { "p15" }, { "p16" } };
+static const tr_param_def bad_twice[] = {
+    { "size", TR_PARAM_INT, 1, 0, 9, NULL, "" }, { "size", TR_PARAM_INT, 1, 0, 9, NULL, "" }, TR_PARAM_END };
+static const tr_param_def bad_default[] = { { "size", TR_PARAM_INT, 10, 0, 9, NULL, "" }, TR_PARAM_END };
+static const tr_param_def good_params[] = { TR_PARAM_END };
+static const tr_accel_info bad_infos[] = {
+    { "unterminated", "", bad_unterminated }, { "twice", "", bad_twice }, { "baddefault", "", bad_default },
+    { "dup", "", good_params }, { "bvh", "", good_params } };
+
+static PyObject *py_registry_check(PyObject *self, PyObject *arg) {
+    const char *which = PyUnicode_AsUTF8(arg);
+    if (!which) return NULL;
+    const tr_accel_info *i0 = &bad_infos[0], *i1 = &bad_infos[1], *i2 = &bad_infos[2], *i3 = &bad_infos[3],
+                        *i4 = &bad_infos[4];
+    const tr_accel_info *unterminated[] = { i0, NULL }, *twice[] = { i1, NULL }, *baddef[] = { i2, NULL },
+                        *dup[] = { i3, i3, NULL }, *taken[] = { i4, NULL }, *shorter[] = { i3, NULL },
+                        *longer[] = { i3, i2, NULL };
+    const tr_accel_info *const *f32, *const *f64;
+    if (!strcmp(which, "unterminated")) f32 = f64 = unterminated;
+    else if (!strcmp(which, "duplicate_param")) f32 = f64 = twice;
+    else if (!strcmp(which, "bad_default")) f32 = f64 = baddef;
+    else if (!strcmp(which, "duplicate")) f32 = f64 = dup;
+    else if (!strcmp(which, "taken")) f32 = f64 = taken;
+    else if (!strcmp(which, "precisions_differ")) { f32 = longer; f64 = shorter; }
+    else {
+        PyErr_Format(PyExc_ValueError, "case must be unterminated, duplicate_param, bad_default, "
+                     "duplicate, taken or precisions_differ, got '%s'", which);
+        return NULL;
+    }
+    char err[TR_ERRLEN] = "";
+    if (tr_registry_check_lists(f32, f64, err) == TR_OK) Py_RETURN_NONE;
+    return PyUnicode_FromString(err);
+}
+
 static PyMethodDef methods[] = {
     { "accelerators", py_accelerators, METH_NOARGS, "registry: [(name, params)]" },
     { "scene_new", py_scene_new, METH_VARARGS, "C scene of one precision" },
     { "scene_bounds", py_scene_bounds, METH_O, "world bounds" },
     { "accel_build", py_accel_build, METH_VARARGS, "build an accelerator" },
+    { "prim_bounds", py_prim_bounds, METH_O, "per-primitive bounds as the core sees them" },
+    { "params", py_params, METH_VARARGS, "an accelerator's checked parameters" },
+    { "register_python", py_register_python, METH_VARARGS, "register a Python-built accelerator" },
+    { "register_plugin", py_register_plugin, METH_VARARGS, "register a tr_plugin capsule" },
+    { "tree_build", py_tree_build, METH_VARARGS, "check and take a Python-built tree" },
+    { "_registry_check", py_registry_check, METH_O, "the registry checks on bad lists (tests)" },
     { "intersect", py_intersect, METH_VARARGS, "closest hits of a ray batch" },
     { "occluded", py_occluded, METH_VARARGS, "any hit of a ray batch" },
     { "spawn", py_spawn, METH_VARARGS, "offset origins of secondary rays" },
@@ -438,4 +657,11 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = { PyModuleDef_HEAD_INIT, "tracer._core",
                                      "C core of the tracer (see tracer/csrc/tr_core.h)", -1, methods };
 
-PyMODINIT_FUNC PyInit__core(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__core(void) {
+    char err[TR_ERRLEN] = "";
+    if (tr_registry_init(err) != TR_OK) {   /* a malformed built-in table: never a crash later */
+        PyErr_Format(PyExc_ImportError, "tracer._core: %s", err);
+        return NULL;
+    }
+    return PyModule_Create(&module);
+}

@@ -11,15 +11,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* ---- status codes (the binding maps them to Python exceptions) ------------------------- */
-typedef enum {
-    TR_OK = 0,
-    TR_ERR_VALUE = 1,     /* bad argument: ValueError */
-    TR_ERR_NOMEM = 2,     /* allocation failed: MemoryError */
-    TR_ERR_INTERNAL = 3   /* a bug: RuntimeError */
-} tr_status;
-
-#define TR_ERRLEN 512
+#include "tracer/accel.h"   /* status codes, parameters, statistics, counters, the public types */
 
 /* ---- geometry kinds and materials (same codes as tracer/scene.py, tracer/materials.py) -- */
 enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1,
@@ -46,43 +38,39 @@ typedef struct {
     const tr_geom_desc *geoms;
 } tr_scene_desc;
 
-/* ---- accelerator parameters -------------------------------------------------------------- */
-typedef enum { TR_PARAM_INT, TR_PARAM_REAL, TR_PARAM_CHOICE } tr_param_type;
-
+/* ---- the registry (tr_params.c) -------------------------------------------------------------
+ * Every accelerator by name: the built-ins (tr_registry.c, the same list for both precisions),
+ * plugins (a tr_plugin from another package, tracer/accel.h) and Python-built trees
+ * (tr.register_accelerator; the core traverses their trees with accel_tree.c). Entries are only
+ * ever added (never removed or moved), with the GIL held. */
+typedef enum { TR_ACCEL_BUILTIN, TR_ACCEL_PLUGIN, TR_ACCEL_PYTHON } tr_accel_kind;
+#define TR_MAX_ACCELS 64
+#define TR_ORIGINLEN 160
 typedef struct {
-    const char *name;
-    tr_param_type type;
-    double def;             /* default (for CHOICE: index into choices) */
-    double lo, hi;          /* valid range, inclusive (INT, REAL) */
-    const char *choices;    /* CHOICE: "a|b|c" */
-    const char *doc;
-} tr_param_def;
+    const tr_accel_info *info;
+    int nparams;               /* counted up to TR_PARAM_END */
+    tr_accel_kind kind;
+    const void *impl[2];       /* BUILTIN: the f32 and f64 tables; PLUGIN: the tr_plugin in [0] */
+    char origin[TR_ORIGINLEN]; /* "built-in", "package NAME", "Python" */
+} tr_accel_entry;
 
-#define TR_MAX_PARAMS 16
-typedef struct { double v[TR_MAX_PARAMS]; } tr_params;   /* in definition order */
-
-/* What every accelerator tells about itself; the first member of its per-precision table. */
-typedef struct {
-    const char *name;
-    const char *doc;
-    const tr_param_def *params;
-    int nparams;
-} tr_accel_info;
-
-/* Build statistics: named values, filled by the accelerator's build. */
-#define TR_MAX_STATS 16
-typedef struct {
-    int n;
-    const char *name[TR_MAX_STATS];
-    double value[TR_MAX_STATS];
-} tr_build_stats;
-void tr_stat(tr_build_stats *st, const char *name, double value);
-
-/* Registry (tr_registry.c): NULL-terminated, the same for both precisions. */
-extern const tr_accel_info *const tr_accels_f32[];
+extern const tr_accel_info *const tr_accels_f32[];   /* tr_registry.c, NULL-terminated */
 extern const tr_accel_info *const tr_accels_f64[];
+int tr_accel_count(void);
+const tr_accel_entry *tr_accel_at(int index);
 int tr_accel_index(const char *name);               /* -1 if unknown */
-/* Defaults of an accelerator's parameters into `p`. */
+/* Checks one table (name, doc, parameters ended by TR_PARAM_END within TR_MAX_PARAMS, unique
+ * parameter names, defaults in range) and counts its parameters. */
+tr_status tr_accel_info_check(const tr_accel_info *info, int *nparams, char *err);
+/* Checks the built-in lists of both precisions (each table, the same names in the same order,
+ * no name twice, none already registered); tr_registry_init runs it on tr_accels_f32/f64. */
+tr_status tr_registry_check_lists(const tr_accel_info *const *f32, const tr_accel_info *const *f64,
+                                  char *err);
+tr_status tr_registry_init(char *err);
+/* Adds one accelerator (checked, and refused if its name is taken). */
+tr_status tr_registry_add(const tr_accel_info *info, tr_accel_kind kind, const void *impl32,
+                          const void *impl64, const char *origin, char *err);
+/* Defaults of an accelerator's parameters into `p` (p->info = info). */
 void tr_params_default(const tr_accel_info *info, tr_params *p);
 /* Checks one value for parameter `name`; a string for CHOICE, a number otherwise.
  * On error fills err with a message that lists what is valid. */
@@ -101,6 +89,14 @@ typedef struct {
     int64_t *nodes, *cells, *prims;   /* per-ray counters, or NULL */
     int64_t *max_siblings;            /* per ray, or NULL (with the counters) */
 } tr_hits_out;
+
+/* ---- a tree built outside the core (accel_tree.c; tracer/registry.py's tr.Tree) ------------- */
+typedef struct {
+    int64_t nnodes, nrefs;
+    const double *lo, *hi;          /* (nnodes, 3) node boxes */
+    const int64_t *first, *count;   /* (nnodes,) */
+    const int64_t *prims;           /* (nrefs,) primitive indices */
+} tr_tree_desc;
 
 /* ---- rendering -------------------------------------------------------------------------------- */
 typedef struct {
@@ -124,8 +120,12 @@ typedef struct {
     void tr_scene_free_##S(void *scene);                                                     \
     void tr_scene_bounds_##S(const void *scene, double lo[3], double hi[3]);                 \
     int64_t tr_scene_nprims_##S(const void *scene);                                           \
+    void tr_scene_prim_bounds_##S(const void *scene, double *out);                           \
     tr_status tr_accel_build_##S(const void *scene, int index, const tr_params *p,           \
                                  void **out, tr_build_stats *st, char *err);                  \
+    /* Checks and takes a tree built outside the core (a bad one: TR_ERR_VALUE naming the node). */ \
+    tr_status tr_tree_build_##S(const void *scene, const tr_tree_desc *t, void **out,        \
+                                tr_build_stats *st, char *err);                               \
     void tr_accel_free_##S(void *accel);                                                      \
     tr_status tr_intersect_##S(const void *scene, const void *accel, const tr_rays_in *in,  \
                                tr_hits_out *out, int nthreads);                              \

@@ -40,29 +40,13 @@ typedef double real;
 /* Bound on the relative error of n floating-point operations (pbrt's gamma(n)). */
 #define GAMMA(n) (((n) * REAL_EPS) / (1 - (n) * REAL_EPS))
 
-typedef struct { real lo[3], hi[3]; } tr_box;   /* box_hit reads it as real[6] */
+typedef TR_SUF(tr_box) tr_box;   /* the public types (tracer/accel.h); box_hit reads it as real[6] */
 
-/* A ray as every kernel sees it (direction of unit length). */
-typedef struct {
-    real o[3], d[3];
-    real inv[3];            /* 1/d exactly: +-inf for +-0 components (see box_hit) */
-    real inv_far[3];        /* inv * (1 + 2 gamma(3)): conservative exit distances */
-    int near[3], far[3];    /* per axis: index into a box's 6 reals (lo xyz, hi xyz) of the
-                               plane entered first and last, from d's sign bit */
-    real tnear, tfar;
-    int kx, ky, kz;         /* watertight triangle test: axis permutation ... */
-    real Sx, Sy, Sz;        /* ... and shear (Woop, Benthin, Wald 2013) */
-} tr_ray;
+typedef TR_SUF(tr_ray) tr_ray;     /* unit direction; fields in tracer/accel.h */
 
-/* The cheap hit record kept during traversal; shading data is built after. */
-typedef struct {
-    real t, u, v;
-    int32_t prim;           /* scene-wide primitive index, -1 = none */
-} tr_hit;
+typedef TR_SUF(tr_hit) tr_hit;     /* the cheap hit record; shading data is built after */
 
-/* Per-ray counters. max_siblings: the most children entered under one parent (a maximum,
- * not a sum; the octree fills it, the others leave it 0). */
-typedef struct { int64_t nodes, cells, prims, max_siblings; } tr_counters;
+/* Per-ray counters: tr_counters (tracer/accel.h). The octree fills max_siblings. */
 #define TR_COUNTERS_MAX_SIBLINGS 1
 
 typedef struct {

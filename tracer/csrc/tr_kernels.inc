@@ -19,6 +19,8 @@
 #include "accel_quadrant.c"
 #include "accel_octree.c"
 #include "accel_grid.c"
+#include "accel_tree.c"       /* trees built in Python: not in the registry list */
+#include "accel_plugin.c"     /* accelerators from other packages: not in the list */
 #include "tr_registry.c"
 
 #include "tr_query.c"

@@ -124,7 +124,8 @@ static void occluded_range(void *vctx, int64_t begin, int64_t end, int tid) {
 typedef struct { const tr_accel *acc; void *state; } accel_handle;
 
 static const tr_accel *accel_table(int index) {
-    return (const tr_accel *)TR_SUF(tr_accels)[index];
+    const tr_accel_entry *e = tr_accel_at(index);
+    return e->kind == TR_ACCEL_PLUGIN ? &TR_SUF(tr_accel_plugin) : e->impl[TR_PRECISION == 64];
 }
 
 tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
@@ -134,6 +135,18 @@ tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *
     if (!h) return TR_ERR_NOMEM;
     h->acc = accel_table(index);
     tr_status rc = h->acc->build(scene, p, &h->state, st, err);
+    if (rc != TR_OK) { free(h); return rc; }
+    *out = h;
+    return TR_OK;
+}
+
+tr_status TR_SUF(tr_tree_build)(const void *scene, const tr_tree_desc *t, void **out,
+                                tr_build_stats *st, char *err) {
+    *out = NULL;
+    accel_handle *h = calloc(1, sizeof *h);
+    if (!h) return TR_ERR_NOMEM;
+    h->acc = &TR_SUF(tr_accel_tree);
+    tr_status rc = tree_build(scene, t, &h->state, st, err);
     if (rc != TR_OK) { free(h); return rc; }
     *out = h;
     return TR_OK;

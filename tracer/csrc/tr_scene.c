@@ -103,3 +103,13 @@ void TR_SUF(tr_scene_bounds)(const void *ptr, double lo[3], double hi[3]) {
 }
 
 int64_t TR_SUF(tr_scene_nprims)(const void *ptr) { return ((const tr_scene *)ptr)->nprims; }
+
+/* Each primitive's lo and hi as the accelerators see them, in double: out is (nprims, 2, 3). */
+void TR_SUF(tr_scene_prim_bounds)(const void *ptr, double *out) {
+    const tr_scene *s = ptr;
+    for (int32_t i = 0; i < s->nprims; i++)
+        for (int k = 0; k < 3; k++) {
+            out[6 * (int64_t)i + k] = s->bounds[i].lo[k];
+            out[6 * (int64_t)i + 3 + k] = s->bounds[i].hi[k];
+        }
+}
