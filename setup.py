@@ -9,7 +9,7 @@ core = Extension(
     sources=["tracer/csrc/binding.c", "tracer/csrc/tr_float.c", "tracer/csrc/tr_double.c",
              "tracer/csrc/tr_threads.c", "tracer/csrc/tr_params.c"],
     include_dirs=["tracer/csrc", "tracer/include"],
-    depends=sorted(glob("tracer/csrc/*.h") + glob("tracer/csrc/*.c") + glob("tracer/csrc/*.inc")),
+    depends=sorted(glob("tracer/csrc/*.h") + glob("tracer/include/tracer/*.h") + glob("tracer/csrc/*.c") + glob("tracer/csrc/*.inc")),
     extra_compile_args=["-std=c11", "-O3", "-fno-math-errno", "-ffp-contract=off",
                         "-Wall", "-Wextra", "-Werror=unused-const-variable", "-Wno-unused-parameter", "-Wno-missing-field-initializers", "-Wno-psabi"],
     extra_link_args=["-lpthread", "-lm"],

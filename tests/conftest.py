@@ -1,8 +1,8 @@
 """Suite-wide hooks.
 
 In CI (the environment variable CI set to anything but "", "0" or "false") a skipped test
-marked `reference` is a failure: CI installs the reference extra and libllvm19, so a skip
-there means a reference check silently did not run.
+marked `reference` or `plugin` is a failure: CI installs the reference extra, libllvm19 and
+the example accelerator plugin, so a skip there means a check silently did not run.
 """
 import os
 
@@ -14,7 +14,7 @@ def _in_ci() -> bool:
 
 
 def _is_reference(item) -> bool:
-    return item.get_closest_marker("reference") is not None
+    return any(item.get_closest_marker(m) is not None for m in ("reference", "plugin"))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -24,7 +24,7 @@ def pytest_runtest_makereport(item, call):
     if _in_ci() and report.skipped and _is_reference(item) and not hasattr(report, "wasxfail"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
         report.outcome = "failed"
-        report.longrepr = (f"reference test skipped in CI (CI={os.environ.get('CI')!r}), which "
+        report.longrepr = (f"test marked reference or plugin skipped in CI (CI={os.environ.get('CI')!r}), which "
                            f"counts as a failure: {reason}")
 
 

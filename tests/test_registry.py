@@ -64,7 +64,7 @@ def test_a_forgotten_registry_line_fails_the_build(tmp_path):
 
 
 @pytest.mark.parametrize("name, params, message", [
-    ("bvh", None, "accelerator 'bvh' (Python, tr.register_accelerator) is already registered (built-in)"),
+    ("bvh", None, "tr.register_accelerator: accelerator 'bvh' is already registered (built-in)"),
     ("no such accelerator", None, "is not a valid name"),
     ("ok_name", {"k": "text"}, "the default must be a number"),
     ("ok_name", {"k": (5, 0, 4)}, "parameter 0 ('k') has a default outside [lo, hi]"),
@@ -78,7 +78,7 @@ def test_register_accelerator_refuses_bad_names_and_params(name, params, message
 
 
 def test_a_python_name_registered_twice_is_refused(py_bvh):
-    with pytest.raises(ValueError, match=f"'{py_bvh}' .* is already registered"):
+    with pytest.raises(ValueError, match=rf"'{py_bvh}' is already registered \(Python, tr.register_accelerator\)"):
         tr.register_accelerator(py_bvh, median_split_tree)
 
 

@@ -524,7 +524,7 @@ static PyObject *py_register_python(PyObject *self, PyObject *args) {
     if (!(info->name = keep_string(name)) || !(info->doc = keep_string(doc))) goto fail;
     char err[TR_ERRLEN] = "";
     tr_status rc = tr_registry_add(info, TR_ACCEL_PYTHON, NULL, NULL, "Python, tr.register_accelerator", err);
-    if (rc != TR_OK) { raise_status(rc, err); goto fail; }
+    if (rc != TR_OK) { PyErr_Format(PyExc_ValueError, "tr.register_accelerator: %s", err); goto fail; }
     Py_RETURN_NONE;
 fail:   /* the strings already copied are a few bytes: kept */
     PyMem_RawFree(defs); PyMem_RawFree(info);

@@ -115,8 +115,8 @@ tr_status tr_registry_add(const tr_accel_info *info, tr_accel_kind kind, const v
     if (rc != TR_OK) return rc;
     const int old = tr_accel_index(info->name);
     if (old >= 0) {
-        snprintf(err, TR_ERRLEN, "accelerator '%s' (%s) is already registered (%s); choose "
-                 "another name", info->name, origin, registry[old].origin);
+        snprintf(err, TR_ERRLEN, "accelerator '%s' is already registered (%s); choose another name",
+                 info->name, registry[old].origin);
         return TR_ERR_VALUE;
     }
     if (nregistry == TR_MAX_ACCELS) {
