@@ -147,3 +147,24 @@ def test_rays_from_inside_closed_shapes_hit(accel):
         for precision in PRECISIONS:
             hits = scene.intersect(O, D, accel=accel, precision=precision)
             assert np.all(hits.geom_id >= 0), f"{accel}/{precision}: rays from inside {c} escaped"
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("accel", ACCELS)
+def test_negative_tnear_and_infinite_tfar(accel, precision):
+    # The API allows tnear < 0: the hit interval then reaches behind the origin, and a traversal
+    # that starts at the origin's cell or clips at t = 0 misses the nearest hit (brute force may
+    # return t = -5.5 where such a traversal returns -3.0). tfar = inf reaches REAL_MAX.
+    scene = random_scene(5)
+    O, D = random_rays(305, 3000)
+    rng = np.random.default_rng(5)
+    for tnear in (rng.uniform(-6, 0, len(O)), -np.inf, -1e-3):
+        ref, _ = assert_same_hits(scene, O, D, accel, precision, "tnear < 0, tfar = inf",
+                                  tnear=tnear, tfar=np.inf)
+        occ = scene.occluded(O, D, tnear=tnear, tfar=np.inf, accel=accel, precision=precision)
+        np.testing.assert_array_equal(occ, ref.geom_id >= 0, err_msg=f"{accel} occluded, tnear < 0")
+        if not np.isscalar(tnear):
+            assert np.count_nonzero(ref.t < -1) > 100, "too few rays found their hit behind the origin"
+    # A bounded interval wholly behind the origin.
+    ref, _ = assert_same_hits(scene, O, D, accel, precision, "[-4, -0.5]", tnear=-4.0, tfar=-0.5)
+    assert np.all(ref.t[ref.geom_id >= 0] <= -0.5)
