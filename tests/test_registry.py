@@ -52,13 +52,13 @@ def test_a_forgotten_registry_line_fails_the_build(tmp_path):
     from pathlib import Path
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
-    src = Path(tr.__file__).parent / "csrc"
+    src = Path(__file__).resolve().parent.parent / "tracer" / "csrc"
     work = tmp_path / "csrc"
     shutil.copytree(src, work)
     reg = work / "tr_registry.c"
     reg.write_text(reg.read_text().replace("    &TR_SUF(tr_accel_grid).info,\n", ""))
     run = subprocess.run(["gcc", "-std=c11", "-O1", "-Wall", "-Werror=unused-const-variable",
-                          f"-I{work}", f"-I{Path(tr.get_include())}", "-c", str(work / "tr_double.c"),
+                          f"-I{work}", f"-I{src.parent / 'include'}", "-c", str(work / "tr_double.c"),
                           "-o", str(tmp_path / "x.o")], capture_output=True, text=True, timeout=300)
     assert run.returncode != 0 and "tr_accel_grid_f64" in run.stderr, run.stderr[-2000:]
 

@@ -24,6 +24,7 @@ echo "sanitize: building the C core with ASan + UBSan into $build"
 # The Python package, without any compiled core.
 mkdir -p "$build/tracer"
 cp tracer/*.py "$build/tracer/"
+cp -r tracer/include "$build/tracer/"      # the public accelerator header (tracer.get_include())
 include="$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
 suffix="$("$py" -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))')"
 sources=(tracer/csrc/binding.c tracer/csrc/tr_float.c tracer/csrc/tr_double.c
@@ -35,7 +36,7 @@ flags=(-std=c11 -O1 -g -fno-omit-frame-pointer -fPIC -shared -fno-math-errno -ff
        -Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers -Wno-psabi)
 # SANITIZE_CFLAGS: more flags, e.g. -DTR_NO_SIMD for the portable lane loops of tr_simd.h.
 # shellcheck disable=SC2086
-"$cc" "${flags[@]}" ${SANITIZE_CFLAGS:-} -I"$include" -Itracer/csrc "${sources[@]}" -o "$build/tracer/_core$suffix" -lpthread -lm
+"$cc" "${flags[@]}" ${SANITIZE_CFLAGS:-} -I"$include" -Itracer/csrc -Itracer/include "${sources[@]}" -o "$build/tracer/_core$suffix" -lpthread -lm
 
 libasan="$("$cc" -print-file-name=libasan.so)"
 if [ ! -e "$libasan" ]; then
