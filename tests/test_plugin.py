@@ -70,7 +70,10 @@ def test_loader_refuses_taken_names_abi_mismatch_and_malformed_tables(tmp_path):
     _build_variant(tmp_path, "plugin_shadow", [], "bvh")
     _build_variant(tmp_path, "plugin_copy", [], "median_copy")
     _build_variant(tmp_path, "plugin_copy2", [], "median_copy")
-    _build_variant(tmp_path, "plugin_abi", [("    TR_ACCEL_ABI_VERSION,\n", "    999,\n")], "median_abi")
+    _build_variant(tmp_path, "plugin_abi", [("    TR_PLUGIN_HEAD,\n", "    999, { sizeof(tr_plugin), sizeof(tr_counters), sizeof(tr_ray_f64) },\n")],
+                   "median_abi")
+    _build_variant(tmp_path, "plugin_stale", [("    TR_PLUGIN_HEAD,\n", "    TR_ACCEL_ABI_VERSION, { 80, 32, 100 },\n")],
+                   "median_stale")
     _build_variant(tmp_path, "plugin_table", [("    TR_PARAM_END\n", '    { "leaf_size", TR_PARAM_INT, 4, 1, 8, NULL, "" },\n    TR_PARAM_END\n')],
                    "median_table")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
@@ -84,12 +87,13 @@ def test_loader_refuses_taken_names_abi_mismatch_and_malformed_tables(tmp_path):
     assert run.returncode == 0, run.stderr[-3000:]
     accels = eval(run.stdout.split("ACCELS ", 1)[1].splitlines()[0])
     assert accels.count("bvh") == 1 and accels.count("median_copy") == 1
-    assert "median_abi" not in accels and "median_table" not in accels
+    assert "median_abi" not in accels and "median_table" not in accels and "median_stale" not in accels
     assert "HIT 2.0" in run.stdout
     err = run.stderr
     assert "plugin from plugin-shadow not loaded" in err and "'bvh' is already registered (built-in)" in err
     assert "plugin from plugin-copy" in err and "'median_copy' is already registered (package plugin-copy" in err
     assert "plugin from plugin-abi not loaded" in err and "built against tracer accelerator ABI 999" in err
+    assert "plugin from plugin-stale not loaded" in err and "built against another copy of tracer/accel.h" in err
     assert "plugin from plugin-table not loaded" in err and "parameter 1 ('leaf_size') appears twice" in err
     # Strict: the first refused plugin is an error at import, naming its package.
     run = subprocess.run([sys.executable, "-c", "import tracer"], capture_output=True, text=True,

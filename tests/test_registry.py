@@ -30,6 +30,7 @@ def py_bvh():
     ("duplicate", "accelerator 'dup' is listed twice (entries 0 and 1)"),
     ("taken", "accelerator 'bvh' is already registered"),
     ("precisions_differ", "entry 1 differs between float32 (baddefault) and float64 (end)"),
+    ("too_many_counters", "'counters': more than TR_MAX_EXTRA_COUNTERS extra counters"),
 ])
 def test_bad_builtin_tables_are_caught_by_the_import_time_checks(case, message):
     # The same check (tr_registry_check_lists) runs on the real lists when tracer._core is
@@ -222,3 +223,19 @@ def test_tree_shapes_are_checked_in_python():
         tr.Tree(np.zeros((2, 3)), np.zeros((2, 3)), [0, 0], [1], [0])
     with pytest.raises(ValueError, match="Tree prims must be integers"):
         tr.Tree(np.zeros((1, 3)), np.zeros((1, 3)), [0], [1], [0.5])
+
+
+def test_accelerators_report_their_own_counters():
+    # The octree's max_siblings is its own counter (tr_accel_info.counters), not a generic one.
+    scene = random_scene(2, n_spheres=40)
+    O, D = random_rays(12, 2000)
+    oct_hits = scene.intersect(O, D, accel="octree", stats=True, max_objects=1)
+    assert list(oct_hits.counters) == ["max_siblings"]
+    ms = oct_hits.counters["max_siblings"]
+    assert ms.dtype == np.int64 and ms.shape == (len(O),) and 0 <= ms.min() and ms.max() <= 4
+    assert np.count_nonzero(ms >= 2) > 0
+    np.testing.assert_array_equal(oct_hits.max_siblings, ms)
+    bvh_hits = scene.intersect(O, D, accel="bvh", stats=True)
+    assert bvh_hits.counters == {} and np.all(bvh_hits.max_siblings == 0)
+    assert scene.intersect(O, D, accel="octree").counters is None
+    assert scene.intersect(O, D, accel="octree").max_siblings is None

@@ -104,6 +104,14 @@ def register_accelerator(name: str, build, params: dict | None = None, doc: str 
     _python_builds[name] = build
 
 
+def counter_names(name: str) -> tuple:
+    """Names of an accelerator's own per-ray counters (hits.counters), in order."""
+    for acc, _doc, _origin, _params, counters in _core.accelerators():
+        if acc == name:
+            return counters
+    return ()
+
+
 def python_build(name: str):
     """The build function of a Python-built accelerator, or None for the others."""
     return _python_builds.get(name)

@@ -43,16 +43,27 @@ class Geometry:
 
 
 class Hits:
-    """Closest hits of a batch of rays: t, geom_id, prim_id, u, v, ng (and counters)."""
+    """Closest hits of a batch of rays: t, geom_id, prim_id, u, v, ng; with stats=True also the
+    counters nodes_visited, cells_visited, prims_tested and the accelerator's own in `counters`
+    (name -> per-ray array; the octree's max_siblings)."""
     __slots__ = ("t", "geom_id", "prim_id", "u", "v", "ng",
-                 "nodes_visited", "cells_visited", "prims_tested", "max_siblings")
+                 "nodes_visited", "cells_visited", "prims_tested", "counters")
 
-    def __init__(self, t, geom_id, prim_id, u, v, ng, counters=None):
+    def __init__(self, t, geom_id, prim_id, u, v, ng, counters=None, extra=None):
         self.t, self.geom_id, self.prim_id, self.u, self.v, self.ng = t, geom_id, prim_id, u, v, ng
         if counters is None:
-            self.nodes_visited = self.cells_visited = self.prims_tested = self.max_siblings = None
+            self.nodes_visited = self.cells_visited = self.prims_tested = self.counters = None
         else:
-            self.nodes_visited, self.cells_visited, self.prims_tested, self.max_siblings = counters
+            self.nodes_visited, self.cells_visited, self.prims_tested = counters
+            self.counters = dict(extra or {})
+
+    @property
+    def max_siblings(self):
+        """The octree's most sibling octants entered under one parent, per ray (zeros for the
+        other accelerators; None without stats)."""
+        if self.counters is None:
+            return None
+        return self.counters.get("max_siblings", np.zeros(len(self.t), np.int64))
 
     def __len__(self):
         return len(self.t)
@@ -330,10 +341,13 @@ class Scene:
         t, u, v = np.empty(n), np.empty(n), np.empty(n)
         geom_id, prim_id = np.empty(n, np.int32), np.empty(n, np.int32)
         ng = np.empty((n, 3))
-        counters = tuple(np.empty(n, np.int64) for _ in range(4)) if stats else None
+        counters = tuple(np.empty(n, np.int64) for _ in range(3)) if stats else None
+        extra = np.empty((n, _core.MAX_EXTRA_COUNTERS), np.int64) if stats else None
         _core.intersect(self._core(bits), cap, O, D, tn, tf, t, geom_id, prim_id, u, v, ng,
-                        *(counters or (None, None, None, None)), nthreads)
-        return Hits(t, geom_id, prim_id, u, v, ng, counters)
+                        *(counters or (None, None, None)), extra, nthreads)
+        names = registry.counter_names(accel) if stats else ()
+        return Hits(t, geom_id, prim_id, u, v, ng, counters,
+                    {name: extra[:, k].copy() for k, name in enumerate(names)})
 
     def occluded(self, origins, directions, tnear=0.0, tfar=np.inf, accel="bvh",
                  precision="float64", threads=None, **accel_params) -> np.ndarray:
@@ -381,7 +395,7 @@ def _range(kind, lo, hi):
 def accelerator_params(name: str) -> dict:
     """Parameter definitions of an accelerator: name -> dict(type, default, range, choices, doc);
     range is (lo, hi), inclusive, for numbers and None for a choice."""
-    for acc, _doc, _origin, params in _core.accelerators():
+    for acc, _doc, _origin, params, _counters in _core.accelerators():
         if acc == name:
             return {p[0]: {"type": p[1], "default": p[2],
                            "range": None if p[1] == "choice" else _range(p[1], p[3], p[4]),

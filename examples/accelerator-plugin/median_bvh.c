@@ -33,7 +33,7 @@ static const tr_param_def mb_params[] = {
 };
 
 static const tr_plugin mb_plugin = {
-    TR_ACCEL_ABI_VERSION,
+    TR_PLUGIN_HEAD,
     { "median_bvh", "median-split BVH2 (examples/accelerator-plugin)", mb_params },
     { mb_build_f32, mb_intersect_f32, mb_occluded_f32, mb_free },
     { mb_build_f64, mb_intersect_f64, mb_occluded_f64, mb_free },

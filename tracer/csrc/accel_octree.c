@@ -458,6 +458,10 @@ static void oct_query(oct_ctx *X) {
     cells_test_extra(X->s, X->T->extra, X->T->nextra, X->r, X->h, X->c, X->any);
 }
 
+/* The octree's own per-ray counter (hits.counters["max_siblings"], also hits.max_siblings). */
+enum { OCT_COUNTER_MAX_SIBLINGS };
+static const char *const oct_counters[] = { "max_siblings", NULL };
+
 static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     cells_mailbox mb;
@@ -467,9 +471,7 @@ static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *ra
         X.r = &rays[j]; X.h = &hits[j]; X.c = &c[j];
         oct_query(&X);
         cells_mb_clear(&mb);
-#ifdef TR_COUNTERS_MAX_SIBLINGS
-        c[j].max_siblings = X.max_sib;
-#endif
+        c[j].extra[OCT_COUNTER_MAX_SIBLINGS] = X.max_sib;
     }
 }
 
@@ -569,6 +571,6 @@ static const tr_param_def oct_params[] = {
 
 static const tr_accel TR_SUF(tr_accel_octree) = {
     { "octree", "the paper's dynamic octree (section 2.2), adjacency-graph or parametric walk",
-      oct_params },
+      oct_params, oct_counters },
     oct_build, oct_intersect, oct_occluded, oct_free
 };

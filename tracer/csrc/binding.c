@@ -72,8 +72,8 @@ static void accel_destructor(PyObject *cap) {
 static scene_obj *as_scene(PyObject *cap) { return PyCapsule_GetPointer(cap, "tracer.scene"); }
 static accel_obj *as_accel(PyObject *cap) { return PyCapsule_GetPointer(cap, "tracer.accel"); }
 
-/* ---- accelerators() -> [(name, doc, origin, [(param, type, default, lo, hi, choices, doc), ...])]
- * in registry order. */
+/* ---- accelerators() -> [(name, doc, origin, [(param, type, default, lo, hi, choices, doc), ...],
+ * (extra counter names))] in registry order. */
 static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
     PyObject *list = PyList_New(0);
     if (!list) return NULL;
@@ -103,7 +103,14 @@ static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
             }
             Py_DECREF(item);
         }
-        PyObject *entry = Py_BuildValue("(sssN)", info->name, info->doc, e->origin, params);
+        PyObject *counters = PyTuple_New(0);
+        for (int k = 0; counters && info->counters && info->counters[k]; k++) {
+            PyObject *name = PyUnicode_FromString(info->counters[k]);
+            if (!name || _PyTuple_Resize(&counters, k + 1) != 0) { Py_XDECREF(name); Py_CLEAR(counters); break; }
+            PyTuple_SET_ITEM(counters, k, name);
+        }
+        if (!counters) { Py_DECREF(params); Py_DECREF(list); return NULL; }
+        PyObject *entry = Py_BuildValue("(sssNN)", info->name, info->doc, e->origin, params, counters);
         if (!entry || PyList_Append(list, entry) != 0) { Py_XDECREF(entry); Py_DECREF(list); return NULL; }
         Py_DECREF(entry);
     }
@@ -308,7 +315,8 @@ static int rays_in(buffers *b, PyObject *O, PyObject *D, PyObject *tn, PyObject 
     return 0;
 }
 
-/* ---- intersect(scene, accel, O, D, tnear, tfar, t, geom, prim, u, v, ng, nodes, cells, prims, max_siblings, threads) */
+/* ---- intersect(scene, accel, O, D, tnear, tfar, t, geom, prim, u, v, ng, nodes, cells, prims, extra, threads);
+ * extra: (n, TR_MAX_EXTRA_COUNTERS) int64, the accelerator's own counters */
 static PyObject *py_intersect(PyObject *self, PyObject *args) {
     PyObject *scap, *acap, *O, *D, *tn, *tf, *t, *gid, *pid, *u, *v, *ng, *nodes, *cells, *prims, *sib;
     int nthreads;
@@ -327,7 +335,7 @@ static PyObject *py_intersect(PyObject *self, PyObject *args) {
     if (nodes != Py_None) {
         if (!(out.nodes = buf(&b, nodes, 'q', in.n, 1, "nodes")) || !(out.cells = buf(&b, cells, 'q', in.n, 1, "cells")) ||
             !(out.prims = buf(&b, prims, 'q', in.n, 1, "prims")) ||
-            !(out.max_siblings = buf(&b, sib, 'q', in.n, 1, "max_siblings")))
+            !(out.extra = buf(&b, sib, 'q', TR_MAX_EXTRA_COUNTERS * in.n, 1, "extra counters")))
             goto fail;
     }
     tr_status rc;
@@ -549,6 +557,14 @@ static PyObject *py_register_plugin(PyObject *self, PyObject *args) {
                      origin, pl->abi_version, TR_ACCEL_ABI_VERSION);
         return NULL;
     }
+    if (pl->sizes[0] != (int)sizeof(tr_plugin) || pl->sizes[1] != (int)sizeof(tr_counters) ||
+        pl->sizes[2] != (int)sizeof(tr_ray_f64)) {
+        PyErr_Format(PyExc_ValueError, "%s: built against another copy of tracer/accel.h (sizes %d, %d, "
+                     "%d; this tracer: %d, %d, %d); rebuild it against tracer.get_include()", origin,
+                     pl->sizes[0], pl->sizes[1], pl->sizes[2], (int)sizeof(tr_plugin),
+                     (int)sizeof(tr_counters), (int)sizeof(tr_ray_f64));
+        return NULL;
+    }
     if (!pl->f32.build || !pl->f32.intersect || !pl->f32.occluded || !pl->f32.free ||
         !pl->f64.build || !pl->f64.intersect || !pl->f64.occluded || !pl->f64.free) {
         PyErr_Format(PyExc_ValueError, "%s: its tr_plugin table has a NULL function", origin);
@@ -607,18 +623,19 @@ static const tr_param_def bad_twice[] = {
     { "size", TR_PARAM_INT, 1, 0, 9, NULL, "" }, { "size", TR_PARAM_INT, 1, 0, 9, NULL, "" }, TR_PARAM_END };
 static const tr_param_def bad_default[] = { { "size", TR_PARAM_INT, 10, 0, 9, NULL, "" }, TR_PARAM_END };
 static const tr_param_def good_params[] = { TR_PARAM_END };
+static const char *const bad_counters[] = { "a", "b", "c", "d", "e", NULL };
 static const tr_accel_info bad_infos[] = {
     { "unterminated", "", bad_unterminated }, { "twice", "", bad_twice }, { "baddefault", "", bad_default },
-    { "dup", "", good_params }, { "bvh", "", good_params } };
+    { "dup", "", good_params }, { "bvh", "", good_params }, { "counters", "", good_params, bad_counters } };
 
 static PyObject *py_registry_check(PyObject *self, PyObject *arg) {
     const char *which = PyUnicode_AsUTF8(arg);
     if (!which) return NULL;
     const tr_accel_info *i0 = &bad_infos[0], *i1 = &bad_infos[1], *i2 = &bad_infos[2], *i3 = &bad_infos[3],
-                        *i4 = &bad_infos[4];
+                        *i4 = &bad_infos[4], *i5 = &bad_infos[5];
     const tr_accel_info *unterminated[] = { i0, NULL }, *twice[] = { i1, NULL }, *baddef[] = { i2, NULL },
                         *dup[] = { i3, i3, NULL }, *taken[] = { i4, NULL }, *shorter[] = { i3, NULL },
-                        *longer[] = { i3, i2, NULL };
+                        *longer[] = { i3, i2, NULL }, *counters[] = { i5, NULL };
     const tr_accel_info *const *f32, *const *f64;
     if (!strcmp(which, "unterminated")) f32 = f64 = unterminated;
     else if (!strcmp(which, "duplicate_param")) f32 = f64 = twice;
@@ -626,9 +643,10 @@ static PyObject *py_registry_check(PyObject *self, PyObject *arg) {
     else if (!strcmp(which, "duplicate")) f32 = f64 = dup;
     else if (!strcmp(which, "taken")) f32 = f64 = taken;
     else if (!strcmp(which, "precisions_differ")) { f32 = longer; f64 = shorter; }
+    else if (!strcmp(which, "too_many_counters")) f32 = f64 = counters;
     else {
         PyErr_Format(PyExc_ValueError, "case must be unterminated, duplicate_param, bad_default, "
-                     "duplicate, taken or precisions_differ, got '%s'", which);
+                     "duplicate, taken, precisions_differ or too_many_counters, got '%s'", which);
         return NULL;
     }
     char err[TR_ERRLEN] = "";
@@ -663,5 +681,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         PyErr_Format(PyExc_ImportError, "tracer._core: %s", err);
         return NULL;
     }
-    return PyModule_Create(&module);
+    PyObject *m = PyModule_Create(&module);
+    if (m && PyModule_AddIntConstant(m, "MAX_EXTRA_COUNTERS", TR_MAX_EXTRA_COUNTERS) != 0) Py_CLEAR(m);
+    return m;
 }

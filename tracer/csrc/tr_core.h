@@ -87,7 +87,7 @@ typedef struct {
 typedef struct {
     double *t; int32_t *geom_id, *prim_id; double *u, *v, *ng;   /* ng (n, 3) */
     int64_t *nodes, *cells, *prims;   /* per-ray counters, or NULL */
-    int64_t *max_siblings;            /* per ray, or NULL (with the counters) */
+    int64_t *extra;                   /* (n, TR_MAX_EXTRA_COUNTERS), or NULL (with the counters) */
 } tr_hits_out;
 
 /* ---- a tree built outside the core (accel_tree.c; tracer/registry.py's tr.Tree) ------------- */

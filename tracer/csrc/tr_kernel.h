@@ -46,8 +46,8 @@ typedef TR_SUF(tr_ray) tr_ray;     /* unit direction; fields in tracer/accel.h *
 
 typedef TR_SUF(tr_hit) tr_hit;     /* the cheap hit record; shading data is built after */
 
-/* Per-ray counters: tr_counters (tracer/accel.h). The octree fills max_siblings. */
-#define TR_COUNTERS_MAX_SIBLINGS 1
+/* Per-ray counters: tr_counters (tracer/accel.h); an accelerator names its extra ones in
+ * tr_accel_info.counters (the octree: max_siblings). */
 
 typedef struct {
     int kind, smooth;

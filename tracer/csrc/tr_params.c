@@ -45,6 +45,14 @@ tr_status tr_accel_info_check(const tr_accel_info *info, int *nparams, char *err
         snprintf(err, TR_ERRLEN, "accelerator '%s' has no %s", name, info->doc ? "parameter table" : "doc string");
         return TR_ERR_VALUE;
     }
+    for (int k = 0; info->counters && info->counters[k]; k++) {
+        if (k == TR_MAX_EXTRA_COUNTERS || !valid_name(info->counters[k])) {
+            snprintf(err, TR_ERRLEN, "accelerator '%s': %s", name, k == TR_MAX_EXTRA_COUNTERS
+                     ? "more than TR_MAX_EXTRA_COUNTERS extra counters (or no NULL at their end)"
+                     : "an extra counter's name is not a valid name");
+            return TR_ERR_VALUE;
+        }
+    }
     int n = 0;
     while (n < TR_MAX_PARAMS && info->params[n].name) n++;
     if (n == TR_MAX_PARAMS && info->params[n].name) {

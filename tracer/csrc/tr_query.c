@@ -70,7 +70,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             out->u[i] = 0; out->v[i] = 0;
             out->ng[3 * i] = out->ng[3 * i + 1] = out->ng[3 * i + 2] = 0;
             if (out->nodes) out->nodes[i] = out->cells[i] = out->prims[i] = 0;
-            if (out->max_siblings) out->max_siblings[i] = 0;
+            if (out->extra) memset(out->extra + TR_MAX_EXTRA_COUNTERS * i, 0, sizeof cnt[0].extra);
             if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len[n]))
                 continue;
             hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
@@ -82,7 +82,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
         for (int j = 0; j < n; j++) {
             const int64_t k = id[j];
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
-            if (out->max_siblings) out->max_siblings[k] = cnt[j].max_siblings;
+            if (out->extra) memcpy(out->extra + TR_MAX_EXTRA_COUNTERS * k, cnt[j].extra, sizeof cnt[j].extra);
             if (hits[j].prim < 0) continue;
             const int32_t p = hits[j].prim, g = q->s->geom[p];
             real t = hits[j].t;

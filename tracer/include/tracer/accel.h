@@ -49,11 +49,16 @@ typedef struct {
 #define TR_PARAM_END { NULL, TR_PARAM_INT, 0, 0, 0, NULL, NULL }
 #define TR_MAX_PARAMS 16    /* at most this many parameters per accelerator */
 
+#define TR_MAX_EXTRA_COUNTERS 4   /* an accelerator's own per-ray counters (tr_counters.extra) */
+
 /* What every accelerator tells about itself. */
 typedef struct {
     const char *name;             /* registry name: letters, digits, '_' */
     const char *doc;              /* one line */
     const tr_param_def *params;   /* table ended by TR_PARAM_END */
+    /* Names of its own per-ray counters, in tr_counters.extra order, ended by NULL; or NULL
+     * for none. With stats=True they come back as hits.counters[name]. */
+    const char *const *counters;
 } tr_accel_info;
 
 /* The parameter values of one build, checked against the table by the core. */
@@ -89,7 +94,8 @@ typedef struct {
     int64_t nodes;          /* nodes entered */
     int64_t cells;          /* cells or leaves entered */
     int64_t prims;          /* primitive tests */
-    int64_t max_siblings;   /* most children entered under one parent (a maximum; octree) */
+    int64_t extra[TR_MAX_EXTRA_COUNTERS];   /* the accelerator's own (tr_accel_info.counters);
+                                               each starts at 0 for every ray */
 } tr_counters;
 
 /* ---- the types of one precision ------------------------------------------------------------
@@ -178,11 +184,16 @@ TR_ACCEL_TYPES(double, f64, (DBL_EPSILON * 0.5), DBL_MAX)
  * it in the entry-point group "tracer.accelerators" (examples/accelerator-plugin/). */
 typedef struct {
     int abi_version;          /* TR_ACCEL_ABI_VERSION the plugin was compiled with */
-    tr_accel_info info;       /* name, doc, parameters */
+    int sizes[3];             /* sizeof tr_plugin, tr_counters, tr_ray_f64 as it was compiled:
+                                 a stale copy of this header is caught even at the same version */
+    tr_accel_info info;       /* name, doc, parameters, counters */
     tr_accel_table_f32 f32;   /* the float32 accelerator */
     tr_accel_table_f64 f64;   /* the float64 accelerator */
 } tr_plugin;
 
 #define TR_PLUGIN_CAPSULE "tracer.accelerator"
+/* The first two members of every tr_plugin: { TR_PLUGIN_HEAD, { "name", "doc", params }, ... } */
+#define TR_PLUGIN_HEAD TR_ACCEL_ABI_VERSION, \
+    { (int)sizeof(tr_plugin), (int)sizeof(tr_counters), (int)sizeof(tr_ray_f64) }
 
 #endif
