@@ -42,6 +42,10 @@ def test_example_plugin_is_listed_and_agrees_with_brute_force(precision):
         scene.occluded(O, D, tnear=tnear, tfar=tfar, accel="median_bvh", precision=precision),
         scene.occluded(O, D, tnear=tnear, tfar=tfar, accel="brute", precision=precision))
     assert scene.build("median_bvh", precision=precision)["nodes"] >= 1
+    scene.add_point_light((2, 4, 3), intensity=30)
+    cam = tr.Camera((0, 1, 5), (0, 0, 0), (0, 1, 0), 40)
+    np.testing.assert_array_equal(tr.render(scene, cam, 24, 16, accel="median_bvh", precision=precision),
+                                  tr.render(scene, cam, 24, 16, accel="brute", precision=precision))
 
 
 def _build_variant(tmp, module, edits, accel_name):

@@ -133,6 +133,11 @@ def test_python_bvh_everywhere(py_bvh):
     a = tr.render(scene, cam, 32, 24, accel=py_bvh, precision="float32")
     b = tr.render(scene, cam, 32, 24, accel="brute", precision="float32")
     np.testing.assert_array_equal(a, b)
+    O, D = random_rays(13, 3000)
+    one = scene.intersect(O, D, accel=py_bvh, threads=1, stats=True)
+    two = scene.intersect(O, D, accel=py_bvh, threads=2, stats=True)
+    for name in ("t", "geom_id", "prim_id", "u", "v", "ng", "nodes_visited", "prims_tested"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
     empty = tr.Scene()
     assert np.all(empty.intersect(np.zeros((3, 3)), np.ones((3, 3)), accel=py_bvh).geom_id == -1)
 
