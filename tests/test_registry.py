@@ -1,5 +1,6 @@
 """The accelerator registry: its checks at import, Python-built trees (tr.register_accelerator,
 tr.Tree) and their agreement with brute force, and the public primitive bounds."""
+import os
 import subprocess
 import sys
 import textwrap
@@ -213,7 +214,6 @@ def test_bad_trees_are_refused_naming_the_node():
                 raise AssertionError(case + ": accepted")
         print("ok")
     """)
-    import os
     from pathlib import Path
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent),
                                                           os.environ.get("PYTHONPATH", "")])}
@@ -244,3 +244,36 @@ def test_accelerators_report_their_own_counters():
     assert bvh_hits.counters == {} and np.all(bvh_hits.max_siblings == 0)
     assert scene.intersect(O, D, accel="octree").counters is None
     assert scene.intersect(O, D, accel="octree").max_siblings is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("file, old, new, message", [
+    ("accel_grid.c", '{ "grid", "uniform grid', '{ "bvh", "uniform grid',
+     "built-in registry: accelerator 'bvh' is listed twice (entries 3 and 4)"),
+    ("accel_grid.c", "    TR_PARAM_END\n", '    { "resolution", TR_PARAM_INT, 0, 0, 1024, NULL, "" },\n    TR_PARAM_END\n',
+     "accelerator 'grid': parameter 1 ('resolution') appears twice"),
+])
+def test_a_bad_builtin_table_is_an_import_error(tmp_path, file, old, new, message):
+    # The core built with one bad table: importing it raises ImportError naming the table.
+    import shutil
+    import sysconfig
+    from pathlib import Path
+    if shutil.which("gcc") is None:
+        pytest.skip("no gcc")
+    root = Path(__file__).resolve().parent.parent
+    pkg = tmp_path / "tracer"
+    shutil.copytree(root / "tracer", pkg, ignore=shutil.ignore_patterns("*.so", "__pycache__"))
+    src = pkg / "csrc" / file
+    text = src.read_text()
+    assert old in text
+    src.write_text(text.replace(old, new, 1))
+    sources = [str(pkg / "csrc" / f) for f in ("binding.c", "tr_float.c", "tr_double.c", "tr_threads.c", "tr_params.c")]
+    so = pkg / f"_core{sysconfig.get_config_var('EXT_SUFFIX')}"
+    run = subprocess.run(["gcc", "-std=c11", "-O0", "-shared", "-fPIC", f"-I{pkg / 'csrc'}", f"-I{pkg / 'include'}",
+                          f"-I{sysconfig.get_paths()['include']}", *sources, "-o", str(so), "-lpthread", "-lm"],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    run = subprocess.run([sys.executable, "-P", "-c", "import tracer"], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert run.returncode == 1, (run.returncode, run.stderr[-2000:])
+    assert "ImportError: tracer._core: " + message in run.stderr, run.stderr[-2000:]
