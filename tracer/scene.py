@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _core
+from . import _core, registry
 from . import shapes as _shapes
 from .materials import as_material
 from .validate import real_array, real_number, unit_rows
@@ -45,16 +45,27 @@ class Geometry:
 
 
 class Hits:
-    """Closest hits of a batch of rays: t, geom_id, prim_id, u, v, ng (and counters)."""
+    """Closest hits of a batch of rays: t, geom_id, prim_id, u, v, ng; with stats=True also the
+    counters nodes_visited, cells_visited, prims_tested and the accelerator's own in `counters`
+    (name -> per-ray array; the octree's max_siblings)."""
     __slots__ = ("t", "geom_id", "prim_id", "u", "v", "ng",
-                 "nodes_visited", "cells_visited", "prims_tested", "max_siblings")
+                 "nodes_visited", "cells_visited", "prims_tested", "counters")
 
-    def __init__(self, t, geom_id, prim_id, u, v, ng, counters=None):
+    def __init__(self, t, geom_id, prim_id, u, v, ng, counters=None, extra=None):
         self.t, self.geom_id, self.prim_id, self.u, self.v, self.ng = t, geom_id, prim_id, u, v, ng
         if counters is None:
-            self.nodes_visited = self.cells_visited = self.prims_tested = self.max_siblings = None
+            self.nodes_visited = self.cells_visited = self.prims_tested = self.counters = None
         else:
-            self.nodes_visited, self.cells_visited, self.prims_tested, self.max_siblings = counters
+            self.nodes_visited, self.cells_visited, self.prims_tested = counters
+            self.counters = dict(extra or {})
+
+    @property
+    def max_siblings(self):
+        """The octree's most sibling octants entered under one parent, per ray (zeros for the
+        other accelerators; None without stats)."""
+        if self.counters is None:
+            return None
+        return self.counters.get("max_siblings", np.zeros(len(self.t), np.int64))
 
     def __len__(self):
         return len(self.t)
@@ -307,7 +318,11 @@ class Scene:
             if entry is None:
                 core = self._core(bits)
                 t0 = time.perf_counter()
-                capsule, stats = _core.accel_build(core, accel, params)
+                if registry.python_build(accel) is not None:
+                    capsule, stats = registry.build_tree(core, accel, params,
+                                                         self._prim_bounds(bits))
+                else:
+                    capsule, stats = _core.accel_build(core, accel, params)
                 stats["time"] = time.perf_counter() - t0
                 entry = self._accels[key] = (capsule, stats)
             return entry[0]
@@ -316,6 +331,22 @@ class Scene:
         """(C scene, accelerator) of one state of the scene, for one query."""
         with self._lock:
             return self._core(bits), self._accel(accel, bits, params)
+
+    def _prim_bounds(self, bits: int) -> np.ndarray:
+        raw = _core.prim_bounds(self._core(bits))
+        return np.frombuffer(raw, np.float64).reshape(-1, 2, 3).copy()
+
+    def prim_bounds(self, precision: str = "float64") -> np.ndarray:
+        """Each primitive's box as the core sees it in that precision: (N, 2, 3) float64, lo then
+        hi; inf or NaN where a primitive is unbounded there (a float32 sphere at 1e300).
+        Primitives are numbered geometry by geometry, a mesh's triangles in face order."""
+        return self._prim_bounds(_precision(precision))
+
+    def prim_centroids(self, precision: str = "float64") -> np.ndarray:
+        """Centres of prim_bounds(precision): (N, 3) float64 (inf or NaN where unbounded)."""
+        b = self.prim_bounds(precision)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return 0.5 * b[:, 0] + 0.5 * b[:, 1]
 
     def build(self, accel: str = "bvh", precision: str = "float64", **accel_params) -> dict:
         """Build (or rebuild) an accelerator now; returns its build statistics:
@@ -360,10 +391,13 @@ class Scene:
         t, u, v = np.empty(n), np.empty(n), np.empty(n)
         geom_id, prim_id = np.empty(n, np.int32), np.empty(n, np.int32)
         ng = np.empty((n, 3))
-        counters = tuple(np.empty(n, np.int64) for _ in range(4)) if stats else None
+        counters = tuple(np.empty(n, np.int64) for _ in range(3)) if stats else None
+        extra = np.empty((n, _core.MAX_EXTRA_COUNTERS), np.int64) if stats else None
         _core.intersect(core, cap, O, D, tn, tf, t, geom_id, prim_id, u, v, ng,
-                        *(counters or (None, None, None, None)), nthreads)
-        return Hits(t, geom_id, prim_id, u, v, ng, counters)
+                        *(counters or (None, None, None)), extra, nthreads)
+        names = registry.counter_names(accel) if stats else ()
+        return Hits(t, geom_id, prim_id, u, v, ng, counters,
+                    {name: extra[:, k].copy() for k, name in enumerate(names)})
 
     def occluded(self, origins, directions, tnear=0.0, tfar=np.inf, accel="bvh",
                  precision="float64", threads=None, **accel_params) -> np.ndarray:
@@ -398,14 +432,23 @@ class Scene:
 
 
 def accelerators() -> list[str]:
-    """Names of the accelerators in the C registry."""
-    return [name for name, _ in _core.accelerators()]
+    """Names of the accelerators: the built-in ones, then plugins and Python-built ones in the
+    order they were registered."""
+    return [name for name, *_ in _core.accelerators()]
+
+
+def _range(kind, lo, hi):
+    as_int = kind == "int"
+    return tuple(int(x) if as_int and np.isfinite(x) else x for x in (lo, hi))
 
 
 def accelerator_params(name: str) -> dict:
-    """Parameter definitions of an accelerator: name -> dict(type, default, choices, doc)."""
-    for acc, params in _core.accelerators():
+    """Parameter definitions of an accelerator: name -> dict(type, default, range, choices, doc);
+    range is (lo, hi), inclusive, for numbers and None for a choice."""
+    for acc, _doc, _origin, params, _counters in _core.accelerators():
         if acc == name:
-            return {p[0]: {"type": p[1], "default": p[2], "choices": p[3], "doc": p[4]}
+            return {p[0]: {"type": p[1], "default": p[2],
+                           "range": None if p[1] == "choice" else _range(p[1], p[3], p[4]),
+                           "choices": p[5], "doc": p[6]}
                     for p in params}
     raise ValueError(f"unknown accelerator {name!r}; valid: {', '.join(accelerators())}")

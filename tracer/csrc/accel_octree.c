@@ -240,11 +240,11 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     if (!T) return TR_ERR_NOMEM;
     ob_build B = { 0 };
     B.s = s;
-    B.max_objects = (int)p->v[0];
-    B.max_depth = (int)p->v[1];
-    T->paper = (int)p->v[2] == 1;
-    T->graph = (int)p->v[3] == 0;
-    const int probe = (int)p->v[4];
+    B.max_objects = (int)tr_param(p, "max_objects");
+    B.max_depth = (int)tr_param(p, "max_depth");
+    T->paper = (int)tr_param(p, "stop_rule") == 1;
+    T->graph = (int)tr_param(p, "traversal") == 0;
+    const int probe = (int)tr_param(p, "probe_rays");
     const int32_t n = s->nprims;
     tr_box root;
     T->extra = malloc((n ? n : 1) * sizeof *T->extra);
@@ -472,6 +472,10 @@ static void oct_query(oct_ctx *X) {
     cells_test_extra(X->s, X->T->extra, X->T->nextra, X->r, X->h, X->c, X->any);
 }
 
+/* The octree's own per-ray counter (hits.counters["max_siblings"], also hits.max_siblings). */
+enum { OCT_COUNTER_MAX_SIBLINGS };
+static const char *const oct_counters[] = { "max_siblings", NULL };
+
 static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     cells_mailbox mb;
@@ -481,9 +485,7 @@ static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *ra
         X.r = &rays[j]; X.h = &hits[j]; X.c = &c[j];
         oct_query(&X);
         cells_mb_clear(&mb);
-#ifdef TR_COUNTERS_MAX_SIBLINGS
-        c[j].max_siblings = X.max_sib;
-#endif
+        c[j].extra[OCT_COUNTER_MAX_SIBLINGS] = X.max_sib;
     }
 }
 
@@ -578,10 +580,11 @@ static const tr_param_def oct_params[] = {
     { "probe_rays", TR_PARAM_INT, 0, 0, 1000000, NULL,
       "measure the octants crossed by this many fixed random rays at build time "
       "(build statistics probe_*)" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_octree) = {
+static const tr_accel TR_SUF(tr_accel_octree) = {
     { "octree", "the paper's dynamic octree (section 2.2), adjacency-graph or parametric walk",
-      oct_params, 5 },
+      oct_params, oct_counters },
     oct_build, oct_intersect, oct_occluded, oct_free
 };

@@ -70,7 +70,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             out->u[i] = 0; out->v[i] = 0;
             out->ng[3 * i] = out->ng[3 * i + 1] = out->ng[3 * i + 2] = 0;
             if (out->nodes) out->nodes[i] = out->cells[i] = out->prims[i] = 0;
-            if (out->max_siblings) out->max_siblings[i] = 0;
+            if (out->extra) memset(out->extra + TR_MAX_EXTRA_COUNTERS * i, 0, sizeof cnt[0].extra);
             if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len[n]))
                 continue;
             hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
@@ -82,7 +82,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
         for (int j = 0; j < n; j++) {
             const int64_t k = id[j];
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
-            if (out->max_siblings) out->max_siblings[k] = cnt[j].max_siblings;
+            if (out->extra) memcpy(out->extra + TR_MAX_EXTRA_COUNTERS * k, cnt[j].extra, sizeof cnt[j].extra);
             if (hits[j].prim < 0) continue;
             const int32_t p = hits[j].prim, g = q->s->geom[p];
             real t = hits[j].t;
@@ -124,7 +124,8 @@ static void occluded_range(void *vctx, int64_t begin, int64_t end, int tid) {
 typedef struct { const tr_accel *acc; void *state; } accel_handle;
 
 static const tr_accel *accel_table(int index) {
-    return (const tr_accel *)TR_SUF(tr_accels)[index];
+    const tr_accel_entry *e = tr_accel_at(index);
+    return e->kind == TR_ACCEL_PLUGIN ? &TR_SUF(tr_accel_plugin) : e->impl[TR_PRECISION == 64];
 }
 
 tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
@@ -134,6 +135,18 @@ tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *
     if (!h) return TR_ERR_NOMEM;
     h->acc = accel_table(index);
     tr_status rc = h->acc->build(scene, p, &h->state, st, err);
+    if (rc != TR_OK) { free(h); return rc; }
+    *out = h;
+    return TR_OK;
+}
+
+tr_status TR_SUF(tr_tree_build)(const void *scene, const tr_tree_desc *t, void **out,
+                                tr_build_stats *st, char *err) {
+    *out = NULL;
+    accel_handle *h = calloc(1, sizeof *h);
+    if (!h) return TR_ERR_NOMEM;
+    h->acc = &TR_SUF(tr_accel_tree);
+    tr_status rc = tree_build(scene, t, &h->state, st, err);
     if (rc != TR_OK) { free(h); return rc; }
     *out = h;
     return TR_OK;
