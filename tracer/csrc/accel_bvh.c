@@ -21,7 +21,14 @@
  * of each child lane, then child[4], each a reference: >= 0 an inner child (a wide node
  * index), < 0 a leaf, ~(byte offset << 8 | count): a leaf of `count` primitives packed by
  * tr_prims.c (triangles four to a SIMD group) starting at that byte of `prims`. An empty lane
- * has an empty box (never hit) and child 0. The node array and the leaves start on a cache line.
+ * has an empty box and child 0 (the root, never anyone's child); the traversal masks such lanes
+ * out, because a slab test with NaN operands does not reject even an empty box. The node array
+ * and the leaves start on a cache line.
+ *
+ * Traversal stack: a wide node pushes at most 3 entries more than it pops (4 lanes hit, one
+ * followed), and each node is visited at most once per ray, so a tree whose inner wide nodes
+ * lie on at most D levels never needs more than 3 D + 1 entries. The build measures D and
+ * refuses a tree that would not fit BVH4_STACK (it cannot happen: D <= 72, see above).
  */
 
 typedef struct {
@@ -37,13 +44,14 @@ typedef struct {
 typedef struct {
     bvh4_node *nodes;      /* nodes[0] is the root */
     int32_t nnodes;
+    int32_t levels;        /* levels of inner wide nodes (the stack bound above) */
     int32_t *idx;          /* primitive indices in leaf order (build only) */
     unsigned char *prims;  /* the packed leaves, in node order (tr_prims.c) */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
 #define BVH_STACK 80
-#define BVH4_STACK 256   /* 3 entries per level of a tree at most 71 deep */
+#define BVH4_STACK 256   /* 3 entries per level of a tree at most 72 deep, plus one */
 #define BVH_MAX_BINS 64
 #define BVH_BLOCKS(n) (((n) + 3) / 4)   /* SAH intersection cost of n primitives */
 
@@ -70,8 +78,10 @@ static void wide_init(bvh4_node *w) {
     }
 }
 
-/* Fills wide node `wi` from binary node `bi` (recursively for its inner children). */
-static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
+/* Fills wide node `wi`, on inner level `level` (the root: 1), from binary node `bi`
+ * (recursively for its inner children). */
+static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t level) {
+    if (level > b->levels) b->levels = level;
     int32_t kids[4];
     int nk = 0;
     const bvh_node *root = &t->nodes[bi];
@@ -99,7 +109,7 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi) {
         else w->child[i] = b->nnodes++;
     }
     for (int i = 0; i < nk; i++)
-        if (t->nodes[kids[i]].count == 0) collapse(b, t, kids[i], (int32_t)w->child[i]);
+        if (t->nodes[kids[i]].count == 0) collapse(b, t, kids[i], (int32_t)w->child[i], level + 1);
 }
 
 static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
@@ -209,8 +219,14 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
     b->nnodes = 1;
     if (n == 0) wide_init(&b->nodes[0]);
-    else collapse(b, &t, 0, 0);
+    else collapse(b, &t, 0, 0, 1);
     free(t.nodes);
+    if (3 * (int64_t)b->levels + 1 > BVH4_STACK) {
+        snprintf(err, TR_ERRLEN, "bvh: %d levels of wide nodes need a traversal stack of %d "
+                 "entries, more than %d", b->levels, 3 * b->levels + 1, BVH4_STACK);
+        bvh_free(b);
+        return TR_ERR_INTERNAL;
+    }
     /* Pack the leaves (tr_prims.c) in node order, so that a node's leaves lie side by side;
      * a leaf reference then holds its byte offset. */
     int64_t bytes = 0;
@@ -261,8 +277,10 @@ static inline void wide_ray_init(wide_ray *wr, const tr_ray *r) {
 
 /* Slab tests of the ray against a wide node's four lanes, with the arithmetic and NaN rule of
  * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. An empty
- * lane (lo = REAL_MAX, hi = -REAL_MAX) is never hit: on each axis at least one of its two
- * planes gives a non-NaN distance that crosses the other. */
+ * lane (lo = REAL_MAX, hi = -REAL_MAX) fails the slab test of any ray with finite operands
+ * (on each axis at least one of its two planes gives a non-NaN distance that crosses the
+ * other); it is masked out as well (child 0), so that a ray with NaN operands, for which every
+ * slab test passes, still only visits real children. */
 static inline int wide_hit(const bvh4_node *w, const wide_ray *wr, real tfar, real tentry[4]) {
     v4 t0 = wr->tnear, t1 = v4_set1(tfar);
     for (int k = 0; k < 3; k++) {
@@ -272,7 +290,9 @@ static inline int wide_hit(const bvh4_node *w, const wide_ray *wr, real tfar, re
         t1 = v4_min(tf, t1);
     }
     v4_store(tentry, t0);
-    return v4_le(t0, t1);
+    const int used = (w->child[0] != 0) | (w->child[1] != 0) << 1 | (w->child[2] != 0) << 2
+                   | (w->child[3] != 0) << 3;
+    return v4_le(t0, t1) & used;
 }
 
 typedef struct { int64_t ref; real t; } bvh4_entry;

@@ -23,15 +23,23 @@ typedef struct {
     tr_render_stats *stats;     /* one per thread */
 } render_ctx;
 
-static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
+/* A ray from the renderer's own arithmetic; 0 (a miss) if it is not valid. As in
+ * tr_query.c's ray_init, a ray with a NaN or infinite origin or direction component, or a
+ * zero direction, never reaches an accelerator: a camera frame that overflowed, or a
+ * shading normal from float normals that overflowed to inf, gives such rays. */
+static int ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
     for (int k = 0; k < 3; k++) {
+        if (!isfinite(o[k]) || !isfinite(d[k])) return 0;
         r->o[k] = o[k];
         r->d[k] = d[k];
     }
+    if (d[0] == 0 && d[1] == 0 && d[2] == 0) return 0;
+    if (!(tfar > 0)) return 0;
     r->tnear = 0;
     r->tfar = tfar;
     ray_slab_setup(r);
     triangle_ray_setup(r);
+    return 1;
 }
 
 static void add_counters(tr_render_stats *st, const tr_counters *c) {
@@ -62,7 +70,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
                   int depth, double weight, double L[3]) {
     L[0] = L[1] = L[2] = 0;
     tr_ray r;
-    ray_make(&r, o, d, INFINITY);
+    if (!ray_make(&r, o, d, INFINITY)) return;
     tr_hit h = { r.tfar, 0, 0, -1 };
     tr_counters cnt = { 0 };
     c->acc->intersect(c->state, c->s, &r, 1, &h, &cnt);
@@ -97,7 +105,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
             if (!(slen > 0)) continue;
             for (int k = 0; k < 3; k++) sd[k] /= slen;
             tr_ray sr;
-            ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS));
+            if (!ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS))) continue;   /* no light */
             uint8_t blocked = 0;
             tr_counters sc = { 0 };
             c->acc->occluded(c->state, c->s, &sr, 1, &blocked, &sc);
