@@ -4,6 +4,11 @@
  * and allocates the outputs; this file checks the buffers' types and sizes, releases the GIL
  * around the work, and turns tr_status codes into Python exceptions. Scenes and accelerators
  * are PyCapsules; an accelerator's capsule keeps its scene's capsule alive.
+ *
+ * Ctrl-C: queries and renders run on the core's worker threads while the calling thread waits
+ * without the GIL; every TR_POLL_MS it takes the GIL back for PyErr_CheckSignals (tr_core.h,
+ * tr_interrupt). If a handler raises (KeyboardInterrupt), the workers stop and the call
+ * returns that exception.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -15,12 +20,30 @@ typedef struct { int bits; void *scene; } scene_obj;
 typedef struct { int bits; void *accel; PyObject *scene_capsule; } accel_obj;
 
 static PyObject *raise_status(tr_status rc, const char *err) {
+    if (rc == TR_CANCELLED && PyErr_Occurred()) return NULL;   /* the signal handler's error */
     PyObject *type = rc == TR_ERR_VALUE ? PyExc_ValueError
                    : rc == TR_ERR_NOMEM ? PyExc_MemoryError : PyExc_RuntimeError;
     if (rc == TR_ERR_NOMEM && (!err || !err[0])) return PyErr_NoMemory();
     PyErr_SetString(type, err && err[0] ? err : "internal error in the C core");
     return NULL;
 }
+
+/* ---- signals while the core works -------------------------------------------------------- */
+typedef struct { PyThreadState *ts; } signal_poll;
+
+/* tr_interrupt's poll: runs the Python signal handlers; nonzero if one raised. */
+static int poll_signals(void *vctx) {
+    signal_poll *p = vctx;
+    PyEval_RestoreThread(p->ts);
+    const int raised = PyErr_CheckSignals() != 0;
+    p->ts = PyEval_SaveThread();
+    return raised;
+}
+
+/* Around a call into the core: the GIL released, signals polled through `intr`. */
+#define CORE_CALL_BEGIN                                                                      \
+    { signal_poll sig_; tr_interrupt intr = { poll_signals, &sig_, 0 }; sig_.ts = PyEval_SaveThread();
+#define CORE_CALL_END PyEval_RestoreThread(sig_.ts); }
 
 /* ---- buffers ------------------------------------------------------------------------------ */
 static int get_buffer(PyObject *obj, Py_buffer *view, char fmt, Py_ssize_t count, int writable,
@@ -307,10 +330,10 @@ static PyObject *py_intersect(PyObject *self, PyObject *args) {
             goto fail;
     }
     tr_status rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_intersect_f32(s->scene, a->accel, &in, &out, nthreads)
-                       : tr_intersect_f64(s->scene, a->accel, &in, &out, nthreads);
-    Py_END_ALLOW_THREADS
+    CORE_CALL_BEGIN
+    rc = s->bits == 32 ? tr_intersect_f32(s->scene, a->accel, &in, &out, nthreads, &intr)
+                       : tr_intersect_f64(s->scene, a->accel, &in, &out, nthreads, &intr);
+    CORE_CALL_END
     release(&b);
     if (rc != TR_OK) return raise_status(rc, "");
     Py_RETURN_NONE;
@@ -334,10 +357,10 @@ static PyObject *py_occluded(PyObject *self, PyObject *args) {
         return NULL;
     }
     tr_status rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_occluded_f32(s->scene, a->accel, &in, blocked, nthreads)
-                       : tr_occluded_f64(s->scene, a->accel, &in, blocked, nthreads);
-    Py_END_ALLOW_THREADS
+    CORE_CALL_BEGIN
+    rc = s->bits == 32 ? tr_occluded_f32(s->scene, a->accel, &in, blocked, nthreads, &intr)
+                       : tr_occluded_f64(s->scene, a->accel, &in, blocked, nthreads, &intr);
+    CORE_CALL_END
     release(&b);
     if (rc != TR_OK) return raise_status(rc, "");
     Py_RETURN_NONE;
@@ -360,10 +383,10 @@ static PyObject *py_spawn(PyObject *self, PyObject *args) {
         return NULL;
     }
     tr_status rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_spawn_f32(s->scene, a->accel, &in, w, spawn, nthreads)
-                       : tr_spawn_f64(s->scene, a->accel, &in, w, spawn, nthreads);
-    Py_END_ALLOW_THREADS
+    CORE_CALL_BEGIN
+    rc = s->bits == 32 ? tr_spawn_f32(s->scene, a->accel, &in, w, spawn, nthreads, &intr)
+                       : tr_spawn_f64(s->scene, a->accel, &in, w, spawn, nthreads, &intr);
+    CORE_CALL_END
     release(&b);
     if (rc != TR_OK) return raise_status(rc, "");
     Py_RETURN_NONE;
@@ -378,7 +401,8 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
                           &depth, &min_weight, &y0, &y1, &nthreads, &image)) return NULL;
     scene_obj *s; accel_obj *a;
     if (get_pair(scap, acap, &s, &a) != 0) return NULL;
-    if (w < 1 || h < 1 || y0 < 0 || y1 > h || y0 >= y1 || spp < 1 || depth < 0 || !(min_weight >= 0)) {
+    if (w < 1 || h < 1 || y0 < 0 || y1 > h || y0 >= y1 || spp < 1 || depth < 0 || depth > TR_MAX_DEPTH
+        || !(min_weight >= 0)) {
         PyErr_SetString(PyExc_ValueError, "render: bad size, rows, spp, depth or min_weight");
         return NULL;
     }
@@ -409,10 +433,10 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
     tr_render_stats st;
     char err[TR_ERRLEN] = "";
     tr_status rc;
-    Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_render_f32(s->scene, a->accel, &rd, img, &st, nthreads, err)
-                       : tr_render_f64(s->scene, a->accel, &rd, img, &st, nthreads, err);
-    Py_END_ALLOW_THREADS
+    CORE_CALL_BEGIN
+    rc = s->bits == 32 ? tr_render_f32(s->scene, a->accel, &rd, img, &st, nthreads, err, &intr)
+                       : tr_render_f64(s->scene, a->accel, &rd, img, &st, nthreads, err, &intr);
+    CORE_CALL_END
     PyBuffer_Release(&mv); PyBuffer_Release(&lv);
     release(&b);
     if (rc != TR_OK) return raise_status(rc, err);
@@ -438,4 +462,8 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = { PyModuleDef_HEAD_INIT, "tracer._core",
                                      "C core of the tracer (see tracer/csrc/tr_core.h)", -1, methods };
 
-PyMODINIT_FUNC PyInit__core(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__core(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (m && PyModule_AddIntConstant(m, "MAX_DEPTH", TR_MAX_DEPTH) != 0) Py_CLEAR(m);
+    return m;
+}

@@ -8,6 +8,7 @@
 #ifndef TR_CORE_H
 #define TR_CORE_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -16,7 +17,8 @@ typedef enum {
     TR_OK = 0,
     TR_ERR_VALUE = 1,     /* bad argument: ValueError */
     TR_ERR_NOMEM = 2,     /* allocation failed: MemoryError */
-    TR_ERR_INTERNAL = 3   /* a bug: RuntimeError */
+    TR_ERR_INTERNAL = 3,  /* a bug: RuntimeError */
+    TR_CANCELLED = 4      /* tr_interrupt's poll asked to stop (the binding: its exception) */
 } tr_status;
 
 #define TR_ERRLEN 512
@@ -113,10 +115,25 @@ typedef struct {
     int nlights; const double *lights;         /* px, py, pz, Ir, Ig, Ib */
 } tr_render_desc;
 
+#define TR_MAX_DEPTH 1000   /* most specular bounces: each is a stack frame of tr_render.c's trace */
+
 typedef struct {
     int64_t primary, shadow, reflected, refracted, pruned;
     int64_t nodes, cells, prims;
 } tr_render_stats;
+
+/* ---- interruption (tr_threads.c) ------------------------------------------------------------
+ * A query or render given a tr_interrupt with a poll function runs its work on worker threads
+ * while the calling thread waits and calls poll(ctx) every TR_POLL_MS milliseconds. A nonzero
+ * answer sets `cancel`; the workers stop at their next check (every chunk of work, and in the
+ * renderer every ray) and the call returns TR_CANCELLED. A call whose work is a single chunk of
+ * queries runs on the calling thread, unpolled. */
+#define TR_POLL_MS 20
+typedef struct {
+    int (*poll)(void *ctx);
+    void *ctx;
+    atomic_int cancel;
+} tr_interrupt;
 
 /* ---- the per-precision entry points ------------------------------------------------------- */
 #define TR_DECLARE_API(S)                                                                     \
@@ -128,21 +145,26 @@ typedef struct {
                                  void **out, tr_build_stats *st, char *err);                  \
     void tr_accel_free_##S(void *accel);                                                      \
     tr_status tr_intersect_##S(const void *scene, const void *accel, const tr_rays_in *in,  \
-                               tr_hits_out *out, int nthreads);                              \
+                               tr_hits_out *out, int nthreads, tr_interrupt *intr);          \
     tr_status tr_occluded_##S(const void *scene, const void *accel, const tr_rays_in *in,   \
-                              uint8_t *blocked, int nthreads);                               \
+                              uint8_t *blocked, int nthreads, tr_interrupt *intr);           \
     tr_status tr_spawn_##S(const void *scene, const void *accel, const tr_rays_in *in,       \
-                           const double *w, double *spawn, int nthreads);                    \
+                           const double *w, double *spawn, int nthreads, tr_interrupt *intr);\
     tr_status tr_render_##S(const void *scene, const void *accel, const tr_render_desc *rd, \
-                            float *image, tr_render_stats *st, int nthreads, char *err);
+                            float *image, tr_render_stats *st, int nthreads, char *err,     \
+                            tr_interrupt *intr);
 TR_DECLARE_API(f32)
 TR_DECLARE_API(f64)
 
 /* ---- thread pool (tr_threads.c) ------------------------------------------------------------
  * Runs fn over [0, n) in chunks of `grain` items on `nthreads` threads. Chunks are handed out
  * dynamically, but every item's result depends only on the item, so the output never depends
- * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters). */
+ * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters).
+ * stack: 0, or the stack size in bytes the work needs; then it runs on threads created with
+ * that stack (never on the caller's, whose size is not known). intr: NULL, or see above.
+ * Returns TR_OK, TR_CANCELLED, or TR_ERR_NOMEM if no worker thread could be started. */
 typedef void (*tr_range_fn)(void *ctx, int64_t begin, int64_t end, int tid);
-void tr_parallel_for(int64_t n, int64_t grain, int nthreads, tr_range_fn fn, void *ctx);
+tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
+                          void *ctx, tr_interrupt *intr);
 
 #endif

@@ -147,19 +147,17 @@ void TR_SUF(tr_accel_free)(void *ptr) {
 }
 
 tr_status TR_SUF(tr_intersect)(const void *scene, const void *accel, const tr_rays_in *in,
-                               tr_hits_out *out, int nthreads) {
+                               tr_hits_out *out, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     query_ctx q = { scene, h->acc, h->state, in, out, NULL };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, intersect_range, &q);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, intersect_range, &q, intr);
 }
 
 tr_status TR_SUF(tr_occluded)(const void *scene, const void *accel, const tr_rays_in *in,
-                              uint8_t *blocked, int nthreads) {
+                              uint8_t *blocked, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     query_ctx q = { scene, h->acc, h->state, in, NULL, blocked };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, occluded_range, &q);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, occluded_range, &q, intr);
 }
 
 /* Spawn points: for each ray's closest hit, the origin a secondary ray leaving in direction
@@ -189,9 +187,8 @@ static void spawn_range(void *vctx, int64_t begin, int64_t end, int tid) {
 }
 
 tr_status TR_SUF(tr_spawn)(const void *scene, const void *accel, const tr_rays_in *in,
-                           const double *w, double *spawn, int nthreads) {
+                           const double *w, double *spawn, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     spawn_ctx sc = { { scene, h->acc, h->state, in, NULL, NULL }, w, spawn };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, spawn_range, &sc);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, spawn_range, &sc, intr);
 }

@@ -10,9 +10,18 @@
  * traced; it could add at most min_weight times the radiance it would have brought. This
  * bounds the ray tree when glass splits every ray in two (a glass object in a mirror box at
  * max_depth 50); min_weight = 0 traces the whole tree, as Mitsuba's Whitted integrator does.
+ *
+ * The recursion takes one stack frame of trace() per bounce: max_depth is at most TR_MAX_DEPTH
+ * (tr_core.h), and the render runs on worker threads whose stack holds RENDER_STACK_BASE plus
+ * RENDER_STACK_PER_BOUNCE per bounce (trace's frame is ~0.8 KB at -O3 and ~1.8 KB under ASan;
+ * the base covers the accelerators' walks and the primitive tests at the deepest bounce).
+ * Interruption: every ray first checks the caller's cancel flag (tr_interrupt), so that even a
+ * single pixel whose ray tree is astronomically large stops at once; the image is then void.
  */
 
 #define TR_PI 3.14159265358979323846
+#define RENDER_STACK_BASE (1 << 20)
+#define RENDER_STACK_PER_BOUNCE 4096
 
 typedef struct {
     const tr_scene *s;
@@ -21,6 +30,7 @@ typedef struct {
     const tr_render_desc *rd;
     float *image;
     tr_render_stats *stats;     /* one per thread */
+    const atomic_int *cancel;   /* NULL, or set when the caller asks to stop */
 } render_ctx;
 
 /* A ray from the renderer's own arithmetic; 0 (a miss) if it is not valid. As in
@@ -69,6 +79,7 @@ static double max3(double a, double b, double c) { return a > b ? (a > c ? a : c
 static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], const real d[3],
                   int depth, double weight, double L[3]) {
     L[0] = L[1] = L[2] = 0;
+    if (c->cancel && atomic_load_explicit(c->cancel, memory_order_relaxed)) return;
     tr_ray r;
     if (!ray_make(&r, o, d, INFINITY)) return;
     tr_hit h = { r.tfar, 0, 0, -1 };
@@ -191,19 +202,30 @@ static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
 }
 
 tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_render_desc *rd,
-                            float *image, tr_render_stats *out, int nthreads, char *err) {
+                            float *image, tr_render_stats *out, int nthreads, char *err,
+                            tr_interrupt *intr) {
     const tr_scene *s = scene;
     const accel_handle *h = accel;
     if (rd->nmaterials != s->ngeoms) {
         snprintf(err, TR_ERRLEN, "materials: %d given for %d geometries", rd->nmaterials, s->ngeoms);
         return TR_ERR_VALUE;
     }
+    if (rd->max_depth < 0 || rd->max_depth > TR_MAX_DEPTH) {
+        snprintf(err, TR_ERRLEN, "max_depth must be in [0, %d], got %d", TR_MAX_DEPTH, rd->max_depth);
+        return TR_ERR_VALUE;
+    }
     if (nthreads < 1) nthreads = 1;
     tr_render_stats *per = calloc(nthreads, sizeof *per);
     if (!per) return TR_ERR_NOMEM;
-    render_ctx c = { s, h->acc, h->state, rd, image, per };
+    render_ctx c = { s, h->acc, h->state, rd, image, per, intr ? &intr->cancel : NULL };
     const int64_t npix = (int64_t)(rd->row1 - rd->row0) * rd->width;
-    tr_parallel_for(npix, 16, nthreads, render_range, &c);
+    const size_t stack = RENDER_STACK_BASE + (size_t)(rd->max_depth + 1) * RENDER_STACK_PER_BOUNCE;
+    const tr_status rc = tr_parallel_for(npix, 16, nthreads, stack, render_range, &c, intr);
+    if (rc != TR_OK) {
+        free(per);
+        if (rc == TR_ERR_NOMEM) snprintf(err, TR_ERRLEN, "render: could not start a thread");
+        return rc;
+    }
     memset(out, 0, sizeof *out);
     for (int t = 0; t < nthreads; t++) {
         out->primary += per[t].primary; out->shadow += per[t].shadow;
