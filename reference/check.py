@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tracer.cli import nonnegative_int, parse_size   # the argument types of `tracer render`
+from tracer.cli import depth, nonnegative_int, parse_size   # the argument types of `tracer render`
 
 from . import MissingReference
 from . import compare
@@ -366,7 +366,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="accelerators to check (default: all of tr.accelerators())")
     parser.add_argument("--precision", nargs="+", action="extend",
                         choices=["float32", "float64"], help="precisions (default float64)")
-    parser.add_argument("--depth", type=nonnegative_int, metavar="N",
+    parser.add_argument("--depth", type=depth, metavar="N",
                         help="max_depth (default: the scene file's)")
     parser.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                         help="random secondary rays besides the camera rays (default 4096)")

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from .imageio import FORMATS, image_format, write_image
-from .render import render
+from .render import MAX_DEPTH, render
 from .scene import accelerator_params
 from .sceneio import SceneFileError, load_scene
 
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
 EXIT_FAILURE = 1   # the render or the output file failed
+EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT, as shells report it)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -58,6 +59,16 @@ def nonnegative_int(text: str) -> int:
     return n
 
 
+def depth(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= MAX_DEPTH:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {MAX_DEPTH}], got {text!r}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tracer", description="Whitted ray tracer: render TOML scene files "
@@ -75,10 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--spp", type=positive_int, metavar="N",
                         help="samples per pixel, a square: 1, 4, 9, 16, ...")
     render.add_argument("--size", type=parse_size, metavar="WxH", help="image size, e.g. 640x480")
-    render.add_argument("--depth", type=nonnegative_int, metavar="N",
-                        help="maximum number of specular bounces (max_depth)")
+    render.add_argument("--depth", type=depth, metavar="N",
+                        help=f"maximum number of specular bounces (max_depth, at most {MAX_DEPTH})")
     render.add_argument("--threads", type=positive_int, metavar="N",
-                        help="render threads (default: all cores; the image does not depend on it)")
+                        help="render threads (default and most: all cores; the image does not "
+                        "depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
     render.add_argument("--tessellate", type=positive_int, metavar="N",
                         help="render every analytic shape as a mesh of about N triangles")
@@ -179,7 +191,10 @@ def main(argv=None) -> int:
     if argv and argv[0] == "check":
         return run_check(argv[1:])
     args = build_parser().parse_args(argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,15 @@ from .scene import Scene, _precision, _threads
 
 RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
 MIN_WEIGHT = 1e-4   # default adaptive depth control; see render()
+MAX_DEPTH = _core.MAX_DEPTH   # most specular bounces (each is a C stack frame; tr_render.c)
+
+
+def check_max_depth(max_depth) -> int:
+    """max_depth as an int in [0, MAX_DEPTH]; ValueError naming it otherwise."""
+    ok = isinstance(max_depth, (int, np.integer)) and not isinstance(max_depth, bool)
+    if not ok or not 0 <= max_depth <= MAX_DEPTH:
+        raise ValueError(f"max_depth must be an integer in [0, {MAX_DEPTH}], got {max_depth!r}")
+    return int(max_depth)
 
 
 def _scene_tables(scene: Scene):
@@ -31,6 +40,9 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     Accelerator parameters go as keywords (accel="grid", resolution=32) or, for one whose name
     is also render's (the octree's max_depth), in accel_params={"max_depth": 12}.
 
+    max_depth: specular bounces, 0 to MAX_DEPTH (1000).
+    threads: None (all cores) or a positive integer, capped at os.cpu_count().
+    Ctrl-C stops the render within a fraction of a second (KeyboardInterrupt).
     progress: None (a bar only when the render takes more than ~2 s), True or False.
     stats: pass a dict to receive ray counts by type (primary, shadow, reflected, refracted,
     pruned) and traversal counters (nodes_visited, cells_visited, prims_tested).
@@ -44,8 +56,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     width, height = int(width), int(height)
     spp_side(spp)
-    if int(max_depth) != max_depth or max_depth < 0:
-        raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
+    max_depth = check_max_depth(max_depth)
     min_weight = float(min_weight)
     if not (min_weight >= 0 and np.isfinite(min_weight)):
         raise ValueError(f"min_weight must be a finite number >= 0, got {min_weight!r}")
@@ -64,7 +75,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     totals = {}
 
     def run(y0, y1):
-        s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), int(max_depth),
+        s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), max_depth,
                          min_weight, y0, y1, nthreads, image)
         for k, v in s.items():
             totals[k] = totals.get(k, 0) + v

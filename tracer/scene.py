@@ -83,13 +83,21 @@ def _vec3(value, name):
     return a
 
 
+MAX_THREADS = 2**31 - 1   # the C core's int
+
+
 def _threads(threads):
+    """Worker threads for one call: None -> os.cpu_count(); n in [1, MAX_THREADS] ->
+    min(n, os.cpu_count()). More threads than cores only cost start-up and switching time
+    (results never depend on the count), so such requests are capped rather than refused."""
+    cores = os.cpu_count() or 1
     if threads is None:
-        return os.cpu_count() or 1
-    n = int(threads)
-    if n != threads or n < 1:
-        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
-    return n
+        return cores
+    ok = isinstance(threads, (int, np.integer)) and not isinstance(threads, bool)
+    if not ok or not 1 <= threads <= MAX_THREADS:
+        raise ValueError(f"threads must be None or an integer in [1, {MAX_THREADS}] "
+                         f"(capped at the {cores} cores), got {threads!r}")
+    return int(min(threads, cores))
 
 
 def _precision(precision):

@@ -54,6 +54,7 @@ import numpy as np
 
 from . import camera as _camera
 from . import materials as _materials
+from .render import MAX_DEPTH
 from .scene import Scene, accelerators
 from .shapes import CURVES
 
@@ -146,6 +147,12 @@ def positive_int(value):
 @parser("a non-negative integer")
 def nonnegative_int(value):
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
+@parser(f"an integer in [0, {MAX_DEPTH}]")
+def depth(value):
+    ok = isinstance(value, int) and not isinstance(value, bool)
+    return value if ok and 0 <= value <= MAX_DEPTH else None
 
 
 @parser("a square number of samples per pixel (1, 4, 9, 16, ...)")
@@ -321,7 +328,7 @@ RENDER_KEYS = {
     "width": (positive_int, DEFAULT_SETTINGS["width"]),
     "height": (positive_int, DEFAULT_SETTINGS["height"]),
     "spp": (samples, DEFAULT_SETTINGS["spp"]),
-    "max_depth": (nonnegative_int, DEFAULT_SETTINGS["max_depth"]),
+    "max_depth": (depth, DEFAULT_SETTINGS["max_depth"]),
     "accel": (accel_name, DEFAULT_SETTINGS["accel"]),
     "precision": (choice(["float32", "float64"]), DEFAULT_SETTINGS["precision"]),
 }
