@@ -45,6 +45,16 @@ def test_camera_far_away_renders_for_every_accelerator():
     """))
 
 
+def test_camera_far_away_in_a_scene_file_does_not_crash_the_cli(tmp_path):
+    scene = tmp_path / "far.toml"
+    scene.write_text("[render]\nwidth = 8\nheight = 8\n[camera]\norigin = [0, 0, 1e155]\n"
+                     "[[spheres]]\n[[lights]]\nposition = [2, 2, 2]\n")
+    r = subprocess.run([sys.executable, "-m", "tracer.cli", "render", str(scene), "-o",
+                        str(tmp_path / "far.npy")], capture_output=True, text=True, timeout=120)
+    # An image (the camera frame computed or not), or a clean error; never a signal.
+    assert r.returncode in (0, 2) and "Traceback" not in r.stderr, f"rc={r.returncode}\n{r.stderr}"
+
+
 def test_nan_secondary_rays_from_overflowing_float32_normals():
     # Vertex normals of 1e39 are finite in float64 but inf in float32: the interpolated shading
     # normal, and the mirror ray made from it, are NaN. The renderer must treat such rays as
