@@ -144,6 +144,11 @@ def positive_int(value):
     return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
 
 
+@parser("a non-negative integer")
+def nonnegative_int(value):
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
 @parser(f"an integer in [0, {MAX_DEPTH}]")
 def depth(value):
     ok = isinstance(value, int) and not isinstance(value, bool)
