@@ -34,7 +34,7 @@ import numpy as np
 from . import __version__, distributed, sweep
 from .camera import MAX_PIXELS, MAX_SPP, image_size
 from .imageio import FORMATS, image_format, write_image
-from .render import render
+from .render import MAX_DEPTH, render
 from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 from .shapes import MAX_TRIANGLES
@@ -44,6 +44,7 @@ EXIT_OK = 0
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
 EXIT_FAILURE = 1   # the render or the output file failed; `check`: a tolerance is broken
 EXIT_INCOMPLETE = 3   # `check` compared no image: a reference is not installed, or not comparable
+EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT, as shells report it)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -100,6 +101,16 @@ def square_int(text: str) -> int:
     return n
 
 
+def depth(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if not 0 <= n <= MAX_DEPTH:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {MAX_DEPTH}], got {text!r}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tracer", description="Whitted ray tracer: render TOML scene files "
@@ -119,10 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"samples per pixel, a square: 1, 4, 9, 16, ... (at most {MAX_SPP})")
     render.add_argument("--size", type=parse_size, metavar="WxH",
                         help=f"image size, e.g. 640x480 (at most {MAX_PIXELS} pixels)")
-    render.add_argument("--depth", type=nonnegative_int, metavar="N",
-                        help="maximum number of specular bounces (max_depth)")
+    render.add_argument("--depth", type=depth, metavar="N",
+                        help=f"maximum number of specular bounces (max_depth, at most {MAX_DEPTH})")
     render.add_argument("--threads", type=positive_int, metavar="N",
-                        help="render threads (default: all cores; the image does not depend on it)")
+                        help="render threads (default and most: all cores; the image does not "
+                        "depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
     render.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
                         help="render every analytic shape as a mesh of about N triangles "
@@ -170,7 +182,7 @@ def add_check_arguments(check: argparse.ArgumentParser) -> None:
                        "has it (repeatable)")
     check.add_argument("--precision", nargs="+", action="extend",
                        choices=["float32", "float64"], help="precisions (default float64)")
-    check.add_argument("--depth", type=nonnegative_int, metavar="N",
+    check.add_argument("--depth", type=depth, metavar="N",
                        help="max_depth (default: the scene file's)")
     check.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                        help="random secondary rays besides the camera rays (default 4096)")
@@ -424,7 +436,10 @@ def _fail(message: str, status: int) -> int:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":

@@ -59,6 +59,7 @@ from . import camera as _camera
 from . import materials as _materials
 from . import shapes as _shapes
 from .meshio import FileProblem, load_mesh, read_limited
+from .render import MAX_DEPTH
 from .scene import Scene, accelerators
 from .shapes import CURVES
 from .validate import int_in_range, unit
@@ -154,6 +155,12 @@ def positive_int(value):
 @parser("a non-negative integer")
 def nonnegative_int(value):
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
+@parser(f"an integer in [0, {MAX_DEPTH}]")
+def depth(value):
+    ok = isinstance(value, int) and not isinstance(value, bool)
+    return value if ok and 0 <= value <= MAX_DEPTH else None
 
 
 @parser(f"a positive integer of at most {_camera.MAX_PIXELS} (pixels)")
@@ -333,7 +340,7 @@ RENDER_KEYS = {
     "width": (image_side, DEFAULT_SETTINGS["width"]),
     "height": (image_side, DEFAULT_SETTINGS["height"]),
     "spp": (samples, DEFAULT_SETTINGS["spp"]),
-    "max_depth": (nonnegative_int, DEFAULT_SETTINGS["max_depth"]),
+    "max_depth": (depth, DEFAULT_SETTINGS["max_depth"]),
     "accel": (accel_name, DEFAULT_SETTINGS["accel"]),
     "precision": (choice(["float32", "float64"]), DEFAULT_SETTINGS["precision"]),
 }

@@ -28,7 +28,8 @@ typedef enum {
     TR_OK = 0,
     TR_ERR_VALUE = 1,     /* bad argument: ValueError (message in err) */
     TR_ERR_NOMEM = 2,     /* allocation failed: MemoryError */
-    TR_ERR_INTERNAL = 3   /* a bug: RuntimeError */
+    TR_ERR_INTERNAL = 3,  /* a bug: RuntimeError */
+    TR_CANCELLED = 4      /* tr_interrupt's poll asked to stop (the binding: its exception) */
 } tr_status;
 
 #define TR_ERRLEN 512     /* bytes of every `char *err` message buffer */
