@@ -9,9 +9,10 @@
 """
 from .camera import Camera
 from .materials import Diffuse, Glass, Mirror
+from .plan import plan
 from .render import render
 from .scene import Hits, Scene, accelerator_params, accelerators
 
-__all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
+__all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render", "plan",
            "accelerators", "accelerator_params"]
 __version__ = "0.1.0"

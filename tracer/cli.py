@@ -4,6 +4,7 @@
                                         [--threads N] [--precision float32|float64]
     tracer check SCENE.toml ...         (reference.check: the tracer against Embree and Mitsuba)
     tracer sweep SWEEP.toml -o OUTDIR   (tracer.sweep: a matrix of scenes x accelerators x ...)
+    tracer plan SCENE.toml --max-error 1.0 -o planned.toml   (tracer.plan: the cheapest setup)
 
 `render` and `sweep` run in this process, or with --workers N / --scheduler ADDR on Dask
 (tracer.distributed; render then computes bands of rows on the workers, bit-identically).
@@ -25,7 +26,8 @@ import numpy as np
 
 from . import distributed, sweep
 from .imageio import FORMATS, image_format, write_image
-from .render import render
+from .plan import add_parser as add_plan_parser
+from .render import MIN_WEIGHT, render
 from .scene import accelerator_params
 from .sceneio import SceneFileError, load_scene
 
@@ -93,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     distributed.add_options(render)
     render.set_defaults(run=run_render)
     sweep.add_parser(commands)
+    add_plan_parser(commands)
 
     # `check` belongs to reference/check.py, which parses its own arguments (see main()).
     commands.add_parser(
@@ -133,7 +136,11 @@ def run_render(args) -> int:
     except SceneFileError as exc:
         return _fail(str(exc), EXIT_USAGE)
 
-    # Command-line options override the scene file's [render] table.
+    # Command-line options override the scene file's [render] table; its accel_params hold
+    # only for its own accelerator.
+    file_params = settings.pop("accel_params", {})
+    if args.accel not in (None, settings["accel"]):
+        file_params = {}
     overrides = {"accel": args.accel, "spp": args.spp, "max_depth": args.depth,
                  "precision": args.precision}
     settings.update({k: v for k, v in overrides.items() if v is not None})
@@ -142,9 +149,10 @@ def run_render(args) -> int:
 
     t0 = time.perf_counter()
     try:
-        params = accel_params(settings["accel"], args.accel_param)
+        params = {**file_params, **accel_params(settings["accel"], args.accel_param)}
         kw = dict(spp=settings["spp"], max_depth=settings["max_depth"], accel=settings["accel"],
-                  precision=settings["precision"], accel_params=params)
+                  precision=settings["precision"], accel_params=params,
+                  min_weight=settings.get("min_weight", MIN_WEIGHT))
         if args.workers or args.scheduler:      # bands of rows on Dask workers
             with distributed.executor(args.workers, args.scheduler) as ex:
                 image = distributed.render_tiles(ex, scene, camera, settings["width"],

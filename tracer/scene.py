@@ -32,6 +32,7 @@ class Geometry:
     normals: np.ndarray | None = None       # (V, 3) float64 vertex normals, for smooth shading
     smooth: bool = False
     params: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    shape: object = None                    # the tracer.shapes object of an analytic shape
 
     @property
     def center(self):
@@ -173,7 +174,8 @@ class Scene:
     def _add_shape(self, kind, shape, material, tessellate, smooth, closure) -> int:
         n = _shapes.tessellation_count(tessellate, closure)
         if n is None:
-            return self._add(Geometry(kind, as_material(material), params=shape.params()))
+            return self._add(Geometry(kind, as_material(material), params=shape.params(),
+                                      shape=shape))
         return self._add_tessellation(shape.tessellate(n), material, smooth)
 
     def _add_tessellation(self, mesh, material, smooth) -> int:

@@ -8,7 +8,8 @@
 A file names only what it uses; every key has a default except the few marked "required".
 
     [render]                      # width = 320, height = 240, spp = 1 (a square: 1, 4, 9, ...),
-                                  # max_depth = 5, accel = "bvh", precision = "float64"
+                                  # max_depth = 5, accel = "bvh", precision = "float64";
+                                  # optional min_weight (tr.render's), accel_params = {...}
     [camera]                      # origin = [0, 0, 5], target = [0, 0, 0], up = [0, 1, 0],
                                   # fov = 40 (vertical, degrees): the defaults of tr.Camera
     [materials.NAME]              # type = "diffuse" (default) | "mirror" | "glass"
@@ -54,7 +55,7 @@ import numpy as np
 
 from . import camera as _camera
 from . import materials as _materials
-from .scene import Scene, accelerators
+from .scene import Scene, accelerator_params, accelerators
 from .shapes import CURVES
 
 DEFAULT_SETTINGS = {
@@ -136,6 +137,18 @@ def number(value):
 @parser("a positive number")
 def positive(value):
     return float(value) if _is_number(value) and value > 0 else None
+
+
+@parser("a number >= 0")
+def nonnegative(value):
+    return float(value) if _is_number(value) and value >= 0 else None
+
+
+@parser("a table of accelerator parameters {name = value, ...}")
+def param_table(value):
+    ok = isinstance(value, dict) and all(
+        _is_number(v) or isinstance(v, str) for v in value.values())
+    return dict(value) if ok else None
 
 
 @parser("a positive integer")
@@ -324,6 +337,9 @@ RENDER_KEYS = {
     "max_depth": (nonnegative_int, DEFAULT_SETTINGS["max_depth"]),
     "accel": (accel_name, DEFAULT_SETTINGS["accel"]),
     "precision": (choice(["float32", "float64"]), DEFAULT_SETTINGS["precision"]),
+    # Optional: in settings only when the file gives them (tracer plan writes them).
+    "min_weight": (nonnegative, None),
+    "accel_params": (param_table, None),
 }
 
 
@@ -482,6 +498,14 @@ def load_scene(path, tessellate: int | None = None) -> tuple[Scene, _camera.Came
             raise top.at(name).error(f"unknown section; valid sections: {', '.join(SECTIONS)}")
 
     settings = read_table(data.get("render", {}), RENDER_KEYS, top.at("render"))
+    for key in ("min_weight", "accel_params"):
+        if settings[key] is None:
+            del settings[key]
+    valid = accelerator_params(settings["accel"])
+    for name in settings.get("accel_params", {}):
+        if name not in valid:
+            raise top.at("render").at("accel_params").at(name).error(
+                f"not a parameter of {settings['accel']!r}; valid: {', '.join(valid) or 'none'}")
     cam_values = read_table(data.get("camera", {}), CAMERA_KEYS, top.at("camera"))
     with tracer_errors(top.at("camera")):
         camera = _camera.Camera(**cam_values)
