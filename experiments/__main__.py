@@ -27,6 +27,7 @@ EXPERIMENTS = {
     "bench_core": "experiments.bench_core",
     "stability": "experiments.stability",
     "validation": "experiments.validation",
+    "plan": "experiments.plan",
     "index": "experiments.index",          # results/README.md, from what the others wrote: last
 }
 

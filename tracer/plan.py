@@ -62,8 +62,9 @@ def _xy_to_xyz(x, y):
 
 
 _D65 = _xy_to_xyz(0.3127, 0.3290)
-_PRIMARIES = np.stack([_xy_to_xyz(*p) for p in ((0.64, 0.33), (0.30, 0.60), (0.15, 0.06))], axis=1)
-SRGB_TO_XYZ = _PRIMARIES * np.linalg.solve(_PRIMARIES, _D65)    # the normalised primary matrix
+# IEC 61966-2-1's matrix, to four decimals as the standard (and colour-science) gives it.
+SRGB_TO_XYZ = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722],
+                        [0.0193, 0.1192, 0.9505]])
 
 
 def linear_srgb_to_lab(image) -> np.ndarray:
@@ -175,7 +176,8 @@ class Plan:
     revert: list = field(default_factory=list)    # each choice reverted: knob, error, time
     renders: dict = field(default_factory=dict)   # full, proxy, probes; seconds
     verified: list = field(default_factory=list)  # every full-size check: label, error, time
-    image: np.ndarray | None = None
+    image: np.ndarray | None = None               # the verified render
+    reference_image: np.ndarray | None = None
 
     @property
     def speedup(self) -> float | None:
@@ -285,28 +287,29 @@ class _Search:
         return time.perf_counter() > self.deadline
 
     def probe(self, gid, shape, rays) -> float:
-        """Predicted full-size seconds that geometry gid costs as `shape` ((N, smooth) or None):
-        the reference's primary rays that hit it (tiled to >= 20000), traced against it alone
-        (bvh, best of 5), x `rays`, the render's rays per such hit."""
+        """Predicted full-size seconds that geometry gid saves (< 0: costs) as the mesh `shape`
+        (N, smooth): the reference's primary rays that hit it (tiled to >= 10000), traced
+        against it alone, analytic and as the mesh, interleaved (bvh, best of 3 each), x
+        `rays`, the render's rays per such hit."""
         hit = self.ref_ids_full == gid
         if not hit.any():
             return 0.0
         O, D = self.camera.rays(*self.full)
         O, D = O.reshape(-1, 3)[hit], D.reshape(-1, 3)[hit]
-        reps = -(-20000 // len(O))
+        reps = -(-10000 // len(O))
         O, D = np.tile(O, (reps, 1)), np.tile(D, (reps, 1))
-        alone = Scene()
-        alone._add(self.scene.geometries[gid])
-        if shape is not None:
-            alone = variant(alone, {0: shape})
-        alone.build("bvh")
-        times = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            alone.intersect(O, D, accel="bvh", threads=self.threads)
-            times.append(time.perf_counter() - t0)
+        analytic = Scene()
+        analytic._add(self.scene.geometries[gid])
+        mesh = variant(analytic, {0: shape})
+        times = {}
+        for _ in range(3):
+            for name, alone in (("analytic", analytic), ("mesh", mesh)):
+                alone.build("bvh")
+                t0 = time.perf_counter()
+                alone.intersect(O, D, accel="bvh", threads=self.threads)
+                times.setdefault(name, []).append(time.perf_counter() - t0)
         self.counts["probes"] += 1
-        return min(times) / len(O) * int(hit.sum()) * rays
+        return (min(times["analytic"]) - min(times["mesh"])) / len(O) * int(hit.sum()) * rays
 
 
 def _check_args(scene, camera, width, height, max_error, metric, budget_s, margin, spp):
@@ -380,7 +383,6 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
     for gid in tessellable(scene):
         if s.out_of_time():
             break
-        t_analytic = s.probe(gid, None, rays_per_hit)
         levels = [("analytic", {}, ref_err, ref_time)]
         for smooth in (True, False):
             for n in LADDER:
@@ -388,9 +390,9 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                     break
                 shapes = {gid: (n, smooth)}
                 err, _, _ = s.measure({**ref, "shapes": shapes})
-                t_mesh = s.probe(gid, (n, smooth), rays_per_hit)
+                saved = s.probe(gid, (n, smooth), rays_per_hit)
                 levels.append((f"N={n} {'smooth' if smooth else 'flat'}", {"shapes": shapes},
-                               err, ref_time + t_mesh - t_analytic))
+                               err, ref_time - saved))
                 if err <= max_error / 4:         # finer meshes cost more and gain little
                     break
         knobs[f"shape {gid} ({scene.geometries[gid].kind})"] = levels
@@ -507,7 +509,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                 predicted_error=pred_err, predicted_time=pred_time, measured_error=measured_err,
                 measured_time=measured_time, reference_time=t_ref, met=met, message=message,
                 front=front, revert=revert, renders={**s.counts, "seconds": seconds},
-                verified=verified, image=image)
+                verified=verified, image=image, reference_image=ref_full)
 
 
 def _pareto(err, t) -> list[bool]:

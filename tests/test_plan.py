@@ -1,0 +1,191 @@
+"""tracer.plan: the cheapest configuration within an error target, verified (docs/plan.md)."""
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tracer as tr
+from tracer.plan import ciede2000, delta_e_2000, linear_srgb_to_lab, planned_toml
+from tracer.sceneio import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+W, H = 128, 96          # proxy 64x48
+
+LIGHTS = """
+[[lights]]
+position = [3, 5, 4]
+intensity = 60
+[[planes]]
+size = 10
+material = "floor"
+[materials.floor]
+albedo = 0.7
+[materials.red]
+albedo = [0.8, 0.2, 0.2]
+[materials.chrome]
+type = "mirror"
+reflectance = 0.9
+"""
+CAMERA = """
+[camera]
+origin = [0, 2, 5]
+target = [0, 0.5, 0]
+"""
+
+
+def write_scene(tmp_path, body, name="scene.toml", render="spp = 1\nmax_depth = 3\n"):
+    path = tmp_path / name
+    path.write_text(f"[render]\nwidth = {W}\nheight = {H}\n{render}" + CAMERA + LIGHTS
+                    + textwrap.dedent(body))
+    return path
+
+
+SUPER = """
+[[superellipsoids]]
+center = [-0.8, 0.6, 0]
+radii = 0.6
+e1 = 0.3
+e2 = 0.3
+material = "red"
+"""
+SPHERE = """
+[[spheres]]
+center = [0.8, 0.6, 0]
+radius = 0.6
+material = "{}"
+"""
+
+
+def plan_file(path, **kw):
+    scene, camera, settings = load_scene(path)
+    kw = {"spp": settings["spp"], "max_depth": settings["max_depth"], "budget_s": 120, **kw}
+    return tr.plan(scene, camera, settings["width"], settings["height"], **kw)
+
+
+def test_ciede2000_matches_colour_science():
+    compare = pytest.importorskip("reference.compare")
+    pytest.importorskip("colour")
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 1.2, (40, 30, 3)) ** 2
+    b = np.clip(a + rng.normal(0, 0.05, a.shape), 0, None)
+    b[:5] = a[:5]                                  # identical pixels give 0
+    b[5:8] = rng.uniform(0, 1, (3, 30, 3))         # and large differences
+    assert np.allclose(linear_srgb_to_lab(a), compare.linear_srgb_to_lab(a), atol=1e-9)
+    ours, theirs = delta_e_2000(b, a), compare.delta_e_2000(b, a)
+    assert np.abs(ours - theirs).max() < 1e-9
+    assert ours[:5].max() == 0 and ours[5:8].max() > 5
+
+
+def test_ciede2000_sharma_reference_pairs():
+    # Sharma, Wu & Dalal (2005), table 1: pairs 1, 7, 17 and 34 with their published values.
+    lab1 = [[50, 2.6772, -79.7751], [50, 0, 0], [50, 2.5, 0], [2.0776, 0.0795, -1.135]]
+    lab2 = [[50, 0, -82.7485], [50, -1, 2], [73, 25, -18], [0.9033, -0.0636, -0.5514]]
+    expected = [2.0425, 2.3669, 27.1492, 0.9082]
+    assert np.allclose(ciede2000(lab1, lab2), expected, atol=1e-4)
+
+
+def test_plan_meets_target_verified(tmp_path):
+    path = write_scene(tmp_path, SUPER + SPHERE.format("chrome"))
+    p = plan_file(path, max_error=1.0)
+    assert p.met, p.message
+    assert p.measured_error <= 1.0
+    assert p.reference["max_depth"] == 3 and p.reference["min_weight"] == 0
+    kinds = {g: p.config["shapes"].get(g) for g in (1, 2)}
+    assert kinds[2] is None                      # the sphere stays analytic
+    assert p.renders["full"] >= 2 and p.renders["proxy"] > 0
+    assert any(q["on_front"] for q in p.front)
+    assert {r["knob"] for r in p.revert} == {c[0] for c in p.choices}
+    assert "verified" in p.table()
+
+
+def test_scene_without_specular_surfaces_gets_depth_0(tmp_path):
+    path = write_scene(tmp_path, SUPER + SPHERE.format("red"))
+    p = plan_file(path, max_error=1.0)
+    assert p.reference["max_depth"] == 0 and p.config["max_depth"] == 0
+    assert not any(c[0] in ("max_depth", "min_weight") for c in p.choices)
+    assert p.met
+
+
+def test_spheres_only_stay_analytic(tmp_path):
+    spheres = SPHERE.format("red") + SPHERE.format("chrome").replace("0.8, 0.6", "-0.8, 0.6")
+    p = plan_file(write_scene(tmp_path, spheres), max_error=2.0)
+    assert p.config["shapes"] == {}
+    assert p.met
+
+
+def test_unmeetable_within_budget_is_clear_and_fails(tmp_path):
+    path = write_scene(tmp_path, SUPER)
+    p = plan_file(path, max_error=0.5, budget_s=0)
+    assert not p.met and p.measured_error is None
+    assert "not met within the budget of 0 s" in p.message
+    assert "best configuration found: reference" in p.message
+    out = subprocess.run([sys.executable, "-m", "tracer.cli", "plan", str(path), "--budget-s", "0",
+                          "-o", str(tmp_path / "p.toml")], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert out.returncode == 1
+    assert "not met within the budget" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_planned_file_renders_with_tracer_render_and_gives_the_reported_error(tmp_path):
+    path = write_scene(tmp_path, SUPER + SPHERE.format("chrome"))
+    p = plan_file(path, max_error=1.0)
+    assert p.met
+    planned = tmp_path / "out" / "planned.toml"
+    planned.parent.mkdir()
+    planned.write_text(planned_toml(p, path, planned))
+    text = planned.read_text()
+    assert "# Choices" in text
+    for gid, (n, smooth) in p.config["shapes"].items():
+        assert f"tessellate = {n}" in text
+    out = subprocess.run([sys.executable, "-m", "tracer.cli", "render", str(planned), "-o",
+                          str(tmp_path / "planned.npy")], capture_output=True, text=True,
+                         timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    image = np.load(tmp_path / "planned.npy")
+    assert np.array_equal(image, p.image)          # deterministic: the verified image itself
+    err = float(delta_e_2000(image, p.reference_image).mean())
+    assert err == pytest.approx(p.measured_error, rel=1e-12, abs=1e-12)
+
+
+def test_cli_plan_writes_a_scene_and_exits_0(tmp_path):
+    path = write_scene(tmp_path, SUPER, render="")       # spp free: searched
+    out = subprocess.run([sys.executable, "-m", "tracer.cli", "plan", str(path), "--max-error", "2",
+                          "--metric", "de2000_p99", "-o", str(tmp_path / "p.toml")],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "verified: de2000_p99" in out.stdout and "front" in out.stdout
+    load_scene(tmp_path / "p.toml")
+    assert "spp = " in (tmp_path / "p.toml").read_text()
+
+
+def test_hit_rate_metric(tmp_path):
+    p = plan_file(write_scene(tmp_path, SUPER), max_error=1.0, metric="hit_rate")
+    assert p.met and 0 <= p.measured_error <= 1.0
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"metric": "rmse"}, "metric must be one of"),
+    ({"max_error": -1}, "max_error must be a finite number >= 0"),
+    ({"budget_s": -1}, "budget_s must be"),
+    ({"spp": 3}, "spp must be None"),
+])
+def test_bad_arguments(kw, message):
+    scene = tr.Scene()
+    scene.add_sphere()
+    with pytest.raises(ValueError, match=message):
+        tr.plan(scene, tr.Camera(), 32, 24, **kw)
+
+
+def test_scene_file_min_weight_and_accel_params(tmp_path):
+    path = write_scene(tmp_path, SPHERE.format("red"),
+                       render="min_weight = 0.01\naccel = \"grid\"\naccel_params = { resolution = 8 }\n")
+    _, _, settings = load_scene(path)
+    assert settings["min_weight"] == 0.01 and settings["accel_params"] == {"resolution": 8}
+    bad = write_scene(tmp_path, SPHERE.format("red"), name="bad.toml",
+                      render="accel_params = { leaf = 8 }\n")
+    with pytest.raises(ValueError, match=r"render.accel_params.leaf: not a parameter of 'bvh'; "
+                                         r"valid: leaf_size, bins"):
+        load_scene(bad)
