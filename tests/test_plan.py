@@ -1,4 +1,5 @@
 """tracer.plan: the cheapest configuration within an error target, verified (docs/plan.md)."""
+import os
 import subprocess
 import sys
 import textwrap
@@ -34,6 +35,14 @@ CAMERA = """
 origin = [0, 2, 5]
 target = [0, 0.5, 0]
 """
+
+
+def tracer_command(*args, cwd=None, timeout=300):
+    """`python -m tracer.cli ARGS` in a child process, with this checkout's tracer."""
+    path = os.pathsep.join(p for p in [str(ROOT), os.environ.get("PYTHONPATH")] if p)
+    return subprocess.run([sys.executable, "-m", "tracer.cli", *map(str, args)], cwd=cwd,
+                          env=dict(os.environ, PYTHONPATH=path), capture_output=True, text=True,
+                          timeout=timeout)
 
 
 def write_scene(tmp_path, body, name="scene.toml", render="spp = 1\nmax_depth = 3\n"):
@@ -122,9 +131,7 @@ def test_unmeetable_within_budget_is_clear_and_fails(tmp_path):
     assert not p.met and p.measured_error is None
     assert "not met within the budget of 0 s" in p.message
     assert "best configuration found: reference" in p.message
-    out = subprocess.run([sys.executable, "-m", "tracer.cli", "plan", str(path), "--budget-s", "0",
-                          "-o", str(tmp_path / "p.toml")], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+    out = tracer_command("plan", path, "--budget-s", "0", "-o", tmp_path / "p.toml", cwd=tmp_path)
     assert out.returncode == 1
     assert "not met within the budget" in out.stderr and "Traceback" not in out.stderr
 
@@ -140,9 +147,7 @@ def test_planned_file_renders_with_tracer_render_and_gives_the_reported_error(tm
     assert "# Choices" in text
     for gid, (n, smooth) in p.config["shapes"].items():
         assert f"tessellate = {n}" in text
-    out = subprocess.run([sys.executable, "-m", "tracer.cli", "render", str(planned), "-o",
-                          str(tmp_path / "planned.npy")], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+    out = tracer_command("render", planned, "-o", tmp_path / "planned.npy", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     image = np.load(tmp_path / "planned.npy")
     assert np.array_equal(image, p.image)          # deterministic: the verified image itself
@@ -152,9 +157,8 @@ def test_planned_file_renders_with_tracer_render_and_gives_the_reported_error(tm
 
 def test_cli_plan_writes_a_scene_and_exits_0(tmp_path):
     path = write_scene(tmp_path, SUPER, render="")       # spp free: searched
-    out = subprocess.run([sys.executable, "-m", "tracer.cli", "plan", str(path), "--max-error", "2",
-                          "--metric", "de2000_p99", "-o", str(tmp_path / "p.toml")],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    out = tracer_command("plan", path, "--max-error", "2", "--metric", "de2000_p99",
+                         "-o", tmp_path / "p.toml", cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "verified: de2000_p99" in out.stdout and "front" in out.stdout
     load_scene(tmp_path / "p.toml")
@@ -189,3 +193,18 @@ def test_scene_file_min_weight_and_accel_params(tmp_path):
     with pytest.raises(ValueError, match=r"render.accel_params.leaf: not a parameter of 'bvh'; "
                                          r"valid: leaf_size, bins"):
         load_scene(bad)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--max-error", "-1"], "max_error must be a finite number >= 0, got -1.0"),
+    (["--budget-s", "-2"], "budget_s must be a number of seconds >= 0"),
+])
+def test_cli_plan_bad_arguments_exit_2(tmp_path, args, message):
+    path = write_scene(tmp_path, SPHERE.format("red"))
+    out = tracer_command("plan", path, *args, cwd=tmp_path)
+    assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+
+
+def test_cli_plan_missing_scene_exits_2(tmp_path):
+    out = tracer_command("plan", tmp_path / "nope.toml", cwd=tmp_path)
+    assert out.returncode == 2 and "no such scene file" in out.stderr
