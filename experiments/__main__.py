@@ -26,8 +26,8 @@ EXPERIMENTS = {
     "tradeoffs": "experiments.tradeoffs",
     "bench_core": "experiments.bench_core",
     "stability": "experiments.stability",
-    "validation": "experiments.validation",
     "plan": "experiments.plan",
+    "validation": "experiments.validation",
     "index": "experiments.index",          # results/README.md, from what the others wrote: last
 }
 

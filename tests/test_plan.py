@@ -208,3 +208,15 @@ def test_cli_plan_bad_arguments_exit_2(tmp_path, args, message):
 def test_cli_plan_missing_scene_exits_2(tmp_path):
     out = tracer_command("plan", tmp_path / "nope.toml", cwd=tmp_path)
     assert out.returncode == 2 and "no such scene file" in out.stderr
+
+
+def test_experiment_writes_one_verified_row_per_scene_and_target(tmp_path):
+    from experiments import plan as experiment
+    from experiments.common import SCENES
+    experiment.run(True, tmp_path, scale=0.15, targets=[2.0])
+    text = (tmp_path / "plan.md").read_text()
+    assert "**Headline:**" in text and "Targets missed after verification" in text
+    rows = [line for line in (tmp_path / "plan.csv").read_text().splitlines()
+            if line and not line.startswith("#")]
+    assert len(rows) == 1 + len(list(SCENES.glob("*.toml")))
+    assert all(",yes," in r for r in rows[1:]), rows
