@@ -31,7 +31,8 @@ def run(quick: bool = False, out_dir: Path = RESULTS, **overrides) -> Path:
     rows = []
     for path in sorted(SCENES.glob("*.toml")):
         scene, camera, st = load_scene(path)
-        w, h = max(16, round(st["width"] * cfg["scale"])), max(12, round(st["height"] * cfg["scale"]))
+        w = max(16, round(st["width"] * cfg["scale"]))
+        h = max(12, round(st["height"] * cfg["scale"]))
         free_spp = "spp" not in tomllib.loads(path.read_text()).get("render", {})
         for target in cfg["targets"]:
             p = tr.plan(scene, camera, w, h, max_error=target, metric="de2000_mean",

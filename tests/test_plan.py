@@ -185,7 +185,8 @@ def test_bad_arguments(kw, message):
 
 def test_scene_file_min_weight_and_accel_params(tmp_path):
     path = write_scene(tmp_path, SPHERE.format("red"),
-                       render="min_weight = 0.01\naccel = \"grid\"\naccel_params = { resolution = 8 }\n")
+                       render='min_weight = 0.01\naccel = "grid"\n'
+                              'accel_params = { resolution = 8 }\n')
     _, _, settings = load_scene(path)
     assert settings["min_weight"] == 0.01 and settings["accel_params"] == {"resolution": 8}
     bad = write_scene(tmp_path, SPHERE.format("red"), name="bad.toml",

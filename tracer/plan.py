@@ -148,9 +148,11 @@ def describe(cfg: dict, reference: dict | None = None) -> str:
         parts.append(f"g{gid}:N{n}{'s' if smooth else 'f'}")
     for key in ("precision", "max_depth", "min_weight", "spp", "accel"):
         if reference is None or cfg[key] != reference[key]:
-            parts.append(f"{key}={cfg[key]:g}" if isinstance(cfg[key], float) else f"{key}={cfg[key]}")
-    if cfg["accel_params"] and (reference is None or cfg["accel_params"] != reference["accel_params"]):
-        parts.append(",".join(f"{k}={v}" for k, v in cfg["accel_params"].items()))
+            value = cfg[key]
+            parts.append(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}")
+    params = cfg["accel_params"]
+    if params and (reference is None or params != reference["accel_params"]):
+        parts.append(",".join(f"{k}={v}" for k, v in params.items()))
     return " ".join(parts) or "reference"
 
 
@@ -454,7 +456,8 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                       if k in defaults and v != defaults[k]["default"]}
             trial = {**cfg, "accel": accel, "accel_params": params}
             err, t, _ = s.measure(trial)
-            points.append(dict(label=describe(trial, ref), error=err, time=t, state=None, cfg=trial))
+            points.append(dict(label=describe(trial, ref), error=err, time=t, state=None,
+                               cfg=trial))
             if err <= margin * max_error and (best_t is None or t < best_t):
                 best_t, best_cfg = t, trial
     cfg = best_cfg
@@ -478,7 +481,8 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
         if err <= max_error:
             met = True
             break
-        say(f"  verified {describe(cand, ref)}: error {err:.3g} misses {max_error:g}; stepping back")
+        say(f"  verified {describe(cand, ref)}: error {err:.3g} misses {max_error:g}; "
+            "stepping back")
     if cfg is not best_cfg:
         pred_err, pred_time = next(((p["error"], p["time"]) for p in points if p["cfg"] is cfg),
                                    (pred_err, pred_time))
@@ -647,7 +651,8 @@ def add_parser(commands) -> None:
     p.add_argument("--metric", choices=METRICS, default="de2000_mean")
     p.add_argument("--budget-s", type=float, default=60.0, metavar="S",
                    help="wall-time budget of the search (default 60)")
-    p.add_argument("--size", type=parse_size, metavar="WxH", help="image size (default: the file's)")
+    p.add_argument("--size", type=parse_size, metavar="WxH",
+                   help="image size (default: the file's)")
     p.add_argument("--threads", type=positive_int, metavar="N")
     p.add_argument("-o", "--output", type=Path, metavar="OUT.toml",
                    help="the planned scene file (default: SCENE.planned.toml here)")
