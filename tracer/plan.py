@@ -237,8 +237,9 @@ class _Search:
             self.scenes[key] = variant(self.scene, cfg["shapes"])
         return self.scenes[key]
 
-    def run(self, cfg, size):
-        """(image, seconds: build + render) of a configuration at a size."""
+    def run(self, cfg, size, repeats=None):
+        """(image, stats, build seconds, render seconds: the best of `repeats` renders; default
+        2 at the full size, 3 at the proxy's)."""
         scene = self.scene_for(cfg)
         key = (tuple(sorted(cfg["shapes"].items())), cfg["accel"],
                tuple(sorted(cfg["accel_params"].items())), cfg["precision"])
@@ -247,7 +248,7 @@ class _Search:
                                            **cfg["accel_params"])["time"]
         build = self.builds[key]
         seconds = []
-        for _ in range(2 if size == self.full else self.repeats):   # best of 2 (full), 3
+        for _ in range(repeats or (2 if size == self.full else self.repeats)):
             stats = {}
             image = render(scene, self.camera, *size, spp=cfg["spp"], max_depth=cfg["max_depth"],
                            accel=cfg["accel"], precision=cfg["precision"],
@@ -277,11 +278,11 @@ class _Search:
         self.reference[size] = (image, ids)
         return image, stats, build + seconds
 
-    def measure(self, cfg, size=None):
+    def measure(self, cfg, size=None, repeats=None):
         """(error, seconds) of cfg; at the proxy size the seconds are predicted for the full
         size: build time + render time x the ratio of pixels."""
         size = size or self.proxy
-        image, _, build, seconds = self.run(cfg, size)
+        image, _, build, seconds = self.run(cfg, size, repeats)
         scale = (self.full[0] * self.full[1]) / (size[0] * size[1])
         return self.error(cfg, image, size), build + seconds * scale, image
 
@@ -391,7 +392,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                 if s.out_of_time():
                     break
                 shapes = {gid: (n, smooth)}
-                err, _, _ = s.measure({**ref, "shapes": shapes})
+                err, _, _ = s.measure({**ref, "shapes": shapes}, repeats=1)   # time: probed
                 saved = s.probe(gid, (n, smooth), rays_per_hit)
                 levels.append((f"N={n} {'smooth' if smooth else 'flat'}", {"shapes": shapes},
                                err, ref_time - saved))
