@@ -195,10 +195,10 @@ class Plan:
             lines.append(f"    {knob}: {ref} -> {chosen}")
         me = "not verified" if self.measured_error is None else f"{self.measured_error:.3g}"
         mt = "-" if self.measured_time is None else f"{self.measured_time:.3g} s"
+        sp = f"{self.speedup:.2f}x" if self.speedup else "-"
         lines += [f"  error: predicted {self.predicted_error:.3g}, measured {me}",
                   f"  time:  predicted {self.predicted_time:.3g} s, measured {mt} "
-                  f"(reference {self.reference_time:.3g} s, speedup "
-                  f"{self.speedup:.2f}x)" if self.speedup else "",
+                  f"(reference {self.reference_time:.3g} s, speedup {sp})",
                   f"  search: {self.renders.get('full', 0)} full renders, "
                   f"{self.renders.get('proxy', 0)} proxy renders, {self.renders.get('probes', 0)} "
                   f"shape probes, {self.renders.get('seconds', 0):.3g} s = "
@@ -214,7 +214,7 @@ class Plan:
             for r in self.revert:
                 lines.append(f"    {r['error']:9.3g} {r['time']:9.3g}  {r['knob']}")
         lines += ["", f"  {self.message}"]
-        return "\n".join(x for x in lines if x is not None)
+        return "\n".join(lines)
 
 
 class _Search:
@@ -293,7 +293,7 @@ class _Search:
         """Predicted full-size seconds that geometry gid saves (< 0: costs) as the mesh `shape`
         (N, smooth): the reference's primary rays that hit it (tiled to >= 10000), traced
         against it alone, analytic and as the mesh, interleaved (bvh, best of 3 each), x
-        `rays`, the render's rays per such hit."""
+        `rays`, the render's rays per pixel."""
         hit = self.ref_ids_full == gid
         if not hit.any():
             return 0.0
@@ -354,11 +354,11 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                spp=FREE_SPP_REFERENCE if spp is None else int(spp), accel="bvh", accel_params={})
 
     # 1. The reference, at both sizes.
-    ref_full, ref_stats, t_ref = s.set_reference(ref, s.full)
+    ref_full, _, t_ref = s.set_reference(ref, s.full)
     _, proxy_stats, _ = s.set_reference(ref, s.proxy)
     say(f"reference: {describe(ref, None)}, {t_ref:.3g} s at {width}x{height}")
     rays = sum(proxy_stats.get(k, 0) for k in ("primary", "shadow", "reflected", "refracted"))
-    rays_per_hit = rays / (s.proxy[0] * s.proxy[1])     # all rays of a pixel's samples
+    rays_per_pixel = rays / (s.proxy[0] * s.proxy[1])   # all rays of a pixel's samples
     s.ref_ids_full = s.geom_ids(ref, s.full)
 
     # 2. Knobs: levels [(setting, cfg update, proxy error alone, predicted time alone)].
@@ -393,7 +393,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                     break
                 shapes = {gid: (n, smooth)}
                 err, _, _ = s.measure({**ref, "shapes": shapes}, repeats=1)   # time: probed
-                saved = s.probe(gid, (n, smooth), rays_per_hit)
+                saved = s.probe(gid, (n, smooth), rays_per_pixel)
                 levels.append((f"N={n} {'smooth' if smooth else 'flat'}", {"shapes": shapes},
                                err, ref_time - saved))
                 if err <= max_error / 4:         # finer meshes cost more and gain little
@@ -414,13 +414,13 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
     path = [0]                       # indices into points of the accepted states
     banned = set()
     while not s.out_of_time():
-        budget = sum(knobs[n][i][2] for n, i in state.items())
+        spent = sum(knobs[n][i][2] for n, i in state.items())   # errors alone, summed
         best = None
         for name, levels in knobs.items():
             cur = levels[state[name]]
             for i, lv in enumerate(levels):
                 saving, added = cur[3] - lv[3], max(lv[2] - cur[2], 0.0)
-                if saving <= 0 or (name, i) in banned or budget + added > margin * max_error:
+                if saving <= 0 or (name, i) in banned or spent + added > margin * max_error:
                     continue
                 score = saving / (added + 1e-6 * max(max_error, 1e-3))
                 if best is None or score > best[0]:
