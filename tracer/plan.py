@@ -629,7 +629,8 @@ def plot_front(p: Plan, path) -> bool:
     if p.measured_error is not None:
         ax.scatter([p.measured_time], [p.measured_error], marker="*", s=120, color="C1",
                    label="verified choice")
-    ax.set_xlabel("time at the full size, s (predicted)")
+    ax.set_xscale("log")
+    ax.set_xlabel("time at the full size, s (predicted; log scale)")
     ax.set_ylabel(p.metric)
     ax.legend(fontsize=8)
     fig.tight_layout()
