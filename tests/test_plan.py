@@ -1,4 +1,5 @@
 """tracer.plan: the cheapest configuration within an error target, verified (docs/plan.md)."""
+import importlib
 import os
 import subprocess
 import sys
@@ -221,3 +222,28 @@ def test_experiment_writes_one_verified_row_per_scene_and_target(tmp_path):
             if line and not line.startswith("#")]
     assert len(rows) == 1 + len(list(SCENES.glob("*.toml")))
     assert all(",yes," in r for r in rows[1:]), rows
+
+
+def test_a_verified_miss_steps_back_along_the_walk(tmp_path, monkeypatch):
+    # Make every full-size check of a non-reference state miss: the planner must step back to
+    # the reference (error 0), report each check, and still meet the target.
+    planner = importlib.import_module("tracer.plan")     # tr.plan is the function
+    error = planner._Search.error
+
+    def pessimistic(self, cfg, image, size):
+        e = error(self, cfg, image, size)
+        return e + 5.0 if size == self.full and cfg != self.reference_cfg else e
+
+    monkeypatch.setattr(planner._Search, "error", pessimistic)
+    monkeypatch.setattr(planner._Search, "reference_cfg", None, raising=False)
+    orig = planner._Search.set_reference
+
+    def remember(self, cfg, size):
+        self.reference_cfg = cfg
+        return orig(self, cfg, size)
+
+    monkeypatch.setattr(planner._Search, "set_reference", remember)
+    p = plan_file(write_scene(tmp_path, SUPER + SPHERE.format("chrome")), max_error=1.0)
+    assert len(p.verified) >= 2 and all(v["error"] > 1.0 for v in p.verified[:-1])
+    assert p.met and p.measured_error == 0.0 and p.config["shapes"] == {}
+    assert p.verified[-1]["label"] == "reference"
