@@ -105,7 +105,7 @@ def test_speedup(results):
                 "hit_disagreements", "wrong_pixels"):
         assert col in table[0], f"speedup.csv lacks column {col}"
     assert [r["scheme"] for r in table][0] == "brute"
-    assert {r["accel"] for r in table} == {"brute", "quadrant", "octree", "grid", "bvh"}
+    assert {r["accel"] for r in table} == set(tr.accelerators())   # every registered one
     assert_positive(table, "render_s", "speedup")
     assert_positive(table, "speedup", "speedup")
     assert float(table[0]["speedup"]) == 1.0

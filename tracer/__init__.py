@@ -11,11 +11,12 @@ from .camera import Camera
 from .imageio import read_image, write_image
 from .materials import Diffuse, Glass, Mirror
 from .meshio import load_mesh
+from .plan import plan
 from .render import render
 from .registry import Tree, get_include, load_plugins, register_accelerator
 from .scene import Hits, Scene, accelerator_params, accelerators
 
-__all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render",
+__all__ = ["Camera", "Diffuse", "Glass", "Mirror", "Scene", "Hits", "render", "plan",
            "accelerators", "accelerator_params", "load_mesh", "read_image", "write_image",
            "register_accelerator", "Tree", "get_include"]
 __version__ = "0.1.0"

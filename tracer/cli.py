@@ -8,6 +8,7 @@
                             [--tessellate N] [--full] [-o DIR]
                                         (the tracer against Embree and Mitsuba: reference.check)
     tracer sweep SWEEP.toml -o OUTDIR   (tracer.sweep: a matrix of scenes x accelerators x ...)
+    tracer plan SCENE.toml --max-error 1.0 -o planned.toml   (tracer.plan: the cheapest setup)
     tracer --version
 
 `render` and `sweep` run in this process, or with --workers N / --scheduler ADDR on Dask
@@ -34,7 +35,8 @@ import numpy as np
 from . import __version__, distributed, sweep
 from .camera import MAX_PIXELS, MAX_SPP, image_size
 from .imageio import FORMATS, image_format, write_image
-from .render import MAX_DEPTH, render
+from .plan import add_parser as add_plan_parser
+from .render import MAX_DEPTH, MIN_WEIGHT, render
 from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 from .shapes import MAX_TRIANGLES
@@ -149,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     distributed.add_options(render)
     render.set_defaults(run=run_render)
     sweep.add_parser(commands)
+    add_plan_parser(commands)
 
     info = commands.add_parser(
         "info", help="describe a scene file: bounds, primitives, memory",
@@ -276,7 +279,11 @@ def run_render(args) -> int:
     except SceneFileError as exc:
         return _fail(str(exc), EXIT_USAGE)
 
-    # Command-line options override the scene file's [render] table.
+    # Command-line options override the scene file's [render] table; its accel_params hold
+    # only for its own accelerator.
+    file_params = settings.pop("accel_params", {})
+    if args.accel not in (None, settings["accel"]):
+        file_params = {}
     overrides = {"accel": args.accel, "spp": args.spp, "max_depth": args.depth,
                  "precision": args.precision}
     settings.update({k: v for k, v in overrides.items() if v is not None})
@@ -285,9 +292,10 @@ def run_render(args) -> int:
 
     t0 = time.perf_counter()
     try:
-        params = accel_params(settings["accel"], args.accel_param)
+        params = {**file_params, **accel_params(settings["accel"], args.accel_param)}
         kw = dict(spp=settings["spp"], max_depth=settings["max_depth"], accel=settings["accel"],
-                  precision=settings["precision"], accel_params=params)
+                  precision=settings["precision"], accel_params=params,
+                  min_weight=settings.get("min_weight", MIN_WEIGHT))
         if args.workers or args.scheduler:      # bands of rows on Dask workers
             with distributed.executor(args.workers, args.scheduler) as ex:
                 image = distributed.render_tiles(ex, scene, camera, settings["width"],
