@@ -315,10 +315,12 @@ def test_a_worker_killed_mid_sweep_still_yields_all_rows(tmp_path, cluster):
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             done = list(cells.glob("*.json")) if cells.is_dir() else []
-            if done:
-                pids = cluster.client.run(os.getpid)
-                seen["done_at_kill"] = len(done)
-                os.kill(next(iter(pids.values())), signal.SIGKILL)
+            busy = {w: keys for w, keys in cluster.client.processing().items() if keys}
+            if done and busy:
+                victim, keys = next(iter(busy.items()))
+                pid = cluster.client.run(os.getpid, workers=[victim])[victim]
+                seen.update(done_at_kill=len(done), in_flight=len(keys))
+                os.kill(pid, signal.SIGKILL)
                 return
             time.sleep(0.02)
 
@@ -326,8 +328,60 @@ def test_a_worker_killed_mid_sweep_still_yields_all_rows(tmp_path, cluster):
     killer.start()
     out = sweep.run_sweep(spec, tmp_path / "out", cluster, progress=False)
     killer.join()
-    assert "done_at_kill" in seen and seen["done_at_kill"] < 12, seen
+    # killed with cells done and cells running on it
+    assert "done_at_kill" in seen and seen["done_at_kill"] < 12 and seen["in_flight"] >= 1, seen
     assert len(out.rows) == 12 and out.errors == 0, [r.get("error") for r in out.rows]
+    cluster.client.wait_for_workers(2, timeout=60)
+
+
+def _scheduler_state(dask_scheduler, prefix):
+    """Tasks whose key starts with prefix: how many are not in memory yet, and per worker how
+    many results only that worker holds."""
+    tasks = [ts for key, ts in dask_scheduler.tasks.items() if str(key).startswith(prefix)]
+    only = {}
+    for ts in tasks:
+        if ts.state == "memory" and len(ts.who_has) == 1:
+            w = next(iter(ts.who_has)).address
+            only[w] = only.get(w, 0) + 1
+    return sum(ts.state != "memory" for ts in tasks), only
+
+
+def test_results_lost_with_their_worker_are_computed_again(cluster):
+    """A result that finished on a worker that dies before the client fetched it: Dask computes
+    it again, and run waits for it (it once came back as an error 'NoneType: None')."""
+    slow_square = lambda x: time.sleep(1.0) or x * x       # noqa: E731 - pickled by value
+    outcomes = cluster.run(slow_square, [(k,) for k in range(6)])
+    first = [next(outcomes)]
+    deadline = time.monotonic() + 60
+    while True:                   # until every result sits on a worker
+        waiting, only = cluster.client.run_on_scheduler(_scheduler_state, prefix="lambda")
+        if not waiting or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    assert not waiting and only, only
+    victim = max(only, key=only.get)
+    pid = cluster.client.run(os.getpid, workers=[victim])[victim]
+    os.kill(pid, signal.SIGKILL)
+    time.sleep(0.3)               # the client hears of the loss; the recomputation takes 1 s
+    outcomes = first + list(outcomes)
+    assert sorted(outcomes, key=lambda o: o[0]) == [(k, k * k) for k in range(6)], outcomes
+    cluster.client.wait_for_workers(2, timeout=60)
+
+
+def test_a_shared_object_lost_with_its_worker_is_shared_again(cluster):
+    """Dask keeps one copy of scattered data once no other worker needs it (the active memory
+    manager drops the others): a worker dying with it cancels the tasks that need it; run
+    scatters the object again and reruns them."""
+    victim = next(iter(cluster.client.scheduler_info()["workers"]))
+    scene = np.arange(10.0)
+    shared = distributed.Shared(scene, cluster.client.scatter(scene, workers=[victim],
+                                                              hash=False))
+    slow_sum = lambda a, k: time.sleep(1.0) or float(a.sum()) + k   # noqa: E731
+    outcomes = cluster.run(slow_sum, [(shared, k) for k in range(4)])
+    pid = cluster.client.run(os.getpid, workers=[victim])[victim]
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGKILL)
+    assert sorted(outcomes, key=lambda o: o[0]) == [(k, 45.0 + k) for k in range(4)]
     cluster.client.wait_for_workers(2, timeout=60)
 
 
@@ -335,6 +389,17 @@ def test_a_task_that_crashes_its_workers_fails_after_retries(cluster):
     """A crash (here os._exit, as a segfault in the C core would) kills the worker; Dask retries
     the task on another (allowed_failures = 1), then gives up: a Failed, not a hang."""
     outcomes = list(cluster.run(os._exit, [(3,)]))
+    assert len(outcomes) == 1 and isinstance(outcomes[0][1], distributed.Failed)
+    assert "KilledWorker" in str(outcomes[0][1])
+    cluster.client.wait_for_workers(2, timeout=60)
+
+
+def test_a_task_with_a_shared_argument_that_crashes_its_workers_fails(cluster):
+    """Its workers may take the shared object along; it is shared again, but the task still
+    comes back as a Failed after a bounded number of worker deaths, not a hang."""
+    shared = cluster.share(np.arange(3.0))
+    crash = lambda a, code: os._exit(code)       # noqa: E731 - pickled by value
+    outcomes = list(cluster.run(crash, [(shared, 3)]))
     assert len(outcomes) == 1 and isinstance(outcomes[0][1], distributed.Failed)
     assert "KilledWorker" in str(outcomes[0][1])
     cluster.client.wait_for_workers(2, timeout=60)

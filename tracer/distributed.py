@@ -64,6 +64,14 @@ class Failed:
         return f"{type(self.exc).__name__}: {self.exc}"
 
 
+class Shared:
+    """An object on every worker (DaskExecutor.share): the Dask future that tasks are given in
+    its place, and the object itself, to scatter again if every copy dies with its worker."""
+
+    def __init__(self, obj, future):
+        self.obj, self.future = obj, future
+
+
 class InProcess:
     """Runs tasks one after the other in this process."""
     description = "in-process"
@@ -101,6 +109,7 @@ class DaskExecutor:
             raise ValueError(f"--workers and --scheduler need Dask (missing module: {exc.name}); "
                              "install it with: pip install -e '.[distributed]'") from None
         self.cluster = None
+        self.allowed_failures = allowed_failures
         if scheduler is not None:
             try:
                 self.client = Client(scheduler, timeout=30)
@@ -118,21 +127,49 @@ class DaskExecutor:
             self.client = Client(self.cluster)
             self.description = f"Dask LocalCluster of {workers} worker processes"
 
-    def share(self, obj):
+    def share(self, obj) -> Shared:
         """obj on every worker (scattered once; tasks given the result receive it there)."""
+        return Shared(obj, self._scatter(obj))
+
+    def _scatter(self, obj):
         return self.client.scatter(obj, broadcast=True, hash=False)
 
     def run(self, fn, calls):
+        """Yields (index, outcome) as tasks finish. A task whose Shared argument was lost (Dask
+        keeps one copy of scattered data once no other worker needs it; a worker that dies takes
+        it along, and the task is cancelled) is run again with the object scattered anew."""
         from distributed import as_completed
 
-        futures = {self.client.submit(fn, *args, pure=False): i for i, args in enumerate(calls)}
-        for fut in as_completed(futures):
+        calls = list(calls)
+        given = {}        # call index -> [(Shared, the future the task was given)]
+
+        def submit(i):
+            given[i] = [(a, a.future) for a in calls[i] if isinstance(a, Shared)]
+            args = [a.future if isinstance(a, Shared) else a for a in calls[i]]
+            return self.client.submit(fn, *args, pure=False)
+
+        futures = {submit(i): i for i in range(len(calls))}
+        reruns = [0] * len(calls)
+        pending = as_completed(futures)
+        for fut in pending:
             i = futures.pop(fut)
-            if fut.status == "finished":
+            # Not fut.status: a result held only by a worker that has died since it finished
+            # is "lost" (then "pending") while Dask computes it again; result() waits for that.
+            try:
                 out = fut.result()
-            else:
-                out = Failed(fut.exception())
+            except Exception as exc:   # noqa: BLE001 - the task raised, KilledWorker, cancelled
+                out = Failed(exc)
             fut.release()
+            lost = [(a, f) for a, f in given[i] if f.status != "finished"]
+            if isinstance(out, Failed) and lost and reruns[i] <= self.allowed_failures:
+                for a, f in lost:
+                    if a.future is f:                  # not scattered again for another task yet
+                        a.future = self._scatter(a.obj)
+                reruns[i] += 1
+                again = submit(i)
+                futures[again] = i
+                pending.add(again)
+                continue
             yield i, out
 
     def threads(self) -> int:
