@@ -11,7 +11,9 @@ deployment Dask supports).
     image = render_tiles(ex, scene, camera, 640, 480, spp=4)   # bit-identical to tr.render
 
 A task that raises comes back as a Failed. A worker that dies (a crash in the C core, out of
-memory, a killed process) has its tasks retried on the others by Dask; a task that has killed
+memory, a killed process) has its tasks retried on the others by Dask, and the results it held
+computed again; a shared object whose last copy it held is scattered again and the tasks that
+needed it rerun (at most allowed_failures + 1 times each). A task that has killed
 `allowed_failures` + 1 workers comes back as a Failed (KilledWorker).
 """
 from __future__ import annotations
