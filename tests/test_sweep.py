@@ -370,18 +370,22 @@ def test_results_lost_with_their_worker_are_computed_again(cluster):
 
 def test_a_shared_object_lost_with_its_worker_is_shared_again(cluster):
     """Dask keeps one copy of scattered data once no other worker needs it (the active memory
-    manager drops the others): a worker dying with it cancels the tasks that need it; run
-    scatters the object again and reruns them."""
+    manager drops the others): a worker dying with it cancels the tasks that need it ('lost
+    dependencies'); run scatters the object again and reruns them. Here the one copy dies
+    before the tasks are submitted (run submits when first iterated)."""
     victim = next(iter(cluster.client.scheduler_info()["workers"]))
     scene = np.arange(10.0)
-    shared = distributed.Shared(scene, cluster.client.scatter(scene, workers=[victim],
-                                                              hash=False))
-    slow_sum = lambda a, k: time.sleep(1.0) or float(a.sum()) + k   # noqa: E731
+    copy = cluster.client.scatter(scene, workers=[victim], hash=False)
+    shared = distributed.Shared(scene, copy)
+    slow_sum = lambda a, k: time.sleep(0.5) or float(a.sum()) + k   # noqa: E731
     outcomes = cluster.run(slow_sum, [(shared, k) for k in range(4)])
-    pid = cluster.client.run(os.getpid, workers=[victim])[victim]
-    time.sleep(0.3)
-    os.kill(pid, signal.SIGKILL)
+    os.kill(cluster.client.run(os.getpid, workers=[victim])[victim], signal.SIGKILL)
+    deadline = time.monotonic() + 30
+    while copy.status == "finished" and time.monotonic() < deadline:
+        time.sleep(0.05)          # until the client hears that the copy is gone
+    assert copy.status != "finished"
     assert sorted(outcomes, key=lambda o: o[0]) == [(k, 45.0 + k) for k in range(4)]
+    assert shared.future is not copy            # scattered again
     cluster.client.wait_for_workers(2, timeout=60)
 
 
@@ -395,13 +399,15 @@ def test_a_task_that_crashes_its_workers_fails_after_retries(cluster):
 
 
 def test_a_task_with_a_shared_argument_that_crashes_its_workers_fails(cluster):
-    """Its workers may take the shared object along; it is shared again, but the task still
-    comes back as a Failed after a bounded number of worker deaths, not a hang."""
+    """It kills every worker holding its shared input, so Dask cancels it for a lost input
+    rather than failing it with KilledWorker; run scatters the input again and reruns it
+    (allowed_failures = 1 time), then gives up: a Failed that says so, not a hang."""
     shared = cluster.share(np.arange(3.0))
     crash = lambda a, code: os._exit(code)       # noqa: E731 - pickled by value
     outcomes = list(cluster.run(crash, [(shared, 3)]))
     assert len(outcomes) == 1 and isinstance(outcomes[0][1], distributed.Failed)
-    assert "KilledWorker" in str(outcomes[0][1])
+    message = str(outcomes[0][1])
+    assert "KilledWorker" in message or "worker holding its shared input died, 2 times" in message
     cluster.client.wait_for_workers(2, timeout=60)
 
 

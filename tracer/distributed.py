@@ -13,7 +13,7 @@ deployment Dask supports).
 A task that raises comes back as a Failed. A worker that dies (a crash in the C core, out of
 memory, a killed process) has its tasks retried on the others by Dask, and the results it held
 computed again; a shared object whose last copy it held is scattered again and the tasks that
-needed it rerun (at most allowed_failures + 1 times each). A task that has killed
+needed it rerun (at most allowed_failures times each). A task that has killed
 `allowed_failures` + 1 workers comes back as a Failed (KilledWorker).
 """
 from __future__ import annotations
@@ -122,7 +122,10 @@ class DaskExecutor:
         else:
             if int(workers) != workers or workers < 1:
                 raise ValueError(f"workers must be a positive integer, got {workers!r}")
-            dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures})
+            # No active memory manager: it would keep one copy of a shared scene once no other
+            # worker needs it, which a dying worker can take along (see run).
+            dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures,
+                             "distributed.scheduler.active-memory-manager.start": False})
             self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                         processes=True, dashboard_address=None,
                                         silence_logs=logging.ERROR)
@@ -137,9 +140,10 @@ class DaskExecutor:
         return self.client.scatter(obj, broadcast=True, hash=False)
 
     def run(self, fn, calls):
-        """Yields (index, outcome) as tasks finish. A task whose Shared argument was lost (Dask
-        keeps one copy of scattered data once no other worker needs it; a worker that dies takes
-        it along, and the task is cancelled) is run again with the object scattered anew."""
+        """Yields (index, outcome) as tasks finish. A task whose Shared argument was lost (every
+        worker holding it died; Dask's active memory manager, on where it runs, keeps one copy
+        once no other worker needs it) is cancelled by Dask: it is run again with the object
+        scattered anew, up to allowed_failures times, then fails."""
         from distributed import as_completed
 
         calls = list(calls)
@@ -163,7 +167,11 @@ class DaskExecutor:
                 out = Failed(exc)
             fut.release()
             lost = [(a, f) for a, f in given[i] if f.status != "finished"]
-            if isinstance(out, Failed) and lost and reruns[i] <= self.allowed_failures:
+            if isinstance(out, Failed) and lost and reruns[i] == self.allowed_failures:
+                out = Failed(RuntimeError(
+                    f"every worker holding its shared input died, {reruns[i] + 1} times (does "
+                    f"the task crash its workers?); last: {out}"))
+            elif isinstance(out, Failed) and lost:
                 for a, f in lost:
                     if a.future is f:                  # not scattered again for another task yet
                         a.future = self._scatter(a.obj)
