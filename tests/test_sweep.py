@@ -399,15 +399,15 @@ def test_a_task_that_crashes_its_workers_fails_after_retries(cluster):
 
 
 def test_a_task_with_a_shared_argument_that_crashes_its_workers_fails(cluster):
-    """It kills every worker holding its shared input, so Dask cancels it for a lost input
-    rather than failing it with KilledWorker; run scatters the input again and reruns it
-    (allowed_failures = 1 time), then gives up: a Failed that says so, not a hang."""
+    """It may kill every worker holding its shared input, and Dask then cancels it for a lost
+    input rather than failing it with KilledWorker; either way, after 2 deaths
+    (allowed_failures = 1) it is a Failed that says so, not a rerun or a hang."""
     shared = cluster.share(np.arange(3.0))
     crash = lambda a, code: os._exit(code)       # noqa: E731 - pickled by value
     outcomes = list(cluster.run(crash, [(shared, 3)]))
     assert len(outcomes) == 1 and isinstance(outcomes[0][1], distributed.Failed)
     message = str(outcomes[0][1])
-    assert "KilledWorker" in message or "worker holding its shared input died, 2 times" in message
+    assert "KilledWorker" in message or "2 workers died running it" in message, message
     cluster.client.wait_for_workers(2, timeout=60)
 
 

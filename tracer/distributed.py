@@ -13,7 +13,7 @@ deployment Dask supports).
 A task that raises comes back as a Failed. A worker that dies (a crash in the C core, out of
 memory, a killed process) has its tasks retried on the others by Dask, and the results it held
 computed again; a shared object whose last copy it held is scattered again and the tasks that
-needed it rerun (at most allowed_failures times each). A task that has killed
+needed it rerun (unless more than allowed_failures workers died running it). A task that has killed
 `allowed_failures` + 1 workers comes back as a Failed (KilledWorker).
 """
 from __future__ import annotations
@@ -143,7 +143,8 @@ class DaskExecutor:
         """Yields (index, outcome) as tasks finish. A task whose Shared argument was lost (every
         worker holding it died; Dask's active memory manager, on where it runs, keeps one copy
         once no other worker needs it) is cancelled by Dask: it is run again with the object
-        scattered anew, up to allowed_failures times, then fails."""
+        scattered anew, unless more than allowed_failures workers have died running it (over
+        its reruns; as Dask counts for KilledWorker): then it fails."""
         from distributed import as_completed
 
         calls = list(calls)
@@ -155,7 +156,7 @@ class DaskExecutor:
             return self.client.submit(fn, *args, pure=False)
 
         futures = {submit(i): i for i in range(len(calls))}
-        reruns = [0] * len(calls)
+        deaths = [0] * len(calls)   # workers that died running call i, over its reruns
         pending = as_completed(futures)
         for fut in pending:
             i = futures.pop(fut)
@@ -167,20 +168,25 @@ class DaskExecutor:
                 out = Failed(exc)
             fut.release()
             lost = [(a, f) for a, f in given[i] if f.status != "finished"]
-            if isinstance(out, Failed) and lost and reruns[i] == self.allowed_failures:
+            if isinstance(out, Failed) and lost:
+                deaths[i] += self._deaths_running(fut.key)
+                if deaths[i] <= self.allowed_failures:
+                    for a, f in lost:
+                        if a.future is f:              # not scattered again for another task yet
+                            a.future = self._scatter(a.obj)
+                    again = submit(i)
+                    futures[again] = i
+                    pending.add(again)
+                    continue
                 out = Failed(RuntimeError(
-                    f"every worker holding its shared input died, {reruns[i] + 1} times (does "
-                    f"the task crash its workers?); last: {out}"))
-            elif isinstance(out, Failed) and lost:
-                for a, f in lost:
-                    if a.future is f:                  # not scattered again for another task yet
-                        a.future = self._scatter(a.obj)
-                reruns[i] += 1
-                again = submit(i)
-                futures[again] = i
-                pending.add(again)
-                continue
+                    f"{deaths[i]} workers died running it (allowed failures: "
+                    f"{self.allowed_failures}) and its shared input with them; last: {out}"))
             yield i, out
+
+    def _deaths_running(self, key) -> int:
+        """Workers that died while running the task `key` (counted on the scheduler: its
+        events hold objects that cannot be sent)."""
+        return self.client.run_on_scheduler(_deaths_running, key=key)
 
     def threads(self) -> int:
         """Worker threads in the cluster now."""
@@ -190,6 +196,12 @@ class DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def _deaths_running(dask_scheduler, key) -> int:
+    return sum(isinstance(msg, dict) and msg.get("action") == "remove-worker"
+               and key in msg.get("processing-tasks", ())
+               for _, msg in dask_scheduler.get_events("all"))
 
 
 @contextmanager
