@@ -32,6 +32,7 @@ import numpy as np
 # task at a time (a LocalCluster's workers have one thread each anyway).
 TIMING_LOCK = threading.Lock()
 ALLOWED_FAILURES = 2      # worker deaths a task may cause before it fails (LocalCluster)
+LOST_WORKER_TIMEOUT = "10 minutes"   # how long a LocalCluster waits for a killed worker's restart
 
 
 def machine() -> dict:
@@ -123,9 +124,12 @@ class DaskExecutor:
             if int(workers) != workers or workers < 1:
                 raise ValueError(f"workers must be a positive integer, got {workers!r}")
             # No active memory manager: it would keep one copy of a shared scene once no other
-            # worker needs it, which a dying worker can take along (see run).
+            # worker needs it, which a dying worker can take along (see run). A LocalCluster
+            # drops for good a worker whose restart takes over lost-worker-timeout (15 s by
+            # default, which a loaded machine exceeds): wait longer.
             dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures,
-                             "distributed.scheduler.active-memory-manager.start": False})
+                             "distributed.scheduler.active-memory-manager.start": False,
+                             "distributed.deploy.lost-worker-timeout": LOST_WORKER_TIMEOUT})
             self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                         processes=True, dashboard_address=None,
                                         silence_logs=logging.ERROR)
