@@ -11,7 +11,9 @@ deployment Dask supports).
     image = render_tiles(ex, scene, camera, 640, 480, spp=4)   # bit-identical to tr.render
 
 A task that raises comes back as a Failed. A worker that dies (a crash in the C core, out of
-memory, a killed process) has its tasks retried on the others by Dask; a task that has killed
+memory, a killed process) has its tasks retried on the others by Dask, and the results it held
+computed again; a shared object whose last copy it held is scattered again and the tasks that
+needed it rerun (unless more than allowed_failures workers died running it). A task that has killed
 `allowed_failures` + 1 workers comes back as a Failed (KilledWorker).
 """
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 # task at a time (a LocalCluster's workers have one thread each anyway).
 TIMING_LOCK = threading.Lock()
 ALLOWED_FAILURES = 2      # worker deaths a task may cause before it fails (LocalCluster)
+LOST_WORKER_TIMEOUT = "10 minutes"   # how long a LocalCluster waits for a killed worker's restart
 
 
 def machine() -> dict:
@@ -62,6 +65,14 @@ class Failed:
 
     def __str__(self):
         return f"{type(self.exc).__name__}: {self.exc}"
+
+
+class Shared:
+    """An object on every worker (DaskExecutor.share): the Dask future that tasks are given in
+    its place, and the object itself, to scatter again if every copy dies with its worker."""
+
+    def __init__(self, obj, future):
+        self.obj, self.future = obj, future
 
 
 class InProcess:
@@ -101,6 +112,7 @@ class DaskExecutor:
             raise ValueError(f"--workers and --scheduler need Dask (missing module: {exc.name}); "
                              "install it with: pip install -e '.[distributed]'") from None
         self.cluster = None
+        self.allowed_failures = allowed_failures
         if scheduler is not None:
             try:
                 self.client = Client(scheduler, timeout=30)
@@ -111,29 +123,74 @@ class DaskExecutor:
         else:
             if int(workers) != workers or workers < 1:
                 raise ValueError(f"workers must be a positive integer, got {workers!r}")
-            dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures})
+            # No active memory manager: it would keep one copy of a shared scene once no other
+            # worker needs it, which a dying worker can take along (see run). A LocalCluster
+            # drops for good a worker whose restart takes over lost-worker-timeout (15 s by
+            # default, which a loaded machine exceeds): wait longer.
+            dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures,
+                             "distributed.scheduler.active-memory-manager.start": False,
+                             "distributed.deploy.lost-worker-timeout": LOST_WORKER_TIMEOUT})
             self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
                                         processes=True, dashboard_address=None,
                                         silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
             self.description = f"Dask LocalCluster of {workers} worker processes"
 
-    def share(self, obj):
+    def share(self, obj) -> Shared:
         """obj on every worker (scattered once; tasks given the result receive it there)."""
+        return Shared(obj, self._scatter(obj))
+
+    def _scatter(self, obj):
         return self.client.scatter(obj, broadcast=True, hash=False)
 
     def run(self, fn, calls):
+        """Yields (index, outcome) as tasks finish. A task whose Shared argument was lost (every
+        worker holding it died; Dask's active memory manager, on where it runs, keeps one copy
+        once no other worker needs it) is cancelled by Dask: it is run again with the object
+        scattered anew, unless more than allowed_failures workers have died running it (over
+        its reruns; as Dask counts for KilledWorker): then it fails."""
         from distributed import as_completed
 
-        futures = {self.client.submit(fn, *args, pure=False): i for i, args in enumerate(calls)}
-        for fut in as_completed(futures):
+        calls = list(calls)
+        given = {}        # call index -> [(Shared, the future the task was given)]
+
+        def submit(i):
+            given[i] = [(a, a.future) for a in calls[i] if isinstance(a, Shared)]
+            args = [a.future if isinstance(a, Shared) else a for a in calls[i]]
+            return self.client.submit(fn, *args, pure=False)
+
+        futures = {submit(i): i for i in range(len(calls))}
+        deaths = [0] * len(calls)   # workers that died running call i, over its reruns
+        pending = as_completed(futures)
+        for fut in pending:
             i = futures.pop(fut)
-            if fut.status == "finished":
+            # Not fut.status: a result held only by a worker that has died since it finished
+            # is "lost" (then "pending") while Dask computes it again; result() waits for that.
+            try:
                 out = fut.result()
-            else:
-                out = Failed(fut.exception())
+            except Exception as exc:   # noqa: BLE001 - the task raised, KilledWorker, cancelled
+                out = Failed(exc)
             fut.release()
+            lost = [(a, f) for a, f in given[i] if f.status != "finished"]
+            if isinstance(out, Failed) and lost:
+                deaths[i] += self._deaths_running(fut.key)
+                if deaths[i] <= self.allowed_failures:
+                    for a, f in lost:
+                        if a.future is f:              # not scattered again for another task yet
+                            a.future = self._scatter(a.obj)
+                    again = submit(i)
+                    futures[again] = i
+                    pending.add(again)
+                    continue
+                out = Failed(RuntimeError(
+                    f"{deaths[i]} workers died running it (allowed failures: "
+                    f"{self.allowed_failures}) and its shared input with them; last: {out}"))
             yield i, out
+
+    def _deaths_running(self, key) -> int:
+        """Workers that died while running the task `key` (counted on the scheduler: its
+        events hold objects that cannot be sent)."""
+        return self.client.run_on_scheduler(_deaths_running, key=key)
 
     def threads(self) -> int:
         """Worker threads in the cluster now."""
@@ -143,6 +200,12 @@ class DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def _deaths_running(dask_scheduler, key) -> int:
+    return sum(isinstance(msg, dict) and msg.get("action") == "remove-worker"
+               and key in msg.get("processing-tasks", ())
+               for _, msg in dask_scheduler.get_events("all"))
 
 
 @contextmanager
