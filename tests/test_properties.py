@@ -216,9 +216,16 @@ def test_scaling_by_a_power_of_two_changes_no_hit(precision, r, data):
     sc = 2.0 ** e
     base = _scaled_scene(1.0).intersect(O, D, precision=precision, accel=accel)
     h = _scaled_scene(sc).intersect(O * sc, D, precision=precision, accel=accel)
-    np.testing.assert_array_equal(h.geom_id, base.geom_id)
-    np.testing.assert_array_equal(h.prim_id, base.prim_id)
-    np.testing.assert_array_equal(h.t / sc, base.t)
+    # Except where a hit distance, scaled or not, passes REAL_MAX / 4 (a tiny direction gives a
+    # huge t): there one of the two may overflow to a miss.
+    big = np.finfo(np.float32 if precision == "float32" else np.float64).max / 4
+    with np.errstate(over="ignore"):
+        near_overflow = ((base.geom_id >= 0) & ((base.t > big) | (base.t * sc > big))
+                         | (h.geom_id >= 0) & ((h.t > big) | (h.t / sc > big)))
+    keep = ~near_overflow
+    np.testing.assert_array_equal(h.geom_id[keep], base.geom_id[keep])
+    np.testing.assert_array_equal(h.prim_id[keep], base.prim_id[keep])
+    np.testing.assert_array_equal(h.t[keep] / sc, base.t[keep])
 
 
 @st.composite
