@@ -40,7 +40,7 @@ from .render import MAX_DEPTH, MIN_WEIGHT, render
 from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 from .shapes import MAX_TRIANGLES
-from .validate import int_in_range
+from .validate import arg_int
 
 EXIT_OK = 0
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
@@ -62,37 +62,9 @@ def parse_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def int_range(lo: int, hi: int):
-    """An argparse type: an integer in [lo, hi] (validate.int_in_range)."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text}")
-        return int_in_range("value", n, lo, hi)
-    return parse
-
-
-def positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
-
-
-def nonnegative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return n
+int_range = arg_int             # argparse types: an integer in [lo, hi]
+positive_int = arg_int(1)
+nonnegative_int = arg_int(0)
 
 
 def square_int(text: str) -> int:
@@ -103,14 +75,7 @@ def square_int(text: str) -> int:
     return n
 
 
-def depth(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if not 0 <= n <= MAX_DEPTH:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, {MAX_DEPTH}], got {text!r}")
-    return n
+depth = arg_int(0, MAX_DEPTH)   # max_depth: specular bounces
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -190,7 +155,7 @@ def add_check_arguments(check: argparse.ArgumentParser) -> None:
     check.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                        help="random secondary rays besides the camera rays (default 4096)")
     check.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
-    check.add_argument("--tessellate", type=positive_int, metavar="N",
+    check.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
                        help="check the scene with every analytic shape as a mesh of about N "
                        "triangles (Mitsuba has no superellipsoids, conoids or cylindroids)")
     check.add_argument("--full", action="store_true",

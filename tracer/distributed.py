@@ -28,6 +28,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from .validate import arg_int
+
 # Timed work takes this lock, so that a worker process with several threads still times one
 # task at a time (a LocalCluster's workers have one thread each anyway).
 TIMING_LOCK = threading.Lock()
@@ -221,21 +223,10 @@ def executor(workers: int | None = None, scheduler: str | None = None):
 def add_options(parser) -> None:
     """--workers N | --scheduler ADDR on an argparse parser."""
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=_positive, metavar="N",
+    group.add_argument("--workers", type=arg_int(1), metavar="N",
                        help="run on a Dask LocalCluster of N worker processes on this machine")
     group.add_argument("--scheduler", metavar="ADDR",
                        help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
-
-
-def _positive(text: str) -> int:
-    import argparse
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
 
 
 # ---- tile renders ------------------------------------------------------------------------------

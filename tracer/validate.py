@@ -26,6 +26,26 @@ def int_in_range(name: str, value, lo: int, hi: int | None = None) -> int:
     return n
 
 
+def arg_int(lo: int, hi: int | None = None):
+    """An argparse type: an integer in [lo, hi] (no upper bound when hi is None). A bad value is
+    argparse's usage error (status 2) naming what was expected."""
+    if hi is not None:
+        want = f"an integer in [{lo}, {hi}]"
+    else:
+        want = {0: "a non-negative integer", 1: "a positive integer"}.get(lo, f"an integer >= {lo}")
+
+    def parse(text: str) -> int:
+        import argparse
+        try:
+            n = int(text)
+        except ValueError:
+            n = None
+        if n is None or n < lo or (hi is not None and n > hi):
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
+        return n
+    return parse
+
+
 def real_number(name: str, value) -> float:
     """`value` as a float: an int or float (numpy's too), not a boolean, complex or string."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
