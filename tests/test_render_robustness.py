@@ -233,3 +233,18 @@ def test_thread_counts_are_capped_at_the_cores_and_checked():
             tr.render(s, tr.Camera(), 4, 4, threads=bad)
         with pytest.raises(ValueError, match="threads must be None or an integer"):
             s.intersect(np.zeros((1, 3)), np.ones((1, 3)), threads=bad)
+
+
+def test_render_warns_about_a_black_image():
+    """Issue 11 item 10: a render in which no camera ray reaches a lit surface says so."""
+    import warnings
+
+    from tracer.render import BlackImageWarning
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0)
+    s.add_point_light((0, 3, 3), (10, 10, 10))
+    with pytest.warns(BlackImageWarning, match="the image is black"):
+        tr.render(s, tr.Camera(origin=(0, 0, 5), target=(0, 0, 10)), 8, 8)   # looking away
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BlackImageWarning)
+        assert tr.render(s, tr.Camera(origin=(0, 0, 5)), 8, 8).any()

@@ -28,6 +28,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ from . import __version__, distributed, sweep
 from .camera import MAX_PIXELS, MAX_SPP, image_size
 from .imageio import FORMATS, image_format, write_image
 from .plan import add_parser as add_plan_parser
-from .render import MAX_DEPTH, MIN_WEIGHT, render
+from .render import MAX_DEPTH, MIN_WEIGHT, BlackImageWarning, render
 from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 from .shapes import MAX_TRIANGLES
@@ -267,8 +268,10 @@ def run_render(args) -> int:
                                                  settings["height"], threads=args.threads or 1,
                                                  **kw)
         else:
-            image = render(scene, camera, settings["width"], settings["height"],
-                           threads=args.threads, **kw)
+            with warnings.catch_warnings():   # warn_if_empty below says why, in more detail
+                warnings.simplefilter("ignore", BlackImageWarning)
+                image = render(scene, camera, settings["width"], settings["height"],
+                               threads=args.threads, **kw)
     except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, no Dask)
         return _fail(str(exc), EXIT_USAGE)
     seconds = time.perf_counter() - t0

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 
@@ -12,6 +13,10 @@ from .materials import pack
 from .scene import Scene, _precision, _threads
 
 RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
+class BlackImageWarning(UserWarning):
+    """tr.render made an all-black image: no camera ray reached a lit surface."""
+
+
 MIN_WEIGHT = 1e-4   # default adaptive depth control; see render()
 MAX_DEPTH = _core.MAX_DEPTH   # most specular bounces (each is a C stack frame; tr_render.c)
 
@@ -104,6 +109,10 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     if stats is not None:
         stats.update(totals)
         stats["time"] = time.perf_counter() - t0
+    if rows is None and not image.any():
+        warnings.warn("the image is black: no camera ray reached a lit surface (does the camera "
+                      "look at the scene, e.g. tr.Camera.framing(scene), and does it have lights?)",
+                      BlackImageWarning, stacklevel=2)
     return image if rows is None else image[y_first:y_end].copy()
 
 
