@@ -7,7 +7,7 @@ from setuptools import Extension, setup
 core = Extension(
     "tracer._core",
     sources=["tracer/csrc/binding.c", "tracer/csrc/tr_float.c", "tracer/csrc/tr_double.c",
-             "tracer/csrc/tr_threads.c", "tracer/csrc/tr_params.c"],
+             "tracer/csrc/tr_threads.c", "tracer/csrc/tr_params.c", "tracer/csrc/tr_isa.c"],
     include_dirs=["tracer/csrc", "tracer/include"],
     depends=sorted(glob("tracer/csrc/*.h") + glob("tracer/include/tracer/*.h") + glob("tracer/csrc/*.c") + glob("tracer/csrc/*.inc")),
     extra_compile_args=["-std=c11", "-O3", "-fno-math-errno", "-ffp-contract=off",

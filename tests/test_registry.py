@@ -43,7 +43,7 @@ def test_bad_builtin_tables_are_caught_by_the_import_time_checks(case, message):
 def test_the_builtin_tables_pass_and_list_ranges():
     assert tr.accelerators()[:5] == ["brute", "quadrant", "octree", "grid", "bvh"]
     p = tr.accelerator_params("bvh")
-    assert p["leaf_size"]["range"] == (1, 255) and p["leaf_size"]["default"] == 4
+    assert p["leaf_size"]["range"] == (1, 255) and p["leaf_size"]["default"] == 8
     assert tr.accelerator_params("octree")["stop_rule"]["range"] is None
     assert tr.accelerator_params("octree")["stop_rule"]["choices"] == "exact|paper"
 
@@ -267,7 +267,7 @@ def test_a_bad_builtin_table_is_an_import_error(tmp_path, file, old, new, messag
     text = src.read_text()
     assert old in text
     src.write_text(text.replace(old, new, 1))
-    sources = [str(pkg / "csrc" / f) for f in ("binding.c", "tr_float.c", "tr_double.c", "tr_threads.c", "tr_params.c")]
+    sources = [str(pkg / "csrc" / f) for f in ("binding.c", "tr_float.c", "tr_double.c", "tr_threads.c", "tr_params.c", "tr_isa.c")]
     so = pkg / f"_core{sysconfig.get_config_var('EXT_SUFFIX')}"
     run = subprocess.run(["gcc", "-std=c11", "-O0", "-shared", "-fPIC", f"-I{pkg / 'csrc'}", f"-I{pkg / 'include'}",
                           f"-I{sysconfig.get_paths()['include']}", *sources, "-o", str(so), "-lpthread", "-lm"],

@@ -28,7 +28,7 @@ cp -r tracer/include "$build/tracer/"      # the public accelerator header (trac
 include="$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
 suffix="$("$py" -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))')"
 sources=(tracer/csrc/binding.c tracer/csrc/tr_float.c tracer/csrc/tr_double.c
-         tracer/csrc/tr_threads.c tracer/csrc/tr_params.c)
+         tracer/csrc/tr_threads.c tracer/csrc/tr_params.c tracer/csrc/tr_isa.c)
 # float-cast-overflow: float -> int conversions out of range (cell indices from huge or NaN
 # coordinates) are undefined behaviour that -fsanitize=undefined alone does not check.
 flags=(-std=c11 -O1 -g -fno-omit-frame-pointer -fPIC -shared -fno-math-errno -ffp-contract=off

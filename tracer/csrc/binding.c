@@ -678,7 +678,29 @@ static PyObject *py_registry_check(PyObject *self, PyObject *arg) {
     return PyUnicode_FromString(err);
 }
 
+/* The instruction set a BVH built now would use (tr_isa.c: TR_ISA or the widest supported). */
+static PyObject *py_isa(PyObject *self, PyObject *noargs) {
+    char err[TR_ERRLEN] = "";
+    const int isa = tr_isa_select(err);
+    if (isa < 0) { PyErr_SetString(PyExc_ValueError, err); return NULL; }
+    return PyUnicode_FromString(tr_isa_name(isa));
+}
+
+/* The instruction sets this build and CPU can run, narrowest first. */
+static PyObject *py_isas(PyObject *self, PyObject *noargs) {
+    PyObject *out = PyList_New(0);
+    for (int isa = 0; out && isa < TR_ISA_COUNT; isa++) {
+        if (!tr_isa_supported(isa)) continue;
+        PyObject *name = PyUnicode_FromString(tr_isa_name(isa));
+        if (!name || PyList_Append(out, name) < 0) Py_CLEAR(out);
+        Py_XDECREF(name);
+    }
+    return out;
+}
+
 static PyMethodDef methods[] = {
+    { "isa", py_isa, METH_NOARGS, "the BVH's instruction set for a build now (TR_ISA or the widest)" },
+    { "isas", py_isas, METH_NOARGS, "the instruction sets this build and CPU support" },
     { "accelerators", py_accelerators, METH_NOARGS, "registry: [(name, params)]" },
     { "scene_new", py_scene_new, METH_VARARGS, "C scene of one precision" },
     { "scene_bounds", py_scene_bounds, METH_O, "world bounds" },

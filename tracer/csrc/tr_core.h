@@ -20,6 +20,18 @@ enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1,
        TR_GEOM_KINDS };
 enum { TR_MAT_DIFFUSE = 0, TR_MAT_MIRROR = 1, TR_MAT_GLASS = 2 };
 
+/* ---- instruction sets of the BVH's query kernels (tr_isa.c, tr_simd.h) ------------------- */
+#define TR_ISA_PORTABLE 0
+#define TR_ISA_SSE 1
+#define TR_ISA_AVX2 2
+#define TR_ISA_AVX512 3
+#define TR_ISA_COUNT 4
+const char *tr_isa_name(int isa);        /* "portable", "sse", "avx2", "avx512" */
+int tr_isa_supported(int isa);           /* compiled in, and this CPU (and OS) runs it */
+/* The set a new build uses: the one named by the environment variable TR_ISA if it is set, else
+ * the widest supported. An unknown or unsupported TR_ISA: -1, with a message in err. */
+int tr_isa_select(char *err);
+
 #define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */
 
 /* One geometry as the binding hands it over (float64, owned by Python). */

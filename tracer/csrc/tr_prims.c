@@ -30,44 +30,41 @@ TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit 
  * cache-friendly run instead of index -> offset -> data lookups). The accelerator still sees no
  * primitive kinds: it asks for a leaf of primitives idx[0 .. count) to be packed, and later
  * for "intersect this leaf". A leaf is a run of records, each a header followed by its data:
- * the leaf's triangles first, four to a triangle4 group (tr_triangle.c; header: lanes used,
- * LEAF_TRIANGLE4), then each other primitive alone (header: primitive index, kind; then its
- * reals as the scene stores them). */
+ * the leaf's triangles first, `width` (4 or 8, the SIMD lanes) to a group (tr_triangle.c;
+ * header: lanes used, LEAF_TRIANGLES), then each other primitive alone (header: primitive
+ * index, kind; then its reals as the scene stores them). The BVH's kernels read them
+ * (accel_bvh_lanes.inc, leaf_record). */
 typedef struct { int32_t prim, kind; } prim_header;
-#define LEAF_TRIANGLE4 (-1)
-/* Bytes of a leaf's usual first record (a triangle group): what is worth prefetching. */
-#define PRIM_LEAF_HEAD_BYTES (sizeof(prim_header) + sizeof(triangle4))
+#define LEAF_TRIANGLES (-1)
 
 static size_t prim_record_size(const tr_scene *s, int32_t i) {
     return sizeof(prim_header) + (size_t)(s->off[i + 1] - s->off[i]) * sizeof(real);
 }
 
-static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count) {
+static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count, int width) {
     size_t bytes = 0;
     int ntri = 0;
     for (int i = 0; i < count; i++) {
         if (s->kind[idx[i]] == TR_GEOM_MESH) ntri++;
         else bytes += prim_record_size(s, idx[i]);
     }
-    return bytes + (size_t)(ntri + 3) / 4 * (sizeof(prim_header) + sizeof(triangle4));
+    return bytes + (size_t)(ntri + width - 1) / width * (sizeof(prim_header) + triangle_group_size(width));
 }
 
-static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, unsigned char *out) {
-    const real *tri[4];
-    int32_t prim[4];
+static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, int width, unsigned char *out) {
+    const real *tri[TRIANGLE_GROUP_MAX];
+    int32_t prim[TRIANGLE_GROUP_MAX];
     int n = 0;
     for (int i = 0; i <= count; i++) {
         if (i < count && s->kind[idx[i]] == TR_GEOM_MESH) {
             tri[n] = s->data + s->off[idx[i]];
             prim[n++] = idx[i];
         }
-        if (n == 4 || (i == count && n > 0)) {
-            const prim_header h = { n, LEAF_TRIANGLE4 };
-            triangle4 g;
-            triangle4_pack(&g, tri, prim, n);
+        if (n == width || (i == count && n > 0)) {
+            const prim_header h = { n, LEAF_TRIANGLES };
             memcpy(out, &h, sizeof h);
-            memcpy(out + sizeof h, &g, sizeof g);
-            out += sizeof h + sizeof g;
+            triangle_group_pack(out + sizeof h, width, tri, prim, n);
+            out += sizeof h + triangle_group_size(width);
             n = 0;
         }
     }
@@ -79,35 +76,6 @@ static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, uns
         memcpy(out + sizeof h, s->data + s->off[idx[i]], size - sizeof h);
         out += size;
     }
-}
-
-/* Intersects the leaf's record at *rec, advances *rec past it, and returns the number of
- * primitives it holds; *hit is 1 if one of them was accepted into h. */
-TR_HOT int prim_leaf_record(const unsigned char **rec, const tr_ray *r, tr_hit *h, int *hit) {
-    prim_header hd;
-    memcpy(&hd, *rec, sizeof hd);
-    const unsigned char *p = *rec + sizeof hd;
-    if (hd.kind == LEAF_TRIANGLE4) {
-        *rec = p + sizeof(triangle4);
-        *hit = triangle4_intersect((const triangle4 *)p, hd.prim, r, h);
-        return hd.prim;
-    }
-    *rec = p + prim_kind_nreals(hd.kind) * sizeof(real);
-    *hit = prim_intersect_data(hd.kind, (const real *)p, hd.prim, r, h);
-    return 1;
-}
-
-/* Closest hit against the `count` primitives of the leaf at rec. */
-TR_HOT void prim_leaf_intersect(const unsigned char *rec, int count, const tr_ray *r, tr_hit *h) {
-    int hit;
-    while (count > 0) count -= prim_leaf_record(&rec, r, h, &hit);
-}
-
-/* Any hit: stops at the first record with a hit; returns the primitives tested. */
-TR_HOT int prim_leaf_occluded(const unsigned char *rec, int count, const tr_ray *r, tr_hit *h) {
-    int tested = 0, hit = 0;
-    while (tested < count && !hit) tested += prim_leaf_record(&rec, r, h, &hit);
-    return tested;
 }
 
 static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {

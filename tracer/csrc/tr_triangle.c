@@ -215,93 +215,22 @@ static int triangle_degenerate(const real *v) {
     return 1;
 }
 
-/* Groups of up to four triangles tested at once, one per SIMD lane (tr_simd.h): the BVH packs
- * its leaves' triangles this way (Embree's Triangle4 idea; Wald et al., "Embree", SIGGRAPH
- * 2014). Structure of arrays: v[i][k][lane] is axis k of vertex i. Each lane performs
- * triangle_intersect's operations in the same order, so it finds bit for bit the same t, u, v
- * (and the same hits on shared edges: the group is exactly as watertight); unused lanes repeat
- * lane 0 and are masked off. Among the lanes a ray accepts, the nearest wins and a tie goes to
- * the lowest lane, as if the lanes had been tested one after another. */
-typedef struct {
-    real v[3][3][4];
-    int32_t prim[4];
-} triangle4;
+/* Groups of up to `width` (4 or 8) triangles tested at once, one per SIMD lane: the BVH packs
+ * its leaves' triangles this way, and tests them in accel_bvh_lanes.inc (tri_group_intersect,
+ * which documents the rules). Structure of arrays: v[i][k][lane] is axis k of vertex i, then
+ * prim[lane]; unused lanes repeat lane 0. */
+#define TRIANGLE_GROUP_MAX 8
+static size_t triangle_group_size(int width) { return (size_t)width * (9 * sizeof(real) + sizeof(int32_t)); }
 
-static void triangle4_pack(triangle4 *g, const real *const tri[4], const int32_t prim[4], int n) {
-    for (int lane = 0; lane < 4; lane++) {
+/* Writes the group of the n triangles tri[0 .. n) (primitive indices prim) to out. */
+static void triangle_group_pack(unsigned char *out, int width, const real *const *tri, const int32_t *prim, int n) {
+    real v[9 * TRIANGLE_GROUP_MAX];
+    int32_t id[TRIANGLE_GROUP_MAX];
+    for (int lane = 0; lane < width; lane++) {
         const int src = lane < n ? lane : 0;
-        for (int i = 0; i < 3; i++)
-            for (int k = 0; k < 3; k++) g->v[i][k][lane] = tri[src][3 * i + k];
-        g->prim[lane] = prim[src];
+        for (int i = 0; i < 9; i++) v[i * width + lane] = tri[src][i];
+        id[lane] = prim[src];
     }
-}
-
-/* The first n lanes of the group against the ray; 1 if one of them was accepted into h. */
-TR_HOT int triangle4_intersect(const triangle4 *g, int n, const tr_ray *r, tr_hit *h) {
-    const int kx = r->kx, ky = r->ky, kz = r->kz;
-    const v4 Sx = v4_set1(r->Sx), Sy = v4_set1(r->Sy), Sz = v4_set1(r->Sz), zero = v4_set1(0);
-    const v4 ox = v4_set1(r->o[kx]), oy = v4_set1(r->o[ky]), oz = v4_set1(r->o[kz]);
-    const v4 Akz = v4_sub(v4_load(g->v[0][kz]), oz), Bkz = v4_sub(v4_load(g->v[1][kz]), oz),
-             Ckz = v4_sub(v4_load(g->v[2][kz]), oz);
-    const v4 Ax = v4_sub(v4_sub(v4_load(g->v[0][kx]), ox), v4_mul(Sx, Akz));
-    const v4 Ay = v4_sub(v4_sub(v4_load(g->v[0][ky]), oy), v4_mul(Sy, Akz));
-    const v4 Bx = v4_sub(v4_sub(v4_load(g->v[1][kx]), ox), v4_mul(Sx, Bkz));
-    const v4 By = v4_sub(v4_sub(v4_load(g->v[1][ky]), oy), v4_mul(Sy, Bkz));
-    const v4 Cx = v4_sub(v4_sub(v4_load(g->v[2][kx]), ox), v4_mul(Sx, Ckz));
-    const v4 Cy = v4_sub(v4_sub(v4_load(g->v[2][ky]), oy), v4_mul(Sy, Ckz));
-    const v4 U = v4_sub(v4_mul(Cx, By), v4_mul(Cy, Bx));
-    const v4 V = v4_sub(v4_mul(Ax, Cy), v4_mul(Ay, Cx));
-    const v4 W = v4_sub(v4_mul(Bx, Ay), v4_mul(By, Ax));
-    const int lanes = (1 << n) - 1;
-#if TR_PRECISION == 32
-    /* An edge function of exactly 0 in some lane: that lane redoes it in double; the scalar
-     * test does exactly that, lane by lane in order (rare: a ray through an edge or vertex). */
-    if ((v4_eq(U, zero) | v4_eq(V, zero) | v4_eq(W, zero)) & lanes) {
-        int any = 0;
-        for (int lane = 0; lane < n; lane++) {
-            real tri[9];
-            for (int i = 0; i < 3; i++)
-                for (int k = 0; k < 3; k++) tri[3 * i + k] = g->v[i][k][lane];
-            any |= triangle_intersect(tri, r, h, g->prim[lane]);
-        }
-        return any;
-    }
-#endif
-    const int neg = v4_lt(U, zero) | v4_lt(V, zero) | v4_lt(W, zero);
-    const int pos = v4_lt(zero, U) | v4_lt(zero, V) | v4_lt(zero, W);
-    const v4 det = v4_add(v4_add(U, V), W);
-    int m = lanes & ~(neg & pos);
-    if (!m) return 0;
-    const v4 T = v4_add(v4_add(v4_mul(U, v4_mul(Sz, Akz)), v4_mul(V, v4_mul(Sz, Bkz))),
-                        v4_mul(W, v4_mul(Sz, Ckz)));
-    /* Lanes whose det or T left the range where products keep their bits (issue 11.7; also
-     * det = 0: a ray in the triangle's plane, or a degenerate triangle) need the scalar test's scaled
-     * path: then all lanes go through the scalar test, in order, which gives bit for bit the
-     * result of testing them one after another. */
-    const v4 big = v4_set1(REAL_MAX), nbig = v4_set1(-REAL_MAX);
-    const v4 tiny = v4_set1(TRIANGLE_TINY), ntiny = v4_set1(-TRIANGLE_TINY);
-    const int in_range = v4_le(T, big) & v4_le(nbig, T) & v4_le(det, big) & v4_le(nbig, det)
-                       & (v4_le(tiny, T) | v4_le(T, ntiny)) & (v4_le(tiny, det) | v4_le(det, ntiny));
-    if (m & ~in_range) {
-        int any = 0;
-        for (int lane = 0; lane < n; lane++) {
-            real tri[9];
-            for (int i = 0; i < 3; i++)
-                for (int k = 0; k < 3; k++) tri[3 * i + k] = g->v[i][k][lane];
-            any |= triangle_intersect(tri, r, h, g->prim[lane]);
-        }
-        return any;
-    }
-    const v4 inv = v4_div(v4_set1(1), det), t = v4_mul(T, inv), ht = v4_set1(h->t);
-    m &= v4_le(v4_set1(r->tnear), t) & (v4_lt(t, ht) | (h->prim < 0 ? v4_eq(t, ht) : 0));
-    if (!m) return 0;
-    real tt[4], uu[4], vv[4];
-    v4_store(tt, t); v4_store(uu, v4_mul(V, inv)); v4_store(vv, v4_mul(W, inv));
-    int best = lowest_lane(m);
-    for (m &= m - 1; m; m &= m - 1) {
-        const int lane = lowest_lane(m);
-        if (tt[lane] < tt[best]) best = lane;
-    }
-    h->t = tt[best]; h->u = uu[best]; h->v = vv[best]; h->prim = g->prim[best];
-    return 1;
+    memcpy(out, v, 9 * width * sizeof(real));
+    memcpy(out + 9 * width * sizeof(real), id, width * sizeof(int32_t));
 }

@@ -1,0 +1,258 @@
+/* accel_bvh_lanes.inc -- the BVH's queries in the generic lane names of tr_lanes.h: the
+ * triangle group test, the leaf records, closest hit and any hit. accel_bvh.c includes this
+ * file once per instruction set (portable and sse: 4 lanes; avx2 and avx512: 8), each time
+ * inside `#pragma GCC target` of that set and with tr_lanes.h mapping vl_* to its helpers, so
+ * one source gives four kernels whose names end in _portable, _sse, _avx2, _avx512.
+ *
+ * Wide node of VL_W lanes (accel_bvh.c builds them): box[6][VL_W] = lo x, y, z, hi x, y, z of
+ * each child lane, then child[VL_W], each a reference: >= 0 an inner child (a node index),
+ * < 0 a leaf ~(byte offset << 8 | count) into the packed leaves; an empty lane has an empty box
+ * and child 0 (the root, never anyone's child).
+ *
+ * Triangle group of VL_W lanes (tr_prims.c packs them): v[i][k][lane] is axis k of vertex i,
+ * then the primitive index of each lane; unused lanes repeat lane 0 and are masked off. Each
+ * lane performs triangle_intersect's operations in the same order, so it finds bit for bit the
+ * same t, u, v (and the same hits on shared edges: the group is exactly as watertight) on every
+ * instruction set. Among the lanes a ray accepts, the nearest wins and a tie goes to the lowest
+ * lane, as if the lanes had been tested one after another (Embree's Triangle4/8 idea; Wald et
+ * al., "Embree", SIGGRAPH 2014). */
+
+typedef struct { real box[6][VL_W]; int64_t child[VL_W]; } VL_FN(bvh_wnode);
+typedef struct { real v[3][3][VL_W]; int32_t prim[VL_W]; } VL_FN(tri_group);
+
+/* The lanes of the group one after another through the scalar test: bit for bit what the
+ * lanes would give, for the rare rays the lanes cannot finish (below). */
+static int VL_FN(tri_group_scalar)(const VL_FN(tri_group) *g, int n, const tr_ray *r, tr_hit *h) {
+    int any = 0;
+    for (int lane = 0; lane < n; lane++) {
+        real tri[9];
+        for (int i = 0; i < 3; i++)
+            for (int k = 0; k < 3; k++) tri[3 * i + k] = g->v[i][k][lane];
+        any |= triangle_intersect(tri, r, h, g->prim[lane]);
+    }
+    return any;
+}
+
+/* The first n lanes of the group against the ray; 1 if one of them was accepted into h. */
+TR_HOT int VL_FN(tri_group_intersect)(const VL_FN(tri_group) *g, int n, const tr_ray *r, tr_hit *h) {
+    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    const vl Sx = vl_set1(r->Sx), Sy = vl_set1(r->Sy), Sz = vl_set1(r->Sz), zero = vl_set1(0);
+    const vl ox = vl_set1(r->o[kx]), oy = vl_set1(r->o[ky]), oz = vl_set1(r->o[kz]);
+    const vl Akz = vl_sub(vl_load(g->v[0][kz]), oz), Bkz = vl_sub(vl_load(g->v[1][kz]), oz),
+             Ckz = vl_sub(vl_load(g->v[2][kz]), oz);
+    const vl Ax = vl_sub(vl_sub(vl_load(g->v[0][kx]), ox), vl_mul(Sx, Akz));
+    const vl Ay = vl_sub(vl_sub(vl_load(g->v[0][ky]), oy), vl_mul(Sy, Akz));
+    const vl Bx = vl_sub(vl_sub(vl_load(g->v[1][kx]), ox), vl_mul(Sx, Bkz));
+    const vl By = vl_sub(vl_sub(vl_load(g->v[1][ky]), oy), vl_mul(Sy, Bkz));
+    const vl Cx = vl_sub(vl_sub(vl_load(g->v[2][kx]), ox), vl_mul(Sx, Ckz));
+    const vl Cy = vl_sub(vl_sub(vl_load(g->v[2][ky]), oy), vl_mul(Sy, Ckz));
+    const vl U = vl_sub(vl_mul(Cx, By), vl_mul(Cy, Bx));
+    const vl V = vl_sub(vl_mul(Ax, Cy), vl_mul(Ay, Cx));
+    const vl W = vl_sub(vl_mul(Bx, Ay), vl_mul(By, Ax));
+    const int lanes = (1 << n) - 1;
+#if TR_PRECISION == 32
+    /* An edge function of exactly 0 in some lane: that lane redoes it in double; the scalar
+     * test does exactly that, lane by lane in order (rare: a ray through an edge or vertex). */
+    if ((vl_eq(U, zero) | vl_eq(V, zero) | vl_eq(W, zero)) & lanes) return VL_FN(tri_group_scalar)(g, n, r, h);
+#endif
+    const int neg = vl_lt(U, zero) | vl_lt(V, zero) | vl_lt(W, zero);
+    const int pos = vl_lt(zero, U) | vl_lt(zero, V) | vl_lt(zero, W);
+    const vl det = vl_add(vl_add(U, V), W);
+    int m = lanes & ~(neg & pos);
+    if (!m) return 0;
+    const vl T = vl_add(vl_add(vl_mul(U, vl_mul(Sz, Akz)), vl_mul(V, vl_mul(Sz, Bkz))),
+                        vl_mul(W, vl_mul(Sz, Ckz)));
+    /* Lanes whose det or T left the range where products keep their bits (issue 11.7; also
+     * det = 0: a ray in the triangle's plane, or a degenerate triangle) need the scalar test's
+     * scaled path: then all lanes go through the scalar test, in order. */
+    const vl big = vl_set1(REAL_MAX), nbig = vl_set1(-REAL_MAX);
+    const vl tiny = vl_set1(TRIANGLE_TINY), ntiny = vl_set1(-TRIANGLE_TINY);
+    const int in_range = vl_le(T, big) & vl_le(nbig, T) & vl_le(det, big) & vl_le(nbig, det)
+                       & (vl_le(tiny, T) | vl_le(T, ntiny)) & (vl_le(tiny, det) | vl_le(det, ntiny));
+    if (m & ~in_range) return VL_FN(tri_group_scalar)(g, n, r, h);
+    const vl inv = vl_div(vl_set1(1), det), t = vl_mul(T, inv), ht = vl_set1(h->t);
+    m &= vl_le(vl_set1(r->tnear), t) & (vl_lt(t, ht) | (h->prim < 0 ? vl_eq(t, ht) : 0));
+    if (!m) return 0;
+    real tt[VL_W], uu[VL_W], vv[VL_W];
+    vl_store(tt, t); vl_store(uu, vl_mul(V, inv)); vl_store(vv, vl_mul(W, inv));
+    int best = lowest_lane(m);
+    for (m &= m - 1; m; m &= m - 1) {
+        const int lane = lowest_lane(m);
+        if (tt[lane] < tt[best]) best = lane;
+    }
+    h->t = tt[best]; h->u = uu[best]; h->v = vv[best]; h->prim = g->prim[best];
+    return 1;
+}
+
+/* Intersects the leaf record at *rec (tr_prims.c), advances *rec past it, and returns the
+ * number of primitives it holds; *hit is 1 if one of them was accepted into h. */
+TR_HOT int VL_FN(leaf_record)(const unsigned char **rec, const tr_ray *r, tr_hit *h, int *hit) {
+    prim_header hd;
+    memcpy(&hd, *rec, sizeof hd);
+    const unsigned char *p = *rec + sizeof hd;
+    if (hd.kind == LEAF_TRIANGLES) {
+        *rec = p + sizeof(VL_FN(tri_group));
+        *hit = VL_FN(tri_group_intersect)((const VL_FN(tri_group) *)p, hd.prim, r, h);
+        return hd.prim;
+    }
+    *rec = p + prim_kind_nreals(hd.kind) * sizeof(real);
+    *hit = prim_intersect_data(hd.kind, (const real *)p, hd.prim, r, h);
+    return 1;
+}
+
+/* A ray's slab-test operands, broadcast to the lanes once per ray. */
+typedef struct {
+    vl o[3], inv[3], inv_far[3], tnear;
+    int near[3], far[3];
+} VL_FN(wide_ray);
+
+static inline void VL_FN(wide_ray_init)(VL_FN(wide_ray) *wr, const tr_ray *r) {
+    for (int k = 0; k < 3; k++) {
+        wr->o[k] = vl_set1(r->o[k]);
+        wr->inv[k] = vl_set1(r->inv[k]);
+        wr->inv_far[k] = vl_set1(r->inv_far[k]);
+        wr->near[k] = r->near[k];
+        wr->far[k] = r->far[k];
+    }
+    wr->tnear = vl_set1(r->tnear);
+}
+
+/* Slab tests of the ray against a wide node's lanes, with the arithmetic and NaN rule of
+ * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. An empty
+ * lane (lo = REAL_MAX, hi = -REAL_MAX) fails the slab test of any ray with finite operands;
+ * it is masked out as well (child 0), so that a ray with NaN operands, for which every slab
+ * test passes, still only visits real children. */
+TR_HOT int VL_FN(wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(wide_ray) *wr, real tfar,
+                           real tentry[VL_W]) {
+    vl t0 = wr->tnear, t1 = vl_set1(tfar);
+    for (int k = 0; k < 3; k++) {
+        const vl tn = vl_mul(vl_sub(vl_load(w->box[wr->near[k]]), wr->o[k]), wr->inv[k]);
+        const vl tf = vl_mul(vl_sub(vl_load(w->box[wr->far[k]]), wr->o[k]), wr->inv_far[k]);
+        t0 = vl_max(tn, t0);      /* tn > t0 ? tn : t0: NaN ignored */
+        t1 = vl_min(tf, t1);
+    }
+    vl_store(tentry, t0);
+    int used = 0;
+    for (int i = 0; i < VL_W; i++) used |= (w->child[i] != 0) << i;
+    return vl_le(t0, t1) & used;
+}
+
+/* Starts loading a child the ray will visit (now or from the stack), so that the loads of a
+ * node's children overlap instead of waiting one after another: a node, or the head of a leaf. */
+static inline void VL_FN(prefetch_ref)(const bvh *b, int64_t ref) {
+#if defined(__GNUC__)
+    const char *p = ref >= 0 ? (const char *)b->nodes + ref * (int64_t)sizeof(VL_FN(bvh_wnode))
+                             : (const char *)b->prims + (~ref >> 8);
+    const size_t bytes = ref >= 0 ? sizeof(VL_FN(bvh_wnode)) : sizeof(prim_header) + sizeof(VL_FN(tri_group));
+    for (size_t at = 0; at < bytes; at += 64) __builtin_prefetch(p + at);
+#endif
+}
+
+/* Pushes the lanes of `mask` (two or more) onto the stack, ordered so that the nearest is on
+ * top; returns the new stack size. */
+static inline int VL_FN(push_sorted)(bvh_entry *stack, int sp, const VL_FN(bvh_wnode) *w, int mask,
+                                     const real te[VL_W]) {
+    const int base = sp;
+    do {
+        const int i = lowest_lane(mask);
+        mask &= mask - 1;
+        const bvh_entry e = { w->child[i], te[i] };
+        int q = sp++;
+        while (q > base && stack[q - 1].t < e.t) { stack[q] = stack[q - 1]; q--; }
+        stack[q] = e;
+    } while (mask);
+    return sp;
+}
+
+/* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
+ * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
+ * far. A single hit lane is followed without touching the stack, two are ordered by one
+ * comparison. */
+static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
+    const VL_FN(bvh_wnode) *nodes = b->nodes;
+    for (int j = 0; j < n; j++) {
+        const tr_ray *r = &rays[j];
+        tr_hit *h = &hits[j];
+        VL_FN(wide_ray) wr;
+        VL_FN(wide_ray_init)(&wr, r);
+        bvh_entry stack[BVH_STACK(VL_W)];
+        int sp = 0;
+        int64_t cur = 0;
+        for (;;) {
+            if (cur < 0) {                                /* a leaf */
+                int32_t count;
+                const unsigned char *rec = leaf_records(b, cur, &count);
+                c[j].cells++;
+                c[j].prims += count;
+                int hit;
+                while (count > 0) count -= VL_FN(leaf_record)(&rec, r, h, &hit);
+            } else {
+                const VL_FN(bvh_wnode) *w = &nodes[cur];
+                c[j].nodes++;
+                real te[VL_W];
+                int mask = VL_FN(wide_hit)(w, &wr, h->t, te);
+                for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
+                if (mask) {
+                    const int i0 = lowest_lane(mask);
+                    const int rest = mask & (mask - 1);
+                    if (!rest) { cur = w->child[i0]; continue; }
+                    if (!(rest & (rest - 1))) {           /* two lanes: go to the nearer */
+                        const int i1 = lowest_lane(rest);
+                        const int near = te[i1] <= te[i0] ? i1 : i0, far = near == i0 ? i1 : i0;
+                        stack[sp++] = (bvh_entry){ w->child[far], te[far] };
+                        cur = w->child[near];
+                        continue;
+                    }
+                    sp = VL_FN(push_sorted)(stack, sp, w, mask, te);
+                    cur = stack[--sp].ref;
+                    continue;
+                }
+            }
+            /* Pop the nearest entry that can still hold a nearer hit. */
+            while (sp > 0 && stack[sp - 1].t > h->t) sp--;
+            if (sp == 0) break;
+            cur = stack[--sp].ref;
+        }
+    }
+}
+
+/* Any hit: the same nearest-first order (a near child is the likelier to block the ray and to
+ * end the search early), stopping at the first hit. */
+static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
+    const VL_FN(bvh_wnode) *nodes = b->nodes;
+    for (int j = 0; j < n; j++) {
+        const tr_ray *r = &rays[j];
+        tr_hit h = { r->tfar, 0, 0, -1 };
+        VL_FN(wide_ray) wr;
+        VL_FN(wide_ray_init)(&wr, r);
+        bvh_entry stack[BVH_STACK(VL_W)];
+        int sp = 0;
+        int64_t cur = 0;
+        for (;;) {
+            if (cur < 0) {
+                int32_t count;
+                const unsigned char *rec = leaf_records(b, cur, &count);
+                c[j].cells++;
+                int tested = 0, hit = 0;
+                while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, r, &h, &hit);
+                c[j].prims += tested;
+                if (hit) break;
+            } else {
+                const VL_FN(bvh_wnode) *w = &nodes[cur];
+                c[j].nodes++;
+                real te[VL_W];
+                const int mask = VL_FN(wide_hit)(w, &wr, r->tfar, te);
+                if (mask) {
+                    const int i0 = lowest_lane(mask);
+                    if (!(mask & (mask - 1))) { cur = w->child[i0]; continue; }
+                    sp = VL_FN(push_sorted)(stack, sp, w, mask, te);
+                    cur = stack[--sp].ref;
+                    continue;
+                }
+            }
+            if (sp == 0) break;
+            cur = stack[--sp].ref;
+        }
+        blocked[j] = h.prim >= 0;
+    }
+}
