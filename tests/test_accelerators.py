@@ -91,7 +91,7 @@ def test_edges_and_vertices_of_closed_mesh_always_hit(accel, precision):
 @pytest.mark.parametrize("precision", PRECISIONS)
 @pytest.mark.parametrize("leaf_size", [1, 3, 5, 16])
 def test_bvh_leaf_sizes_and_mixed_leaves(leaf_size, precision):
-    # The BVH tests a leaf's triangles four at a time (tr_triangle.c, triangle4) and its other
+    # The BVH tests a leaf's triangles 4 or 8 at a time (accel_bvh_lanes.inc) and its other
     # primitives one by one: leaves of 1..16 primitives give partly filled groups, several
     # groups per leaf and leaves that mix spheres and triangles (densely packed below), all of
     # which must find brute force's hits, t bit for bit, also on rays through edges and vertices.

@@ -10,7 +10,8 @@
 #                                          # test_properties.py, test_stability.py (not the reference ones)
 #   bash tools/sanitize.sh tests/test_x.py # other test files (paths relative to the repository)
 #   SANITIZE_KEEP=1 bash tools/sanitize.sh # keep the build directory (its path is printed)
-#   SANITIZE_CFLAGS=-DTR_NO_SIMD bash tools/sanitize.sh   # the portable (non-SSE) build
+#   SANITIZE_CFLAGS=-DTR_NO_SIMD bash tools/sanitize.sh   # the portable build (no x86 SIMD)
+#   SANITIZE_ISAS="sse avx2" bash tools/sanitize.sh t.py   # once per BVH instruction set (TR_ISA)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
@@ -34,7 +35,7 @@ sources=(tracer/csrc/binding.c tracer/csrc/tr_float.c tracer/csrc/tr_double.c
 flags=(-std=c11 -O1 -g -fno-omit-frame-pointer -fPIC -shared -fno-math-errno -ffp-contract=off
        -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=undefined,float-cast-overflow
        -Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers -Wno-psabi)
-# SANITIZE_CFLAGS: more flags, e.g. -DTR_NO_SIMD for the portable lane loops of tr_simd.h.
+# SANITIZE_CFLAGS: more flags, e.g. -DTR_NO_SIMD to compile only the portable lane loops of tr_simd.h.
 # shellcheck disable=SC2086
 "$cc" "${flags[@]}" ${SANITIZE_CFLAGS:-} -I"$include" -Itracer/csrc -Itracer/include "${sources[@]}" -o "$build/tracer/_core$suffix" -lpthread -lm
 
@@ -69,7 +70,12 @@ status=0
 # From the build directory, so that the child processes some tests start (python -c, which
 # puts the current directory first on sys.path) import the sanitized copy too.
 # --capture=sys: the sanitizers write to file descriptor 2, which fd capture would swallow.
-(cd "$build" && "$py" -P -m pytest -q -p no:cacheprovider --capture=sys --rootdir "$root" \
-    -m "not reference" "${args[@]}") || status=$?
+# SANITIZE_ISAS: run the tests once per listed instruction set of the BVH (TR_ISA), same build.
+for isa in ${SANITIZE_ISAS:-default}; do
+    if [ "$isa" != default ]; then export TR_ISA="$isa"; echo "sanitize: TR_ISA=$isa"; fi
+    (cd "$build" && "$py" -P -m pytest -q -p no:cacheprovider --capture=sys --rootdir "$root" \
+        -m "not reference" "${args[@]}") || status=$?
+    [ "$status" -eq 0 ] || break
+done
 echo "sanitize: pytest exit status $status after $(( $(date +%s) - start )) s"
 exit "$status"

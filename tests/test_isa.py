@@ -1,0 +1,121 @@
+"""The BVH's instruction-set paths (tracer/csrc/tr_isa.c, tr_simd.h, accel_bvh_lanes.inc).
+
+Each build picks one set: TR_ISA if set, else the widest this CPU supports. Every supported set
+must give the same hits, t, u, v and ids bit for bit, and the same occlusion, as every other
+(ties aside: the 4- and 8-wide trees differ, so a ray through an edge shared by two triangles
+may report either). .ci/run also runs tests/test_accelerators.py under each set.
+"""
+import numpy as np
+import pytest
+
+import tracer as tr
+from tracer import _core
+from util import edge_vertex_rays, icosphere, random_rays, random_scene
+
+ISAS = _core.isas()
+PRECISIONS = ["float32", "float64"]
+TIE_RTOL = {"float32": 1e-5, "float64": 1e-12}
+
+
+def test_the_default_is_the_widest_supported_set(monkeypatch):
+    monkeypatch.delenv("TR_ISA", raising=False)
+    assert ISAS[0] == "portable" and set(ISAS) <= {"portable", "sse", "avx2", "avx512"}
+    assert _core.isa() == ISAS[-1]
+
+
+@pytest.mark.parametrize("isa", ISAS)
+def test_tr_isa_forces_a_set_and_the_build_reports_it(isa, monkeypatch):
+    monkeypatch.setenv("TR_ISA", isa)
+    assert _core.isa() == isa
+    scene = tr.Scene()
+    V, F = icosphere(level=2)
+    scene.add_mesh(V, F)
+    for precision in PRECISIONS:
+        st = scene.build("bvh", precision=precision)
+        assert st["isa"] == ["portable", "sse", "avx2", "avx512"].index(isa)
+        assert st["simd_lanes"] == (8 if isa in ("avx2", "avx512") else 4)
+
+
+def test_an_unknown_tr_isa_is_a_value_error_at_build(monkeypatch):
+    monkeypatch.setenv("TR_ISA", "neon")
+    with pytest.raises(ValueError, match=r"TR_ISA must be one of portable, sse, avx2, avx512 .*got 'neon'"):
+        _core.isa()
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0)
+    with pytest.raises(ValueError, match=r"TR_ISA must be one of .*got 'neon'"):
+        scene.build("bvh")
+    scene.build("grid")          # the other accelerators do not read it
+
+
+@pytest.mark.skipif(len(ISAS) == 4, reason="this CPU and build support every set")
+def test_an_unsupported_tr_isa_is_a_value_error(monkeypatch):
+    missing = next(i for i in ("portable", "sse", "avx2", "avx512") if i not in ISAS)
+    monkeypatch.setenv("TR_ISA", missing)
+    with pytest.raises(ValueError, match=rf"TR_ISA must be an instruction set this CPU and build support .*got '{missing}'"):
+        tr.Scene().build("bvh")
+
+
+def _scene_hits(make_scene, O, D, precision, isa, monkeypatch, **kw):
+    monkeypatch.setenv("TR_ISA", isa)
+    scene = make_scene()
+    scene.build("bvh", precision=precision, **kw)
+    hits = scene.intersect(O, D, accel="bvh", precision=precision, **kw)
+    occ = scene.occluded(O, D, tfar=1.5, accel="bvh", precision=precision, **kw)
+    return hits, occ
+
+
+def _assert_same(ref, got, precision, context):
+    (h0, o0), (h1, o1) = ref, got
+    np.testing.assert_array_equal(h1.geom_id >= 0, h0.geom_id >= 0, err_msg=f"{context}: hit/miss")
+    np.testing.assert_array_equal(o1, o0, err_msg=f"{context}: occluded")
+    same = (h0.geom_id == h1.geom_id) & (h0.prim_id == h1.prim_id)
+    for name in ("t", "u", "v"):
+        np.testing.assert_array_equal(getattr(h1, name)[same], getattr(h0, name)[same], err_msg=f"{context}: {name}")
+    tie = (h0.geom_id >= 0) & ~same
+    rel = np.abs(h1.t[tie] - h0.t[tie]) / np.maximum(np.abs(h0.t[tie]), 1e-300)
+    assert np.all(rel <= TIE_RTOL[precision]), f"{context}: another primitive at another distance"
+    return np.count_nonzero(same & (h0.geom_id >= 0))
+
+
+@pytest.mark.skipif(len(ISAS) < 2, reason="one instruction set only")
+@pytest.mark.parametrize("precision", PRECISIONS)
+@pytest.mark.parametrize("leaf_size", [1, 5, 8, 16])
+def test_every_set_gives_the_same_hits(leaf_size, precision, monkeypatch):
+    # Mixed leaves (triangles and spheres), partly filled groups, several groups per leaf.
+    def mixed():
+        scene = random_scene(leaf_size, n_spheres=40, n_meshes=3)
+        for c in np.random.default_rng(leaf_size).uniform(-1, 1, (30, 3)):
+            scene.add_sphere(c, 0.05)
+        return scene
+    O, D = random_rays(leaf_size, 4000)
+    ref = _scene_hits(mixed, O, D, precision, ISAS[0], monkeypatch, leaf_size=leaf_size)
+    for isa in ISAS[1:]:
+        got = _scene_hits(mixed, O, D, precision, isa, monkeypatch, leaf_size=leaf_size)
+        assert _assert_same(ref, got, precision, f"{isa} vs {ISAS[0]}, {precision}, leaf_size {leaf_size}") > 1000
+
+
+@pytest.mark.skipif(len(ISAS) < 2, reason="one instruction set only")
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_every_set_gives_the_same_hits_on_edges_vertices_and_a_big_mesh(precision, monkeypatch):
+    V, F = icosphere(level=3)
+
+    def mesh():
+        scene = tr.Scene()
+        scene.add_mesh(V, F)
+        return scene
+
+    def sphere():
+        scene = tr.Scene()
+        scene.add_sphere((0, 0, 0), 1.0, tessellate=20000)
+        return scene
+
+    O, D = edge_vertex_rays(V, F, (0.05, -0.1, 0.02))     # from inside: through every edge
+    ref = _scene_hits(mesh, O, D, precision, ISAS[0], monkeypatch)
+    rng = np.random.default_rng(3)
+    O2 = rng.uniform(-1, 1, (20000, 3))
+    D2 = rng.normal(size=(20000, 3))
+    D2 /= np.linalg.norm(D2, axis=1, keepdims=True)
+    ref2 = _scene_hits(sphere, O2, D2, precision, ISAS[0], monkeypatch)
+    for isa in ISAS[1:]:
+        _assert_same(ref, _scene_hits(mesh, O, D, precision, isa, monkeypatch), precision, f"{isa} edges")
+        _assert_same(ref2, _scene_hits(sphere, O2, D2, precision, isa, monkeypatch), precision, f"{isa} sphere")
