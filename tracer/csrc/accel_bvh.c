@@ -23,8 +23,9 @@
  * Binary node (build only): the box, then `first` and `count`.
  *   leaf:  count > 0, primitives idx[first .. first + count); inner: count == 0, children at
  *   first and first + 1.
- * Wide node (accel_bvh_lanes.inc; float: 128 bytes at W = 4, 256 at W = 8; double: 224, 448):
- * box[6][W], then child[W], each a reference: >= 0 an inner child (a wide node index), < 0 a
+ * Wide node (accel_bvh_lanes.inc; 128 bytes at W = 4, 256 at W = 8, in both precisions):
+ * box[6][W] as floats (float64 boxes rounded outward, so the slab test stays conservative and
+ * the leaves' test in double is exact), then child[W], each a reference: >= 0 an inner child (a wide node index), < 0 a
  * leaf, ~(byte offset << 8 | count): a leaf of `count` primitives packed by tr_prims.c
  * (triangles W to a SIMD group) starting at that byte of `prims`. An empty lane has an empty
  * box and child 0 (the root, never anyone's child); the traversal masks such lanes out,
@@ -78,14 +79,29 @@ static real centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b-
 /* The binary tree while it is built. */
 typedef struct { bvh_node *nodes; int32_t n; } bin2;
 
-/* A wide node's boxes (box[a][lane] at a * width + lane) and children. */
-static real *wide_box(const bvh *b, int32_t wi) { return (real *)((char *)b->nodes + wi * b->node_bytes); }
+/* A wide node's boxes (box[a][lane] at a * width + lane, floats) and children. */
+static float *wide_box(const bvh *b, int32_t wi) { return (float *)((char *)b->nodes + wi * b->node_bytes); }
+
+/* x as a float no greater (box_lo) or no less (box_hi) than x: a float64 box rounded outward
+ * (exact in float32). Beyond the float range: -inf or FLT_MAX, FLT_MAX or +inf; NaN stays. */
+static float box_lo(real x) {
+    if (x < -FLT_MAX) return -INFINITY;
+    if (x > FLT_MAX) return FLT_MAX;
+    float f = (float)x;
+    return (real)f > x ? nextafterf(f, -INFINITY) : f;
+}
+static float box_hi(real x) {
+    if (x > FLT_MAX) return INFINITY;
+    if (x < -FLT_MAX) return -FLT_MAX;
+    float f = (float)x;
+    return (real)f < x ? nextafterf(f, INFINITY) : f;
+}
 static int64_t *wide_child(const bvh *b, int32_t wi) { return (int64_t *)(wide_box(b, wi) + 6 * b->width); }
 
 static void wide_init(const bvh *b, int32_t wi) {
-    real *box = wide_box(b, wi);
+    float *box = wide_box(b, wi);
     for (int i = 0; i < b->width; i++) {
-        for (int k = 0; k < 3; k++) { box[k * b->width + i] = REAL_MAX; box[(3 + k) * b->width + i] = -REAL_MAX; }
+        for (int k = 0; k < 3; k++) { box[k * b->width + i] = FLT_MAX; box[(3 + k) * b->width + i] = -FLT_MAX; }
         wide_child(b, wi)[i] = 0;
     }
 }
@@ -112,11 +128,11 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t leve
         kids[nk++] = first + 1;
     }
     wide_init(b, wi);
-    real *box = wide_box(b, wi);
+    float *box = wide_box(b, wi);
     int64_t *child = wide_child(b, wi);
     for (int i = 0; i < nk; i++) {
         const bvh_node *k = &t->nodes[kids[i]];
-        for (int a = 0; a < 3; a++) { box[a * b->width + i] = k->box.lo[a]; box[(3 + a) * b->width + i] = k->box.hi[a]; }
+        for (int a = 0; a < 3; a++) { box[a * b->width + i] = box_lo(k->box.lo[a]); box[(3 + a) * b->width + i] = box_hi(k->box.hi[a]); }
         /* A leaf refers to its first primitive in idx order until the leaves are packed. */
         if (k->count > 0) child[i] = ~((int64_t)k->first << 8 | k->count);
         else child[i] = b->nnodes++;
@@ -136,7 +152,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (!b) return TR_ERR_NOMEM;
     b->isa = isa;
     b->width = isa == TR_ISA_AVX2 || isa == TR_ISA_AVX512 ? 8 : 4;
-    b->node_bytes = (size_t)b->width * (6 * sizeof(real) + sizeof(int64_t));
+    b->node_bytes = (size_t)b->width * (6 * sizeof(float) + sizeof(int64_t));
     const int width = b->width;
     bin2 t = { malloc((n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof(bvh_node)), 1 };
     b->idx = malloc((n > 0 ? n : 1) * sizeof *b->idx);

@@ -5,7 +5,8 @@
  * one source gives four kernels whose names end in _portable, _sse, _avx2, _avx512.
  *
  * Wide node of VL_W lanes (accel_bvh.c builds them): box[6][VL_W] = lo x, y, z, hi x, y, z of
- * each child lane, then child[VL_W], each a reference: >= 0 an inner child (a node index),
+ * each child lane, floats in both precisions (in float64 rounded outward: the slab test, in
+ * double on the float box, is conservative, and the leaves' exact test decides), then child[VL_W], each a reference: >= 0 an inner child (a node index),
  * < 0 a leaf ~(byte offset << 8 | count) into the packed leaves; an empty lane has an empty box
  * and child 0 (the root, never anyone's child).
  *
@@ -17,7 +18,7 @@
  * lane, as if the lanes had been tested one after another (Embree's Triangle4/8 idea; Wald et
  * al., "Embree", SIGGRAPH 2014). */
 
-typedef struct { real box[6][VL_W]; int64_t child[VL_W]; } VL_FN(bvh_wnode);
+typedef struct { float box[6][VL_W]; int64_t child[VL_W]; } VL_FN(bvh_wnode);
 typedef struct { real v[3][3][VL_W]; int32_t prim[VL_W]; } VL_FN(tri_group);
 
 /* The lanes of the group one after another through the scalar test: bit for bit what the
@@ -119,15 +120,15 @@ static inline void VL_FN(wide_ray_init)(VL_FN(wide_ray) *wr, const tr_ray *r) {
 
 /* Slab tests of the ray against a wide node's lanes, with the arithmetic and NaN rule of
  * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. An empty
- * lane (lo = REAL_MAX, hi = -REAL_MAX) fails the slab test of any ray with finite operands;
+ * lane (lo = FLT_MAX, hi = -FLT_MAX) fails the slab test of any ray with finite operands;
  * it is masked out as well (child 0), so that a ray with NaN operands, for which every slab
  * test passes, still only visits real children. */
 TR_HOT int VL_FN(wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(wide_ray) *wr, real tfar,
                            real tentry[VL_W]) {
     vl t0 = wr->tnear, t1 = vl_set1(tfar);
     for (int k = 0; k < 3; k++) {
-        const vl tn = vl_mul(vl_sub(vl_load(w->box[wr->near[k]]), wr->o[k]), wr->inv[k]);
-        const vl tf = vl_mul(vl_sub(vl_load(w->box[wr->far[k]]), wr->o[k]), wr->inv_far[k]);
+        const vl tn = vl_mul(vl_sub(vl_loadf(w->box[wr->near[k]]), wr->o[k]), wr->inv[k]);
+        const vl tf = vl_mul(vl_sub(vl_loadf(w->box[wr->far[k]]), wr->o[k]), wr->inv_far[k]);
         t0 = vl_max(tn, t0);      /* tn > t0 ? tn : t0: NaN ignored */
         t1 = vl_min(tf, t1);
     }

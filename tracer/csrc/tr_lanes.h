@@ -2,7 +2,7 @@
  * included before each inclusion of a kernel written in these names (accel_bvh_lanes.inc),
  * with TR_LANES set to one of TR_ISA_PORTABLE, TR_ISA_SSE, TR_ISA_AVX2, TR_ISA_AVX512 (tr_core.h).
  *   VL_W        lanes (4 or 8)
- *   vl          the lane type; vl_load, vl_set1, vl_store, vl_add, vl_sub, vl_mul, vl_div,
+ *   vl          the lane type; vl_load, vl_loadf, vl_set1, vl_store, vl_add, vl_sub, vl_mul, vl_div,
  *               vl_max, vl_min, vl_lt, vl_le, vl_eq as in tr_simd.h
  *   VL_FN(f)    f with the set's suffix (f_portable, f_sse, f_avx2, f_avx512), for the
  *               kernel's own names */
@@ -35,6 +35,7 @@
 #endif
 #ifndef vl_load
 #define vl_load(p) VL_P(load)(p)
+#define vl_loadf(p) VL_P(loadf)(p)
 #define vl_set1(x) VL_P(set1)(x)
 #define vl_store(p, a) VL_P(store)(p, a)
 #define vl_add(a, b) VL_P(add)(a, b)

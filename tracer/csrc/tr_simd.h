@@ -11,7 +11,8 @@
  * (the rest of the core stays baseline x86-64), so only code that runs after the CPUID check
  * uses them. Every operation rounds exactly as the scalar one (the build has -ffp-contract=off
  * and no FMA is used), so a lane computes bit for bit what the scalar code computes, on every
- * path. Comparisons return a mask of the lanes, lane i in bit i.
+ * path. Comparisons return a mask of the lanes, lane i in bit i. loadf loads floats into the
+ * lanes (exactly: every float is a double), for the BVH's float node boxes in float64.
  *
  * max(a, b) and min(a, b) are a > b ? a : b and a < b ? a : b lane by lane: maxps and minps
  * (every width) return the second operand when either is NaN, so max(tn, t0) ignores a NaN
@@ -33,6 +34,7 @@
 typedef struct { real x[4]; } p4;
 #define P4_LANES(expr) do { for (int i_ = 0; i_ < 4; i_++) { expr; } } while (0)
 static inline p4 p4_load(const real *p) { p4 r; P4_LANES(r.x[i_] = p[i_]); return r; }
+static inline p4 p4_loadf(const float *p) { p4 r; P4_LANES(r.x[i_] = p[i_]); return r; }
 static inline p4 p4_set1(real x) { p4 r; P4_LANES(r.x[i_] = x); return r; }
 static inline void p4_store(real *p, p4 a) { P4_LANES(p[i_] = a.x[i_]); }
 static inline p4 p4_add(p4 a, p4 b) { P4_LANES(a.x[i_] += b.x[i_]); return a; }
@@ -52,6 +54,7 @@ static inline int p4_eq(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] == b.x[i
 #if TR_PRECISION == 32
 typedef __m128 s4;
 static inline s4 s4_load(const real *p) { return _mm_loadu_ps(p); }
+static inline s4 s4_loadf(const float *p) { return _mm_loadu_ps(p); }
 static inline s4 s4_set1(real x) { return _mm_set1_ps(x); }
 static inline void s4_store(real *p, s4 a) { _mm_storeu_ps(p, a); }
 static inline s4 s4_add(s4 a, s4 b) { return _mm_add_ps(a, b); }
@@ -68,6 +71,10 @@ typedef struct { __m128d lo, hi; } s4;
 #define S4_PD(op, a, b) ((s4){ op((a).lo, (b).lo), op((a).hi, (b).hi) })
 #define S4_PD_MASK(op, a, b) (_mm_movemask_pd(op((a).lo, (b).lo)) | _mm_movemask_pd(op((a).hi, (b).hi)) << 2)
 static inline s4 s4_load(const real *p) { return (s4){ _mm_loadu_pd(p), _mm_loadu_pd(p + 2) }; }
+static inline s4 s4_loadf(const float *p) {
+    const __m128 f = _mm_loadu_ps(p);
+    return (s4){ _mm_cvtps_pd(f), _mm_cvtps_pd(_mm_movehl_ps(f, f)) };
+}
 static inline s4 s4_set1(real x) { return (s4){ _mm_set1_pd(x), _mm_set1_pd(x) }; }
 static inline void s4_store(real *p, s4 a) { _mm_storeu_pd(p, a.lo); _mm_storeu_pd(p + 2, a.hi); }
 static inline s4 s4_add(s4 a, s4 b) { return S4_PD(_mm_add_pd, a, b); }
@@ -87,6 +94,7 @@ static inline int s4_eq(s4 a, s4 b) { return S4_PD_MASK(_mm_cmpeq_pd, a, b); }
 #if TR_PRECISION == 32
 typedef __m256 a8;
 static inline a8 a8_load(const real *p) { return _mm256_loadu_ps(p); }
+static inline a8 a8_loadf(const float *p) { return _mm256_loadu_ps(p); }
 static inline a8 a8_set1(real x) { return _mm256_set1_ps(x); }
 static inline void a8_store(real *p, a8 a) { _mm256_storeu_ps(p, a); }
 static inline a8 a8_add(a8 a, a8 b) { return _mm256_add_ps(a, b); }
@@ -104,6 +112,7 @@ typedef struct { __m256d lo, hi; } a8;
 #define A8_PD_MASK(a, b, cmp) (_mm256_movemask_pd(_mm256_cmp_pd((a).lo, (b).lo, cmp)) \
                                | _mm256_movemask_pd(_mm256_cmp_pd((a).hi, (b).hi, cmp)) << 4)
 static inline a8 a8_load(const real *p) { return (a8){ _mm256_loadu_pd(p), _mm256_loadu_pd(p + 4) }; }
+static inline a8 a8_loadf(const float *p) { return (a8){ _mm256_cvtps_pd(_mm_loadu_ps(p)), _mm256_cvtps_pd(_mm_loadu_ps(p + 4)) }; }
 static inline a8 a8_set1(real x) { return (a8){ _mm256_set1_pd(x), _mm256_set1_pd(x) }; }
 static inline void a8_store(real *p, a8 a) { _mm256_storeu_pd(p, a.lo); _mm256_storeu_pd(p + 4, a.hi); }
 static inline a8 a8_add(a8 a, a8 b) { return A8_PD(_mm256_add_pd, a, b); }
@@ -124,6 +133,7 @@ static inline int a8_eq(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_EQ_OQ); }
 #if TR_PRECISION == 32
 typedef __m256 x8;
 static inline x8 x8_load(const real *p) { return _mm256_loadu_ps(p); }
+static inline x8 x8_loadf(const float *p) { return _mm256_loadu_ps(p); }
 static inline x8 x8_set1(real x) { return _mm256_set1_ps(x); }
 static inline void x8_store(real *p, x8 a) { _mm256_storeu_ps(p, a); }
 static inline x8 x8_add(x8 a, x8 b) { return _mm256_add_ps(a, b); }
@@ -138,6 +148,7 @@ static inline int x8_eq(x8 a, x8 b) { return _mm256_cmp_ps_mask(a, b, _CMP_EQ_OQ
 #else
 typedef __m512d x8;
 static inline x8 x8_load(const real *p) { return _mm512_loadu_pd(p); }
+static inline x8 x8_loadf(const float *p) { return _mm512_cvtps_pd(_mm256_loadu_ps(p)); }
 static inline x8 x8_set1(real x) { return _mm512_set1_pd(x); }
 static inline void x8_store(real *p, x8 a) { _mm512_storeu_pd(p, a); }
 static inline x8 x8_add(x8 a, x8 b) { return _mm512_add_pd(a, b); }
