@@ -119,3 +119,19 @@ def test_every_set_gives_the_same_hits_on_edges_vertices_and_a_big_mesh(precisio
     for isa in ISAS[1:]:
         _assert_same(ref, _scene_hits(mesh, O, D, precision, isa, monkeypatch), precision, f"{isa} edges")
         _assert_same(ref2, _scene_hits(sphere, O2, D2, precision, isa, monkeypatch), precision, f"{isa} sphere")
+
+
+@pytest.mark.parametrize("isa", ISAS)
+def test_the_memory_stats_count_what_the_bvh_keeps(isa, monkeypatch):
+    # Nodes (32 bytes per lane, float boxes in both precisions) allocated at the size used,
+    # plus leaves of triangle groups (9 coordinates and an index per triangle, one header per
+    # group): about 42 bytes per triangle in float32, 78 in float64, nodes included.
+    monkeypatch.setenv("TR_ISA", isa)
+    scene = tr.Scene()
+    scene.add_sphere((0, 0, 0), 1.0, tessellate=20000)
+    n = len(scene.mesh(0)[1])
+    for precision, per_triangle in (("float32", 9 * 4 + 4), ("float64", 9 * 8 + 4)):
+        st = scene.build("bvh", precision=precision)
+        nodes = st["inner_nodes"] * st["simd_lanes"] * 32
+        assert nodes + n * per_triangle <= st["memory"] <= nodes + 1.25 * n * (per_triangle + 8), st
+        assert st["memory"] < st["build_memory"] < st["memory"] + n * 100, st

@@ -258,6 +258,18 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (n == 0) wide_init(b, 0);
     else collapse(b, &t, 0, 0, 1);
     free(t.nodes);
+    /* The build's arrays at their largest: the binary tree, idx and the wide nodes as first
+     * allocated (one per binary node); then those wide nodes and their copy at the size used. */
+    const double idx_bytes = (double)(n > 0 ? n : 1) * sizeof *b->idx;
+    const double wide_first = (double)(t.n > 1 ? t.n : 2) * b->node_bytes;
+    double peak = (double)(n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof(bvh_node) + idx_bytes + wide_first
+                + 2 * BVH_JOBS * sizeof(bvh_job);
+    void *used = alloc_lines((size_t)b->nnodes * b->node_bytes);
+    if (!used) { bvh_free(b); return TR_ERR_NOMEM; }
+    memcpy(used, b->nodes, (size_t)b->nnodes * b->node_bytes);
+    free(b->nodes);
+    b->nodes = used;
+    peak = rmax(peak, wide_first + (double)b->nnodes * b->node_bytes + idx_bytes);
     if (b->levels > BVH_MAX_LEVELS) {
         snprintf(err, TR_ERRLEN, "bvh: %d levels of wide nodes need a traversal stack of %d "
                  "entries, more than %d", b->levels, (width - 1) * b->levels + 1, BVH_STACK(width));
@@ -290,7 +302,9 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);
     tr_stat(st, "max_depth", max_depth);
+    /* What the BVH keeps (the scene's own arrays are not counted), and the build's peak. */
     tr_stat(st, "memory", (double)b->nnodes * b->node_bytes + (double)bytes);
+    tr_stat(st, "build_memory", rmax(peak, (double)b->nnodes * b->node_bytes + idx_bytes + (double)bytes));
     tr_stat(st, "simd_lanes", width);
     tr_stat(st, "isa", isa);         /* TR_ISA_*: 0 portable, 1 sse, 2 avx2, 3 avx512 */
     *state = b;
