@@ -8,18 +8,29 @@ same float32-rounded rays); the accelerators whose cost grows with N (common.SPE
 force, the quadrant scheme) run a subset of the rays. Then the builds and the 2-thread scaling.
 Every configuration's hits are checked against brute force on a subset. Timings are
 interleaved: each round runs every configuration once (common.interleaved_medians), all in one
-task per ray set (common.run_tasks)."""
+task per ray set (common.run_tasks). The BVH has one row per instruction set this CPU supports
+(`isa`: TR_ISA, tracer/csrc/tr_isa.c); the other accelerators do not use the SIMD kernels.
+
+Then the mesh set (issue 15): a UV sphere, a random soup, a heightfield terrain, long thin
+slivers, a noisy sphere, many small separate objects and a mesh written to an OBJ file and
+loaded back as a user would (tracer.meshio.load_mesh), each at several sizes: the BVH's rates
+(closest hit and any hit, per instruction set in float32, the widest in float64) against
+Embree's on coherent and random rays, build time and memory against Embree's, and the growth
+exponent of the per-ray cost with N; plots of throughput against N."""
 from __future__ import annotations
 
 import math
+import os
+import time
 from pathlib import Path
 
 import numpy as np
 
 import tracer as tr
+from tracer import _core
 
-from .common import (BruteCheck, config, configurations, host, interleaved_medians, run_tasks, special,
-                     write_results)
+from .common import (BruteCheck, config, configurations, host, interleaved_medians, log_axes, pyplot,
+                     run_tasks, save_figure, special, write_results)
 
 
 def embree_run(V, F, O, D):
@@ -41,9 +52,37 @@ N_TRI = 80_000
 
 
 def sizes(quick: bool) -> dict:
-    side = 400 if quick else 707              # 160,000 or 500,000 primary rays
-    return dict(side=side, n_random=side * side, repeats=5 if quick else 9,
-                n_brute=500 if quick else 2000)
+    side = 200 if quick else 707              # 40,000 or 500,000 primary rays
+    return dict(side=side, n_random=side * side, repeats=3 if quick else 9,
+                n_brute=500 if quick else 2000,
+                # the mesh set: triangle counts, rays per set, rounds
+                mesh_sizes=(1_000, 10_000, 100_000) if quick else (1_000, 10_000, 100_000, 1_000_000),
+                mesh_rays=10_000 if quick else 100_000, mesh_repeats=3 if quick else 5)
+
+
+class isa_env:
+    """TR_ISA set to `isa` inside the block (None: unset, the widest), restored after."""
+    def __init__(self, isa):
+        self.isa = isa
+
+    def __enter__(self):
+        self.old = os.environ.get("TR_ISA")
+        if self.isa is None:
+            os.environ.pop("TR_ISA", None)
+        else:
+            os.environ["TR_ISA"] = self.isa
+
+    def __exit__(self, *exc):
+        if self.old is None:
+            os.environ.pop("TR_ISA", None)
+        else:
+            os.environ["TR_ISA"] = self.old
+
+
+def accel_isas(accel):
+    """The instruction sets an accelerator has rows for: every supported one for the BVH, [""]
+    (not applicable) for the others."""
+    return _core.isas() if accel == "bvh" else [""]
 
 
 def _scene():
@@ -71,23 +110,25 @@ def _timed_rays(cfg, accel, o, d):
 
 
 def timing_task(cfg, kind, accels):
-    """One ray set: every accelerator x precision (one and two threads) and Embree, timed side
-    by side in this one task (the ratios to Embree divide them). One row per accelerator x
-    precision, and Embree's."""
-    scene = _scene()
+    """One ray set: every accelerator x precision (x instruction set for the BVH; one and two
+    threads) and Embree, timed side by side in this one task (the ratios to Embree divide them).
+    One row per accelerator x precision (x isa), and Embree's."""
     o, d = _rays(cfg, kind)
     fns, n_rays = {}, {}
     for accel in accels:
         ot, dt = _timed_rays(cfg, accel, o, d)
-        for precision in PRECISIONS:
-            scene.build(accel, precision=precision)
-            n_rays[(accel, precision)] = len(ot)
-            # Two threads only where the rays are many enough to share.
-            for threads in ((1,) if special(accel, "linear") else (1, 2)):
-                fns[(accel, precision, threads)] = (
-                    lambda a=accel, p=precision, k=threads, ot=ot, dt=dt:
-                    scene.intersect(ot, dt, accel=a, precision=p, threads=k))
-    V, F = scene.mesh(0)
+        for isa in accel_isas(accel):
+            scene = _scene()        # its own scene per set: a scene keeps the BVH it built
+            with isa_env(isa or None):
+                for precision in PRECISIONS:
+                    scene.build(accel, precision=precision)
+                    n_rays[(accel, isa, precision)] = len(ot)
+                    # Two threads only where the rays are many enough to share.
+                    for threads in ((1,) if special(accel, "linear") else (1, 2)):
+                        fns[(accel, isa, precision, threads)] = (
+                            lambda a=accel, p=precision, k=threads, ot=ot, dt=dt, sc=scene:
+                            sc.intersect(ot, dt, accel=a, precision=p, threads=k))
+    V, F = _scene().mesh(0)
     embree = embree_run(V, F, o, d)
     if embree is not None:
         fns["embree"] = embree
@@ -96,15 +137,15 @@ def timing_task(cfg, kind, accels):
     tm = interleaved_medians(fns, cfg["repeats"], desc=f"bench_core {kind}").wall
     embree_rate = len(o) / tm["embree"] if embree is not None else float("nan")
     rows = []
-    for (accel, precision), n in n_rays.items():
-        t1, t2 = tm[(accel, precision, 1)], tm.get((accel, precision, 2))
-        rows.append({"rays": kind, "accel": accel, "precision": precision, "rays_timed": n,
+    for (accel, isa, precision), n in n_rays.items():
+        t1, t2 = tm[(accel, isa, precision, 1)], tm.get((accel, isa, precision, 2))
+        rows.append({"rays": kind, "accel": accel, "isa": isa, "precision": precision, "rays_timed": n,
                      "Mrays_s": n / t1 / 1e6,
                      "Mrays_s_2threads": n / t2 / 1e6 if t2 else "",
                      "scaling_2threads": t1 / t2 if t2 else "",
                      "over_embree": n / t1 / embree_rate, "host": host()})
     if embree is not None:
-        rows.append({"rays": kind, "accel": "embree", "precision": "float32", "rays_timed": len(o),
+        rows.append({"rays": kind, "accel": "embree", "isa": "", "precision": "float32", "rays_timed": len(o),
                      "Mrays_s": embree_rate / 1e6, "Mrays_s_2threads": "", "scaling_2threads": "",
                      "over_embree": 1.0, "host": host()})
     return rows
@@ -129,12 +170,230 @@ def check_task(cfg, precision, accels):
     return rows
 
 
+# ---- the mesh set -------------------------------------------------------------------------------
+def _uv_sphere(n, rng):
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0, tessellate=n)
+    return [s.mesh(0)]
+
+
+def _soup(n, rng):
+    """n small triangles at uniform random places in the unit cube, of edge about the mean gap."""
+    c = rng.uniform(-1, 1, (n, 1, 3))
+    V = (c + rng.normal(scale=0.5 * n ** (-1 / 3), size=(n, 3, 3))).reshape(-1, 3)
+    return [(V, np.arange(3 * n).reshape(n, 3))]
+
+
+def _grid_faces(k):
+    i = np.arange(k - 1)
+    a = (i[:, None] * k + i[None, :]).ravel()
+    return np.concatenate([np.stack([a, a + 1, a + k], 1), np.stack([a + 1, a + k + 1, a + k], 1)])
+
+
+def _terrain(n, rng):
+    """A heightfield over [-1, 1]^2: sines of several scales plus noise, 2 (k - 1)^2 ~ n triangles."""
+    k = max(2, int(round(math.sqrt(n / 2))) + 1)
+    x, y = np.meshgrid(np.linspace(-1, 1, k), np.linspace(-1, 1, k), indexing="ij")
+    z = (0.2 * np.sin(3 * x) * np.cos(2 * y) + 0.05 * np.sin(17 * x + 5 * y)
+         + 0.01 * rng.standard_normal(x.shape))
+    return [(np.stack([x, y, z], -1).reshape(-1, 3), _grid_faces(k))]
+
+
+def _slivers(n, rng):
+    """n long thin triangles (aspect about 1000) across the cube in random directions."""
+    a = rng.uniform(-1, 1, (n, 3))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    w = np.cross(d, rng.normal(size=(n, 3)))
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    V = np.stack([a, a + 0.5 * d, a + 0.25 * d + 5e-4 * w], 1).reshape(-1, 3)
+    return [(V, np.arange(3 * n).reshape(n, 3))]
+
+
+def _noisy_sphere(n, rng):
+    """A UV sphere with 1 % radial noise per vertex, like a scanned surface."""
+    (V, F), = _uv_sphere(n, rng)
+    return [(V * (1 + 0.01 * rng.standard_normal((len(V), 1))), F)]
+
+
+def _many_objects(n, rng):
+    """n / 200 separate small spheres (about 200 triangles each), each its own mesh."""
+    (V, F), = _uv_sphere(200, rng)
+    m = max(1, n // len(F))
+    centres = rng.uniform(-1, 1, (m, 3))
+    radii = rng.uniform(0.3, 1.0, (m, 1)) * 0.5 * m ** (-1 / 3)
+    return [(c + r * V, F) for c, r in zip(centres, radii)]
+
+
+def _torus(n):
+    """A torus (radii 0.7 and 0.3) of about n triangles."""
+    k = max(3, int(round(math.sqrt(n / 2))))
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, k, endpoint=False), np.linspace(0, 2 * np.pi, k, endpoint=False),
+                       indexing="ij")
+    V = np.stack([(0.7 + 0.3 * np.cos(v)) * np.cos(u), (0.7 + 0.3 * np.cos(v)) * np.sin(u), 0.3 * np.sin(v)], -1)
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    a, b, c, d = i * k + j, ((i + 1) % k) * k + j, i * k + (j + 1) % k, ((i + 1) % k) * k + (j + 1) % k
+    F = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    return V.reshape(-1, 3), F
+
+
+def write_obj(path, V, F):
+    """A Wavefront OBJ file of the mesh (1-based faces)."""
+    with open(path, "w") as f:
+        np.savetxt(f, V, fmt="v %.9g %.9g %.9g")
+        np.savetxt(f, F + 1, fmt="f %d %d %d")
+
+
+def _from_file(n, rng, tmp_dir=None):
+    """A torus written to an OBJ file and loaded back with tracer.meshio.load_mesh."""
+    import tempfile
+
+    from tracer.meshio import load_mesh
+    with tempfile.TemporaryDirectory(dir=tmp_dir) as d:
+        path = Path(d) / "torus.obj"
+        write_obj(path, *_torus(n))
+        return [load_mesh(path)]
+
+
+MESHES = {"uv_sphere": _uv_sphere, "soup": _soup, "terrain": _terrain, "slivers": _slivers,
+          "noisy_sphere": _noisy_sphere, "many_objects": _many_objects, "obj_file": _from_file}
+
+
+def _rss():
+    """The process's resident set now, bytes (Linux), or nan."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return float("nan")
+
+
+def _mesh_rays(V, n, kind, rng):
+    lo, hi = V.min(0), V.max(0)
+    c, ext = 0.5 * (lo + hi), float(np.max(hi - lo))
+    if kind == "coherent":                     # a pinhole camera outside the box, seeing all of it
+        side = max(1, int(math.sqrt(n)))
+        eye = c + np.array([0.3, 0.4, 1.5]) * ext
+        cam = tr.Camera(tuple(eye), tuple(c), (0, 1, 0), 40.0)
+        O, D = (a.reshape(-1, 3) for a in cam.rays(side, side))
+    else:                                      # origins uniform in the box, uniform directions
+        O = rng.uniform(lo, hi, (n, 3))
+        D = rng.normal(size=(n, 3))
+        D /= np.linalg.norm(D, axis=1, keepdims=True)
+    return O.astype(np.float32).astype(float), D.astype(np.float32).astype(float)
+
+
+def mesh_task(cfg, mesh, n):
+    """One mesh at one size: the BVH (every instruction set in float32, the widest in float64)
+    and Embree, closest hit and any hit on both ray sets, interleaved; builds and memory."""
+    rng = np.random.default_rng(n)
+    parts = MESHES[mesh](n, rng)
+    V = np.concatenate([p[0] for p in parts])
+    F = np.concatenate([p[1] + off for p, off in zip(parts, np.cumsum([0] + [len(p[0]) for p in parts[:-1]]))])
+    sets = {kind: _mesh_rays(V, cfg["mesh_rays"], kind, rng) for kind in ("coherent", "random")}
+    isas = _core.isas()
+    configs = [(isa, "float32") for isa in isas] + [(isas[-1], "float64")]
+    fns, builds = {}, []
+    for isa, precision in configs:
+        scene = tr.Scene()
+        for pv, pf in parts:
+            scene.add_mesh(pv, pf)
+        rss0, t0 = _rss(), time.perf_counter()
+        with isa_env(isa):
+            st = scene.build("bvh", precision=precision)
+        builds.append({"mesh": mesh, "triangles": len(F), "engine": "bvh", "isa": isa, "precision": precision,
+                       "build_s": time.perf_counter() - t0, "memory_stat_B_per_tri": st["memory"] / len(F),
+                       "rss_growth_B_per_tri": (_rss() - rss0) / len(F)})
+        for kind, (o, d) in sets.items():
+            fns[("bvh", isa, precision, kind, "closest")] = (
+                lambda sc=scene, o=o, d=d, p=precision: sc.intersect(o, d, accel="bvh", precision=p, threads=1))
+            fns[("bvh", isa, precision, kind, "any")] = (
+                lambda sc=scene, o=o, d=d, p=precision: sc.occluded(o, d, accel="bvh", precision=p, threads=1))
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        rtcore_scene = None
+    if rtcore_scene is not None:
+        V32, F32 = V.astype(np.float32), F.astype(np.int32)
+        rss0, t0 = _rss(), time.perf_counter()
+        es = rtcore_scene.EmbreeScene()
+        TriangleMesh(es, V32, F32)
+        es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))       # the commit
+        builds.append({"mesh": mesh, "triangles": len(F), "engine": "embree", "isa": "", "precision": "float32",
+                       "build_s": time.perf_counter() - t0, "memory_stat_B_per_tri": "",
+                       "rss_growth_B_per_tri": (_rss() - rss0) / len(F)})
+        for kind, (o, d) in sets.items():
+            o32, d32 = np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
+            fns[("embree", "", "float32", kind, "closest")] = lambda o32=o32, d32=d32: es.run(o32, d32, output=1)
+            fns[("embree", "", "float32", kind, "any")] = (
+                lambda o32=o32, d32=d32: es.run(o32, d32, query="OCCLUDED"))
+    tm = interleaved_medians(fns, cfg["mesh_repeats"], desc=f"bench_core {mesh} {n}").wall
+    rows = []
+    for (engine, isa, precision, kind, query), t in tm.items():
+        e = tm.get(("embree", "", "float32", kind, query))
+        rows.append({"mesh": mesh, "triangles": len(F), "rays": kind, "query": query, "engine": engine,
+                     "isa": isa, "precision": precision, "Mrays_s": len(sets[kind][0]) / t / 1e6,
+                     "ns_per_ray": t / len(sets[kind][0]) * 1e9,
+                     "over_embree": e / t if e else float("nan"), "host": host()})
+    return rows, builds
+
+
+def growth_rows(rows):
+    """The exponent b of ns per ray ~ N^b, fitted over the sizes, per mesh x ray set x query for
+    the widest float32 BVH and Embree."""
+    out = []
+    isa = _core.isas()[-1]
+    keys = sorted({(r["mesh"], r["rays"], r["query"]) for r in rows})
+    for mesh, kind, query in keys:
+        row = {"mesh": mesh, "rays": kind, "query": query}
+        for name, engine, eisa in (("bvh", "bvh", isa), ("embree", "embree", "")):
+            pts = sorted((r["triangles"], r["ns_per_ray"]) for r in rows
+                         if (r["mesh"], r["rays"], r["query"], r["engine"], r["isa"], r["precision"])
+                         == (mesh, kind, query, engine, eisa, "float32"))
+            row[f"{name}_exponent"] = (float(np.polyfit(np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), 1)[0])
+                                       if len(pts) >= 2 else "")
+        out.append(row)
+    return out
+
+
+def plot_mesh_set(rows, path):
+    """Throughput against N per mesh: the widest float32 BVH (solid) and Embree (dashed), per
+    ray set, closest hit."""
+    plt = pyplot()
+    isa = _core.isas()[-1]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, kind in zip(axes, ("coherent", "random")):
+        for i, mesh in enumerate(MESHES):
+            for engine, eisa, style in (("bvh", isa, "-"), ("embree", "", "--")):
+                pts = sorted((r["triangles"], r["Mrays_s"]) for r in rows
+                             if (r["mesh"], r["rays"], r["query"], r["engine"], r["isa"], r["precision"])
+                             == (mesh, kind, "closest", engine, eisa, "float32"))
+                if pts:
+                    ax.plot(*zip(*pts), style, marker="o", ms=3, color=f"C{i}",
+                            label=f"{mesh}" if engine == "bvh" else None)
+        ax.set_title(f"{kind} rays, closest hit (solid: bvh {isa}, dashed: Embree)")
+        ax.set_xlabel("triangles")
+        log_axes(ax)
+    axes[0].set_ylabel("Mrays/s, one thread")
+    axes[0].legend(fontsize=7)
+    save_figure(fig, path)
+
+
 def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, sizes(True), sizes(False), overrides)
     accels = [a for a, _ in configurations(sweep=False)]
+    mesh_jobs = [(mesh, n) for mesh in MESHES for n in cfg["mesh_sizes"]]
     tasks = ([(timing_task, (cfg, kind, accels)) for kind in ("coherent", "random")]
-             + [(check_task, (cfg, precision, accels)) for precision in PRECISIONS])
+             + [(check_task, (cfg, precision, accels)) for precision in PRECISIONS]
+             + [(mesh_task, (cfg, mesh, n)) for mesh, n in mesh_jobs])
     out = run_tasks(ex, tasks, desc="bench_core")
+    mesh_rows = [r for rows, _ in out[4:] for r in rows]
+    mesh_builds = [b for _, builds in out[4:] for b in builds]
+    growth = growth_rows(mesh_rows)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plot_mesh_set(mesh_rows, out_dir / "bench_core_meshes.png")
     rows = out[0] + out[1]
     checks = {(r["accel"], r["precision"]): r for r in out[2] + out[3]}
     for r in rows:
@@ -153,10 +412,21 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             "set (`rays_timed`), one thread. `over_embree` = the rate (rays per second) over "
             "Embree's on the same ray set in the same task. Embree (embreex 4.4, robust mode, one "
             "`run(output=1)` call) gets the same float32 rays. `disagreements_vs_brute`: hits "
-            f"against brute force on the first {cfg['n_brute']} rays of the set.")
+            f"against brute force on the first {cfg['n_brute']} rays of the set. `isa`: the BVH's "
+            "instruction set (TR_ISA; every one this CPU supports).\n\n"
+            f"Mesh set: {', '.join(MESHES)} at {', '.join(f'{n:,}' for n in cfg['mesh_sizes'])} triangles "
+            f"(about: the generators round); {cfg['mesh_rays']} coherent (pinhole camera outside the box) and "
+            f"{cfg['mesh_rays']} random rays (origins in the box) per mesh, float32-rounded, one thread, "
+            f"medians of wall time of {cfg['mesh_repeats']} interleaved rounds in one task per mesh and size, "
+            "closest hit (Embree: run(output=1)) and any hit (Embree: OCCLUDED). `over_embree` divides by "
+            "Embree's rate on the same rays and query. Build: wall time of scene.build (C scene and BVH) "
+            "against Embree's scene set-up and commit; `rss_growth_B_per_tri`: the process's resident "
+            "set growth over it per triangle (both sides; allocator reuse makes it a lower bound), "
+            "`memory_stat_B_per_tri`: the BVH's own `memory` stat. Growth: the exponent b of ns per ray "
+            "~ N^b over the sizes (widest float32 BVH, Embree). Plot: bench_core_meshes.png.")
     if not has_embree:
         text += "\n\nEmbree: embreex is not installed, so its row is missing (over_embree is nan)."
-    r0 = next((r for r in rows if r["accel"] == "bvh" and r["rays"] == "coherent"
+    r0 = next((r for r in rows if r["accel"] == "bvh" and r["rays"] == "coherent" and r["isa"] == _core.isa()
                and r["precision"] == "float32"), None)
     headline = ""
     if r0 is not None:
@@ -166,7 +436,11 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     write_results("bench_core", "Core throughput: every accelerator against Embree",
                   {"triangles": build_rows[0]["primitives"], "coherent_rays": cfg["side"] ** 2,
                    "random_rays": cfg["n_random"], "repeats": cfg["repeats"], "brute_rays": cfg["n_brute"],
-                   "quick": quick},
+                   "mesh_sizes": list(cfg["mesh_sizes"]), "mesh_rays": cfg["mesh_rays"],
+                   "mesh_repeats": cfg["mesh_repeats"], "quick": quick},
                   [("Rays per second", rows, list(rows[0])),
-                   ("Build", build_rows, list(build_rows[0]))],
+                   ("Build", build_rows, list(build_rows[0])),
+                   ("Mesh set: rays per second", mesh_rows, list(mesh_rows[0])),
+                   ("Mesh set: build and memory", mesh_builds, list(mesh_builds[0])),
+                   ("Mesh set: growth of the per-ray cost", growth, list(growth[0]))],
                   text=text, out_dir=out_dir, headline=headline)

@@ -261,11 +261,26 @@ def test_configurations_cover_the_registry_with_the_special_sweeps(monkeypatch):
 
 
 def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
-    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=1, n_brute=10)
+    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=1, n_brute=10, mesh_sizes=(300, 1000),
+                   mesh_rays=100, mesh_repeats=1)
     rows = read_csv(tmp_path / "bench_core.csv")
     rates = section(rows, "Rays per second")
     want = {(k, a, p) for k in ("coherent", "random") for a in tr.accelerators() for p in ("float32", "float64")}
     assert want <= {(r["rays"], r["accel"], r["precision"]) for r in rates}
+    # The BVH: a row per instruction set this CPU supports.
+    assert {r["isa"] for r in rates if r["accel"] == "bvh"} == set(tr._core.isas())
+    # The mesh set: every mesh at both sizes, the BVH on every set and Embree (if installed),
+    # both queries and ray sets; a build row per engine; a growth exponent per mesh.
+    mesh = section(rows, "Mesh set: rays per second")
+    assert_positive(mesh, "Mrays_s", "bench_core mesh set")
+    engines = {("bvh", i, "float32") for i in tr._core.isas()} | {("bvh", tr._core.isas()[-1], "float64")}
+    for m in bench_core.MESHES:
+        got = [r for r in mesh if r["mesh"] == m]
+        assert len({r["triangles"] for r in got}) == 2, m
+        assert engines <= {(r["engine"], r["isa"], r["precision"]) for r in got}, m
+        assert {(r["rays"], r["query"]) for r in got} == {(k, q) for k in ("coherent", "random") for q in ("closest", "any")}
+    assert {r["mesh"] for r in section(rows, "Mesh set: growth")} == set(bench_core.MESHES)
+    assert (tmp_path / "bench_core_meshes.png").stat().st_size > 0
     assert_positive(rates, "Mrays_s", "bench_core")
     assert_checked([r for r in rates if r["accel"] != "embree"], "disagreements_vs_brute", "bench_core")
     assert all(int(r["rays_timed"]) == 10 for r in rates if r["accel"] in ("brute", "quadrant"))
