@@ -258,12 +258,12 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     if (n == 0) wide_init(b, 0);
     else collapse(b, &t, 0, 0, 1);
     free(t.nodes);
-    /* The build's arrays at their largest: the binary tree, idx and the wide nodes as first
-     * allocated (one per binary node); then those wide nodes and their copy at the size used. */
+    /* The build's arrays at their largest (the parts written: the rest of an allocation is
+     * never touched, so never resident): the binary tree, idx and the wide nodes; then those
+     * wide nodes and their copy at the size used; then the kept arrays and idx. */
     const double idx_bytes = (double)(n > 0 ? n : 1) * sizeof *b->idx;
-    const double wide_first = (double)(t.n > 1 ? t.n : 2) * b->node_bytes;
-    double peak = (double)(n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof(bvh_node) + idx_bytes + wide_first
-                + 2 * BVH_JOBS * sizeof(bvh_job);
+    const double wide_first = (double)b->nnodes * b->node_bytes;
+    double peak = (double)t.n * sizeof(bvh_node) + idx_bytes + wide_first + 2 * BVH_JOBS * sizeof(bvh_job);
     void *used = alloc_lines((size_t)b->nnodes * b->node_bytes);
     if (!used) { bvh_free(b); return TR_ERR_NOMEM; }
     memcpy(used, b->nodes, (size_t)b->nnodes * b->node_bytes);

@@ -279,10 +279,16 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
         free(B.nodes); free(B.member); oct_free(T);
         return TR_ERR_NOMEM;
     }
+    /* The build's arrays at their largest, at this step: the node array (the part written;
+     * the rest of its capacity is never touched) and the leaf lists with their capacity, the
+     * split scratch and the unbounded list, beside the packed arrays just allocated. */
+    double peak = (double)B.nnodes * sizeof(ob_node) + (double)B.member_cap + (double)(n ? n : 1) * sizeof *T->extra
+                + (double)B.nnodes * sizeof *T->nodes + (double)(nrefs ? nrefs : 1) * sizeof *T->idx;
     int64_t off = 0;
     int32_t leaves = 0, depth = 0, most = 0;
     for (int32_t k = 0; k < B.nnodes; k++) {
         const ob_node *b = &B.nodes[k];
+        peak += (double)b->cap * sizeof(int32_t);
         oct_node *d = &T->nodes[k];
         d->box = b->box; d->child = b->child;
         d->first = (int32_t)off; d->count = b->n;
@@ -296,6 +302,8 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
         free(b->obj);
     }
     free(B.nodes); free(B.member);
+    int32_t *extra = realloc(T->extra, (size_t)(T->nextra ? T->nextra : 1) * sizeof *T->extra);
+    if (extra) T->extra = extra;        /* the unbounded list at the size used */
     *state = T;
     tr_stat(st, "nodes", T->nnodes);
     tr_stat(st, "leaves", leaves);
@@ -305,7 +313,9 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     tr_stat(st, "splits_rejected", B.rejected);
     tr_stat(st, "budget_exhausted", B.budget_hit);
     tr_stat(st, "unbounded", T->nextra);
-    tr_stat(st, "memory", (double)T->nnodes * sizeof(oct_node) + (double)nrefs * sizeof(int32_t));
+    tr_stat(st, "memory", (double)T->nnodes * sizeof(oct_node) + (double)nrefs * sizeof(int32_t)
+                          + (double)T->nextra * sizeof(int32_t));
+    tr_stat(st, "build_memory", peak);
     if (probe > 0) oct_probe(T, probe, st);
     return TR_OK;
 }

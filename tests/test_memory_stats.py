@@ -1,0 +1,45 @@
+"""The `memory` and `build_memory` build statistics against the process's peak resident set.
+
+`memory` counts what the accelerator keeps, `build_memory` its build's arrays at their largest
+(issue 15: the octree's stat said 826 MB where the build peaked at 2.95 GB). Measured in a
+fresh process (Linux: /proc/self/clear_refs resets the peak): the peak RSS growth over a build,
+after the C scene exists, must lie within 20 % below and
+15 % (plus 8 MiB of allocator slack) above the build_memory stat.
+"""
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self")
+
+SCRIPT = r"""
+import json, sys
+import tracer as tr
+
+def status(key):
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith(key + ":"))
+
+accel, precision = sys.argv[1], sys.argv[2]
+s = tr.Scene()
+s.add_sphere((0, 0, 0), 1.0, tessellate=300000)
+s.build("brute", precision=precision)                   # the C scene, outside the measurement
+before = status("VmRSS")
+with open("/proc/self/clear_refs", "w") as f:           # the peak (VmHWM) starts again from here
+    f.write("5")
+st = s.build(accel, precision=precision)
+after = status("VmHWM")
+print(json.dumps({"growth": after - before, "memory": st["memory"], "build_memory": st["build_memory"]}))
+"""
+
+
+@pytest.mark.parametrize("accel, precision", [("bvh", "float32"), ("bvh", "float64"), ("octree", "float32"), ("octree", "float64")])
+def test_build_memory_matches_the_peak_rss_growth(accel, precision):
+    run = subprocess.run([sys.executable, "-c", SCRIPT, accel, precision], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    m = json.loads(run.stdout)
+    assert 0 < m["memory"] < m["build_memory"], m
+    assert 0.8 * m["build_memory"] <= m["growth"] <= 1.15 * m["build_memory"] + 8 * 2**20, m
