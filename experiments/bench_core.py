@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -259,13 +260,57 @@ MESHES = {"uv_sphere": _uv_sphere, "soup": _soup, "terrain": _terrain, "slivers"
           "noisy_sphere": _noisy_sphere, "many_objects": _many_objects, "obj_file": _from_file}
 
 
-def _rss():
-    """The process's resident set now, bytes (Linux), or nan."""
-    try:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except OSError:
-        return float("nan")
+def _status(key):
+    """A /proc/self/status entry in bytes (VmRSS: resident now, VmHWM: the peak)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith(key + ":"))
+
+
+def memory_child(mesh, n, engine, precision):
+    """In a fresh process (python -c): the resident set growth over setting up one engine's
+    scene and accelerator for the mesh, kept and peak, printed as JSON. The mesh arrays exist
+    before the measurement; /proc/self/clear_refs restarts the peak there."""
+    import json
+    parts = MESHES[mesh](n, np.random.default_rng(n))
+    V = np.concatenate([p[0] for p in parts])
+    F = np.concatenate([p[1] + off for p, off in zip(parts, np.cumsum([0] + [len(p[0]) for p in parts[:-1]]))])
+    V32, F32 = V.astype(np.float32), F.astype(np.int32)
+    before = _status("VmRSS")
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    if engine == "embree":
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+        keep = rtcore_scene.EmbreeScene()
+        TriangleMesh(keep, V32, F32)
+        keep.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+    else:
+        keep = tr.Scene()
+        for pv, pf in parts:
+            keep.add_mesh(pv, pf)         # the scene holds the arrays it was given
+        keep.build("bvh", precision=precision)
+    print(json.dumps({"kept": _status("VmRSS") - before, "peak": _status("VmHWM") - before, "triangles": len(F)}))
+
+
+def memory_rows(mesh, n):
+    """memory_child for the BVH (float32, float64) and Embree, each in its own process."""
+    import json
+    import subprocess
+    import sys
+    rows = []
+    for engine, precision in (("bvh", "float32"), ("bvh", "float64"), ("embree", "float32")):
+        code = f"from experiments.bench_core import memory_child; memory_child({mesh!r}, {n}, {engine!r}, {precision!r})"
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800,
+                             cwd=Path(__file__).resolve().parent.parent)
+        if run.returncode != 0:
+            if engine == "embree" and "embreex" in run.stderr:
+                continue                   # embreex not installed
+            raise RuntimeError(f"bench_core memory_child {mesh} {n} {engine}: {run.stderr[-1500:]}")
+        m = json.loads(run.stdout.strip().splitlines()[-1])
+        rows.append({"mesh": mesh, "triangles": m["triangles"], "engine": engine, "precision": precision,
+                     "isa": _core.isa() if engine == "bvh" else "",
+                     "rss_kept_B_per_tri": m["kept"] / m["triangles"], "rss_peak_B_per_tri": m["peak"] / m["triangles"]})
+    return rows
 
 
 def _mesh_rays(V, n, kind, rng):
@@ -298,12 +343,12 @@ def mesh_task(cfg, mesh, n):
         scene = tr.Scene()
         for pv, pf in parts:
             scene.add_mesh(pv, pf)
-        rss0, t0 = _rss(), time.perf_counter()
+        t0 = time.perf_counter()
         with isa_env(isa):
             st = scene.build("bvh", precision=precision)
         builds.append({"mesh": mesh, "triangles": len(F), "engine": "bvh", "isa": isa, "precision": precision,
                        "build_s": time.perf_counter() - t0, "memory_stat_B_per_tri": st["memory"] / len(F),
-                       "rss_growth_B_per_tri": (_rss() - rss0) / len(F)})
+                       "build_memory_stat_B_per_tri": st["build_memory"] / len(F)})
         for kind, (o, d) in sets.items():
             fns[("bvh", isa, precision, kind, "closest")] = (
                 lambda sc=scene, o=o, d=d, p=precision: sc.intersect(o, d, accel="bvh", precision=p, threads=1))
@@ -316,13 +361,13 @@ def mesh_task(cfg, mesh, n):
         rtcore_scene = None
     if rtcore_scene is not None:
         V32, F32 = V.astype(np.float32), F.astype(np.int32)
-        rss0, t0 = _rss(), time.perf_counter()
+        t0 = time.perf_counter()
         es = rtcore_scene.EmbreeScene()
         TriangleMesh(es, V32, F32)
         es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))       # the commit
         builds.append({"mesh": mesh, "triangles": len(F), "engine": "embree", "isa": "", "precision": "float32",
                        "build_s": time.perf_counter() - t0, "memory_stat_B_per_tri": "",
-                       "rss_growth_B_per_tri": (_rss() - rss0) / len(F)})
+                       "build_memory_stat_B_per_tri": ""})
         for kind, (o, d) in sets.items():
             o32, d32 = np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
             fns[("embree", "", "float32", kind, "closest")] = lambda o32=o32, d32=d32: es.run(o32, d32, output=1)
@@ -387,7 +432,11 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     tasks = ([(timing_task, (cfg, kind, accels)) for kind in ("coherent", "random")]
              + [(check_task, (cfg, precision, accels)) for precision in PRECISIONS]
              + [(mesh_task, (cfg, mesh, n)) for mesh, n in mesh_jobs])
+    if sys.platform.startswith("linux"):     # /proc/self: the memory at the largest size
+        tasks += [(memory_rows, (mesh, max(cfg["mesh_sizes"]))) for mesh in MESHES]
     out = run_tasks(ex, tasks, desc="bench_core")
+    mem_rows = [r for rows in out[4 + len(mesh_jobs):] for r in rows]
+    out = out[:4 + len(mesh_jobs)]
     mesh_rows = [r for rows, _ in out[4:] for r in rows]
     mesh_builds = [b for _, builds in out[4:] for b in builds]
     growth = growth_rows(mesh_rows)
@@ -420,9 +469,11 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             f"medians of wall time of {cfg['mesh_repeats']} interleaved rounds in one task per mesh and size, "
             "closest hit (Embree: run(output=1)) and any hit (Embree: OCCLUDED). `over_embree` divides by "
             "Embree's rate on the same rays and query. Build: wall time of scene.build (C scene and BVH) "
-            "against Embree's scene set-up and commit; `rss_growth_B_per_tri`: the process's resident "
-            "set growth over it per triangle (both sides; allocator reuse makes it a lower bound), "
-            "`memory_stat_B_per_tri`: the BVH's own `memory` stat. Growth: the exponent b of ns per ray "
+            "against Embree's scene set-up and commit, with the BVH's `memory` and `build_memory` stats "
+            "per triangle. Memory (Linux, at the largest size): in a fresh process per engine, the "
+            "resident set growth over making the scene and its accelerator (tracer: Scene, add_mesh, "
+            "build; Embree: scene, mesh, commit) from arrays that already exist, kept and at its peak, "
+            "per triangle. Growth: the exponent b of ns per ray "
             "~ N^b over the sizes (widest float32 BVH, Embree). Plot: bench_core_meshes.png.")
     if not has_embree:
         text += "\n\nEmbree: embreex is not installed, so its row is missing (over_embree is nan)."
@@ -441,6 +492,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                   [("Rays per second", rows, list(rows[0])),
                    ("Build", build_rows, list(build_rows[0])),
                    ("Mesh set: rays per second", mesh_rows, list(mesh_rows[0])),
-                   ("Mesh set: build and memory", mesh_builds, list(mesh_builds[0])),
+                   ("Mesh set: build", mesh_builds, list(mesh_builds[0])),
+                   *([("Mesh set: memory", mem_rows, list(mem_rows[0]))] if mem_rows else []),
                    ("Mesh set: growth of the per-ray cost", growth, list(growth[0]))],
                   text=text, out_dir=out_dir, headline=headline)

@@ -280,6 +280,13 @@ def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
         assert engines <= {(r["engine"], r["isa"], r["precision"]) for r in got}, m
         assert {(r["rays"], r["query"]) for r in got} == {(k, q) for k in ("coherent", "random") for q in ("closest", "any")}
     assert {r["mesh"] for r in section(rows, "Mesh set: growth")} == set(bench_core.MESHES)
+    if sys.platform.startswith("linux"):
+        memory = section(rows, "Mesh set: memory")
+        assert {(r["mesh"], r["engine"], r["precision"]) for r in memory if r["engine"] == "bvh"} == {
+            (m, "bvh", p) for m in bench_core.MESHES for p in ("float32", "float64")}
+        # At 1,000 triangles the growth may stay within pages the process already has: >= 0.
+        assert all(math.isfinite(float(r["rss_kept_B_per_tri"])) and float(r["rss_kept_B_per_tri"]) >= 0
+                   for r in memory), memory
     assert (tmp_path / "bench_core_meshes.png").stat().st_size > 0
     assert_positive(rates, "Mrays_s", "bench_core")
     assert_checked([r for r in rates if r["accel"] != "embree"], "disagreements_vs_brute", "bench_core")
