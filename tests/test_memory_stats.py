@@ -7,12 +7,15 @@ after the C scene exists, must lie within 20 % below and
 15 % (plus 8 MiB of allocator slack) above the build_memory stat.
 """
 import json
+import os
 import subprocess
 import sys
 
 import pytest
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self")
+pytestmark = [pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self"),
+              pytest.mark.skipif("libasan" in os.environ.get("LD_PRELOAD", ""),
+                                 reason="AddressSanitizer's allocator changes the resident set")]
 
 SCRIPT = r"""
 import json, sys
