@@ -46,3 +46,17 @@ def test_build_memory_matches_the_peak_rss_growth(accel, precision):
     m = json.loads(run.stdout)
     assert 0 < m["memory"] < m["build_memory"], m
     assert 0.8 * m["build_memory"] <= m["growth"] <= 1.15 * m["build_memory"] + 8 * 2**20, m
+
+
+def test_bounds_keep_no_float64_copy_of_a_float32_scene():
+    import numpy as np
+
+    import tracer as tr
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0, tessellate=2000)
+    s.intersect(np.zeros((1, 3)), np.ones((1, 3)), precision="float32")
+    lo, hi = s.bounds()
+    assert np.all(lo < -0.99) and np.all(hi > 0.99)
+    assert set(s._cores) == {32}                  # the float64 scene made for bounds() is gone
+    s.intersect(np.zeros((1, 3)), np.ones((1, 3)), precision="float64")
+    np.testing.assert_array_equal(s.bounds()[0], lo)

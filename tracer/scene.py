@@ -303,12 +303,14 @@ class Scene:
         with self._lock:
             if not self._geoms:
                 return np.zeros(3), np.zeros(3)
-            core = self._core(64)
+            # A float64 C scene made only for this is not kept: a float32 scene (camera
+            # framing, the CLI) should not hold a float64 copy of its geometry (issue 15).
+            core = self._cores.get(64) or self._core(64, keep=False)
         lo, hi = _core.scene_bounds(core)
         return np.array(lo), np.array(hi)
 
     # ---- C scene and accelerators ------------------------------------------------------
-    def _core(self, bits: int):
+    def _core(self, bits: int, keep: bool = True):
         with self._lock:
             core = self._cores.get(bits)
             if core is None:
@@ -316,7 +318,9 @@ class Scene:
                           g.normals if g.smooth else None,
                           np.ascontiguousarray(g.params, np.float64))
                          for i, g in enumerate(self._geoms)]
-                core = self._cores[bits] = _core.scene_new(bits, geoms)
+                core = _core.scene_new(bits, geoms)
+                if keep:
+                    self._cores[bits] = core
             return core
 
     def _accel(self, accel: str, bits: int, params: dict):
