@@ -217,8 +217,9 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
     }
 }
 
-/* Any hit: the same nearest-first order (a near child is the likelier to block the ray and to
- * end the search early), stopping at the first hit. */
+/* Any hit: children in lane order (the last lane first), stopping at the first hit. Visiting
+ * them nearest first, as closest hit does, was measured slower (issue 15: 0.7-0.9x on the 80k
+ * sphere and a 200k soup, interleaved against Embree): the sort costs more than it saves. */
 static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
@@ -242,14 +243,8 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
                 c[j].nodes++;
                 real te[VL_W];
-                const int mask = VL_FN(wide_hit)(w, &wr, r->tfar, te);
-                if (mask) {
-                    const int i0 = lowest_lane(mask);
-                    if (!(mask & (mask - 1))) { cur = w->child[i0]; continue; }
-                    sp = VL_FN(push_sorted)(stack, sp, w, mask, te);
-                    cur = stack[--sp].ref;
-                    continue;
-                }
+                int mask = VL_FN(wide_hit)(w, &wr, r->tfar, te);
+                while (mask) { stack[sp++] = (bvh_entry){ w->child[lowest_lane(mask)], 0 }; mask &= mask - 1; }
             }
             if (sp == 0) break;
             cur = stack[--sp].ref;
