@@ -201,13 +201,15 @@ def _terrain(n, rng):
 
 
 def _slivers(n, rng):
-    """n long thin triangles (aspect about 1000) across the cube in random directions."""
+    """n long thin triangles (aspect 1000) in random directions in the cube, of length 8 mean
+    gaps (at most 0.5), so that each crosses a few dozen neighbours' boxes at every size."""
+    length = min(0.5, 8 * n ** (-1 / 3))
     a = rng.uniform(-1, 1, (n, 3))
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     w = np.cross(d, rng.normal(size=(n, 3)))
     w /= np.linalg.norm(w, axis=1, keepdims=True)
-    V = np.stack([a, a + 0.5 * d, a + 0.25 * d + 5e-4 * w], 1).reshape(-1, 3)
+    V = np.stack([a, a + length * d, a + 0.5 * length * d + 1e-3 * length * w], 1).reshape(-1, 3)
     return [(V, np.arange(3 * n).reshape(n, 3))]
 
 
@@ -417,11 +419,12 @@ def plot_mesh_set(rows, path):
                 if pts:
                     ax.plot(*zip(*pts), style, marker="o", ms=3, color=f"C{i}",
                             label=f"{mesh}" if engine == "bvh" else None)
-        ax.set_title(f"{kind} rays, closest hit (solid: bvh {isa}, dashed: Embree)")
+        ax.set_title(f"{kind} rays, closest hit")
         ax.set_xlabel("triangles")
         log_axes(ax)
     axes[0].set_ylabel("Mrays/s, one thread")
     axes[0].legend(fontsize=7)
+    fig.suptitle(f"solid: the BVH ({isa}, float32), dashed: Embree", fontsize=10)
     save_figure(fig, path)
 
 
