@@ -422,3 +422,26 @@ def test_cli_render_on_workers_matches_a_local_render(tmp_path):
                            capture_output=True, text=True, timeout=180)
     assert local.returncode == 0 and tiled.returncode == 0, tiled.stderr
     assert np.array_equal(np.load(tmp_path / "local.npy"), np.load(tmp_path / "tiled.npy"))
+
+
+def _geom_ids_with(accel):
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0)
+    s.add_sphere((3, 0, 0), 1.0)
+    h = s.intersect(np.array([[0, 0, 5.0], [3, 0, 5]]), np.array([[0, 0, -1.0], [0, 0, -1]]),
+                    accel=accel)
+    return h.geom_id.tolist()
+
+
+def test_an_accelerator_registered_from_python_runs_on_the_workers(cluster):
+    """Workers start without the accelerators registered from Python in this process: the
+    executor registers them there (issue 14: the name works everywhere, the runner too)."""
+    def one_leaf(bounds, params):      # local, so Dask sends it by value
+        lo, hi = bounds[:, 0].min(axis=0, keepdims=True), bounds[:, 1].max(axis=0, keepdims=True)
+        return tr.Tree(lo, hi, [0], [len(bounds)], np.arange(len(bounds)))
+
+    name = "one_leaf_on_workers"
+    if name not in tr.accelerators():
+        tr.register_accelerator(name, one_leaf, doc="one leaf, for the workers test")
+    outcomes = list(cluster.run(_geom_ids_with, [(name,), (name,)]))
+    assert [out for _, out in outcomes] == [[0, 1], [0, 1]], outcomes

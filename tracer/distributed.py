@@ -28,6 +28,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from . import registry
 from .validate import arg_int
 
 # Timed work takes this lock, so that a worker process with several threads still times one
@@ -115,6 +116,7 @@ class DaskExecutor:
                              "install it with: pip install -e '.[distributed]'") from None
         self.cluster = None
         self.allowed_failures = allowed_failures
+        self._synced = set()      # names of the Python-built accelerators the workers have
         if scheduler is not None:
             try:
                 self.client = Client(scheduler, timeout=30)
@@ -138,6 +140,27 @@ class DaskExecutor:
             self.client = Client(self.cluster)
             self.description = f"Dask LocalCluster of {workers} worker processes"
 
+    def _sync_accelerators(self) -> None:
+        """Accelerators registered from Python here (tr.register_accelerator) on every worker,
+        now and after a restart: a worker plugin registers those it lacks."""
+        regs = registry.python_registrations()
+        if set(regs) == self._synced:
+            return
+        from distributed.diagnostics.plugin import WorkerPlugin
+
+        class PythonAccelerators(WorkerPlugin):
+            name = "tracer-python-accelerators"
+
+            def __init__(self, registrations):
+                self.registrations = registrations
+
+            def setup(self, worker):
+                from tracer import registry as worker_registry
+                worker_registry.register_missing(self.registrations)
+
+        self.client.register_plugin(PythonAccelerators(regs))
+        self._synced = set(regs)
+
     def share(self, obj) -> Shared:
         """obj on every worker (scattered once; tasks given the result receive it there)."""
         return Shared(obj, self._scatter(obj))
@@ -153,6 +176,7 @@ class DaskExecutor:
         its reruns; as Dask counts for KilledWorker): then it fails."""
         from distributed import as_completed
 
+        self._sync_accelerators()
         calls = list(calls)
         given = {}        # call index -> [(Shared, the future the task was given)]
 

@@ -26,6 +26,7 @@ from . import _core
 ENTRY_POINT_GROUP = "tracer.accelerators"
 _TYPES = {"int": 0, "real": 1, "choice": 2}
 _python_builds: dict = {}        # name -> build function
+_python_registrations: dict = {}  # name -> (build, params, doc): to register again elsewhere
 _plugins: dict = {}              # name -> (capsule, package): keeps the plugin's table alive
 
 
@@ -102,6 +103,21 @@ def register_accelerator(name: str, build, params: dict | None = None, doc: str 
         raise ValueError(f"doc must be a string, got {doc!r}")
     _core.register_python(name, doc, _param_defs(params))
     _python_builds[name] = build
+    _python_registrations[name] = (build, params, doc)
+
+
+def python_registrations() -> dict:
+    """name -> (build, params, doc) of every accelerator registered from Python in this
+    process (tracer.distributed registers them on Dask workers, which start without them)."""
+    return dict(_python_registrations)
+
+
+def register_missing(registrations: dict) -> None:
+    """Registers those of `registrations` (as python_registrations() returns) not known here."""
+    known = {acc for acc, *_ in _core.accelerators()}
+    for name, (build, params, doc) in registrations.items():
+        if name not in known:
+            register_accelerator(name, build, params, doc)
 
 
 def counter_names(name: str) -> tuple:

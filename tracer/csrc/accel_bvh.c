@@ -72,34 +72,34 @@ static void bvh_free(void *state) {
 }
 
 /* Memory that starts on a cache line (64 bytes), so a float wide node spans exactly two. */
-static void *alloc_lines(size_t bytes) { return aligned_alloc(64, (bytes + 63) / 64 * 64); }
+static void *bvh_alloc_lines(size_t bytes) { return aligned_alloc(64, (bytes + 63) / 64 * 64); }
 
-static real centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
+static real bvh_centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
 
 /* The binary tree while it is built. */
 typedef struct { bvh_node *nodes; int32_t n; } bin2;
 
 /* A wide node's boxes (box[a][lane] at a * width + lane, floats) and children. */
-static float *wide_box(const bvh *b, int32_t wi) { return (float *)((char *)b->nodes + wi * b->node_bytes); }
+static float *bvh_wide_box(const bvh *b, int32_t wi) { return (float *)((char *)b->nodes + wi * b->node_bytes); }
 
 /* x as a float no greater (box_lo) or no less (box_hi) than x: a float64 box rounded outward
  * (exact in float32). Beyond the float range: -inf or FLT_MAX, FLT_MAX or +inf; NaN stays. */
-static float box_lo(real x) {
+static float bvh_box_lo(real x) {
     if (x < -FLT_MAX) return -INFINITY;
     if (x > FLT_MAX) return FLT_MAX;
     float f = (float)x;
     return (real)f > x ? nextafterf(f, -INFINITY) : f;
 }
-static float box_hi(real x) {
+static float bvh_box_hi(real x) {
     if (x > FLT_MAX) return INFINITY;
     if (x < -FLT_MAX) return -FLT_MAX;
     float f = (float)x;
     return (real)f < x ? nextafterf(f, INFINITY) : f;
 }
-static int64_t *wide_child(const bvh *b, int32_t wi) { return (int64_t *)(wide_box(b, wi) + 6 * b->width); }
+static int64_t *wide_child(const bvh *b, int32_t wi) { return (int64_t *)(bvh_wide_box(b, wi) + 6 * b->width); }
 
-static void wide_init(const bvh *b, int32_t wi) {
-    float *box = wide_box(b, wi);
+static void bvh_wide_init(const bvh *b, int32_t wi) {
+    float *box = bvh_wide_box(b, wi);
     for (int i = 0; i < b->width; i++) {
         for (int k = 0; k < 3; k++) { box[k * b->width + i] = FLT_MAX; box[(3 + k) * b->width + i] = -FLT_MAX; }
         wide_child(b, wi)[i] = 0;
@@ -108,7 +108,7 @@ static void wide_init(const bvh *b, int32_t wi) {
 
 /* Fills wide node `wi`, on inner level `level` (the root: 1), from binary node `bi`
  * (recursively for its inner children). */
-static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t level) {
+static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t level) {
     if (level > b->levels) b->levels = level;
     int32_t kids[8];
     int nk = 0;
@@ -127,18 +127,18 @@ static void collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t leve
         kids[best] = first;
         kids[nk++] = first + 1;
     }
-    wide_init(b, wi);
-    float *box = wide_box(b, wi);
+    bvh_wide_init(b, wi);
+    float *box = bvh_wide_box(b, wi);
     int64_t *child = wide_child(b, wi);
     for (int i = 0; i < nk; i++) {
         const bvh_node *k = &t->nodes[kids[i]];
-        for (int a = 0; a < 3; a++) { box[a * b->width + i] = box_lo(k->box.lo[a]); box[(3 + a) * b->width + i] = box_hi(k->box.hi[a]); }
+        for (int a = 0; a < 3; a++) { box[a * b->width + i] = bvh_box_lo(k->box.lo[a]); box[(3 + a) * b->width + i] = bvh_box_hi(k->box.hi[a]); }
         /* A leaf refers to its first primitive in idx order until the leaves are packed. */
         if (k->count > 0) child[i] = ~((int64_t)k->first << 8 | k->count);
         else child[i] = b->nnodes++;
     }
     for (int i = 0; i < nk; i++)
-        if (t->nodes[kids[i]].count == 0) collapse(b, t, kids[i], (int32_t)child[i], level + 1);
+        if (t->nodes[kids[i]].count == 0) bvh_collapse(b, t, kids[i], (int32_t)child[i], level + 1);
 }
 
 static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
@@ -173,7 +173,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
         for (int32_t i = J.begin; i < J.end; i++) {
             const tr_box *pb = &s->bounds[b->idx[i]];
             box_grow(&node->box, pb);
-            real c[3] = { centroid(pb, 0), centroid(pb, 1), centroid(pb, 2) };
+            real c[3] = { bvh_centroid(pb, 0), bvh_centroid(pb, 1), bvh_centroid(pb, 2) };
             box_grow_point(&cb, c);
         }
         if (J.depth > max_depth) max_depth = J.depth;
@@ -194,7 +194,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                     /* Clamped before the conversion: a primitive whose bounds overflow `real`
                      * (a sphere of radius 1e300 in float) has an infinite or NaN centroid, and
                      * converting those to int is undefined (tools/sanitize.sh). */
-                    const real x = (centroid(pb, k) - cb.lo[k]) * scale;
+                    const real x = (bvh_centroid(pb, k) - cb.lo[k]) * scale;
                     const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
                     count[bi]++;
                     box_grow(&bin[bi], pb);
@@ -234,7 +234,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
                 const tr_box *pb = &s->bounds[b->idx[i]];
                 /* As in the binning above: NaN (0 * inf, when nbins / ext overflows for a
                  * tiny float32 scene) goes to bin 0, never through an undefined int cast. */
-                const real x = (centroid(pb, best_axis) - cb.lo[best_axis]) * scale;
+                const real x = (bvh_centroid(pb, best_axis) - cb.lo[best_axis]) * scale;
                 const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
                 if (bi <= best_bin) i++;
                 else { int32_t t = b->idx[i]; b->idx[i] = b->idx[j]; b->idx[j] = t; j--; }
@@ -252,11 +252,11 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     }
     free(jobs);
     /* Collapse into wide nodes: at most one per binary inner node, plus a root. */
-    b->nodes = alloc_lines((t.n > 1 ? t.n : 2) * b->node_bytes);
+    b->nodes = bvh_alloc_lines((t.n > 1 ? t.n : 2) * b->node_bytes);
     if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
     b->nnodes = 1;
-    if (n == 0) wide_init(b, 0);
-    else collapse(b, &t, 0, 0, 1);
+    if (n == 0) bvh_wide_init(b, 0);
+    else bvh_collapse(b, &t, 0, 0, 1);
     free(t.nodes);
     /* The build's arrays at their largest (the parts written: the rest of an allocation is
      * never touched, so never resident): the binary tree, idx and the wide nodes; then those
@@ -264,7 +264,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     const double idx_bytes = (double)(n > 0 ? n : 1) * sizeof *b->idx;
     const double wide_first = (double)b->nnodes * b->node_bytes;
     double peak = (double)t.n * sizeof(bvh_node) + idx_bytes + wide_first + 2 * BVH_JOBS * sizeof(bvh_job);
-    void *used = alloc_lines((size_t)b->nnodes * b->node_bytes);
+    void *used = bvh_alloc_lines((size_t)b->nnodes * b->node_bytes);
     if (!used) { bvh_free(b); return TR_ERR_NOMEM; }
     memcpy(used, b->nodes, (size_t)b->nnodes * b->node_bytes);
     free(b->nodes);
@@ -284,7 +284,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
             const int64_t ref = wide_child(b, w)[lane];
             if (ref < 0) bytes += (int64_t)prim_leaf_size(s, b->idx + (~ref >> 8), (int)(~ref & 255), width);
         }
-    b->prims = alloc_lines(bytes ? bytes : 1);
+    b->prims = bvh_alloc_lines(bytes ? bytes : 1);
     if (!b->prims) { bvh_free(b); return TR_ERR_NOMEM; }
     int64_t at = 0;
     for (int32_t w = 0; w < b->nnodes; w++)
@@ -312,7 +312,7 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
 }
 
 /* A leaf reference ~(byte offset << 8 | count) -> its first record and its count. */
-static inline const unsigned char *leaf_records(const bvh *b, int64_t ref, int32_t *count) {
+static inline const unsigned char *bvh_leaf_records(const bvh *b, int64_t ref, int32_t *count) {
     const int64_t code = ~ref;
     *count = (int32_t)(code & 255);
     return b->prims + (code >> 8);

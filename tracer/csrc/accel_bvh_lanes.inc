@@ -105,9 +105,9 @@ TR_HOT int VL_FN(leaf_record)(const unsigned char **rec, const tr_ray *r, tr_hit
 typedef struct {
     vl o[3], inv[3], inv_far[3], tnear;
     int near[3], far[3];
-} VL_FN(wide_ray);
+} VL_FN(bvh_wide_ray);
 
-static inline void VL_FN(wide_ray_init)(VL_FN(wide_ray) *wr, const tr_ray *r) {
+static inline void VL_FN(wide_ray_init)(VL_FN(bvh_wide_ray) *wr, const tr_ray *r) {
     for (int k = 0; k < 3; k++) {
         wr->o[k] = vl_set1(r->o[k]);
         wr->inv[k] = vl_set1(r->inv[k]);
@@ -123,7 +123,7 @@ static inline void VL_FN(wide_ray_init)(VL_FN(wide_ray) *wr, const tr_ray *r) {
  * lane (lo = FLT_MAX, hi = -FLT_MAX) fails the slab test of any ray with finite operands;
  * it is masked out as well (child 0), so that a ray with NaN operands, for which every slab
  * test passes, still only visits real children. */
-TR_HOT int VL_FN(wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(wide_ray) *wr, real tfar,
+TR_HOT int VL_FN(bvh_wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(bvh_wide_ray) *wr, real tfar,
                            real tentry[VL_W]) {
     vl t0 = wr->tnear, t1 = vl_set1(tfar);
     for (int k = 0; k < 3; k++) {
@@ -174,7 +174,7 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit *h = &hits[j];
-        VL_FN(wide_ray) wr;
+        VL_FN(bvh_wide_ray) wr;
         VL_FN(wide_ray_init)(&wr, r);
         bvh_entry stack[BVH_STACK(VL_W)];
         int sp = 0;
@@ -182,7 +182,7 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
         for (;;) {
             if (cur < 0) {                                /* a leaf */
                 int32_t count;
-                const unsigned char *rec = leaf_records(b, cur, &count);
+                const unsigned char *rec = bvh_leaf_records(b, cur, &count);
                 c[j].cells++;
                 c[j].prims += count;
                 int hit;
@@ -191,7 +191,7 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
                 c[j].nodes++;
                 real te[VL_W];
-                int mask = VL_FN(wide_hit)(w, &wr, h->t, te);
+                int mask = VL_FN(bvh_wide_hit)(w, &wr, h->t, te);
                 for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
                 if (mask) {
                     const int i0 = lowest_lane(mask);
@@ -225,7 +225,7 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit h = { r->tfar, 0, 0, -1 };
-        VL_FN(wide_ray) wr;
+        VL_FN(bvh_wide_ray) wr;
         VL_FN(wide_ray_init)(&wr, r);
         bvh_entry stack[BVH_STACK(VL_W)];
         int sp = 0;
@@ -233,7 +233,7 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
         for (;;) {
             if (cur < 0) {
                 int32_t count;
-                const unsigned char *rec = leaf_records(b, cur, &count);
+                const unsigned char *rec = bvh_leaf_records(b, cur, &count);
                 c[j].cells++;
                 int tested = 0, hit = 0;
                 while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, r, &h, &hit);
@@ -243,7 +243,7 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
                 c[j].nodes++;
                 real te[VL_W];
-                int mask = VL_FN(wide_hit)(w, &wr, r->tfar, te);
+                int mask = VL_FN(bvh_wide_hit)(w, &wr, r->tfar, te);
                 while (mask) { stack[sp++] = (bvh_entry){ w->child[lowest_lane(mask)], 0 }; mask &= mask - 1; }
             }
             if (sp == 0) break;

@@ -6,7 +6,7 @@
 
 #define RAY_BATCH 64
 
-static inline double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+static inline double query_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 /* Unit-length ray from float64 input; 0 if the ray is not valid (NaN/inf, zero direction). */
 static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnear, double tfar,
@@ -89,7 +89,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             if (q->s->kind[p] == TR_GEOM_MESH) t = triangle_refine_t(q->s->data + q->s->off[p], &rays[j], t);
             /* Clamp away the rounding of the division (and of the refinement): the kernel kept
              * t in the interval. */
-            out->t[k] = clamp((double)t / len[j], in->tnear[k], in->tfar[k]);
+            out->t[k] = query_clamp((double)t / len[j], in->tnear[k], in->tfar[k]);
             out->geom_id[k] = g;
             out->prim_id[k] = q->s->geoms[g].kind == TR_GEOM_MESH ? p - q->s->geoms[g].prim0 : 0;
             out->u[k] = hits[j].u; out->v[k] = hits[j].v;
