@@ -3,8 +3,8 @@
 Regenerates results/: each experiment writes results/NAME.md and .csv (and plots). `all` runs
 every experiment in order; Ctrl-C stops after the current one finishes writing nothing partial,
 and keeps what the finished ones wrote. The experiments that sweep configurations (speedup,
-claims, tradeoffs, bench_core, validation) run them as tasks: in this process by default (no
-Dask needed), on a Dask LocalCluster of N worker processes with --workers N, or on an existing
+octree_strength, claims, tradeoffs, bench_core, validation) run them as tasks: in this process
+by default (no Dask needed), on a Dask LocalCluster of N worker processes with --workers N, or on an existing
 Dask cluster with --scheduler tcp://HOST:8786 (tracer.distributed)."""
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ EXPERIMENTS = {
     "shapes_convergence": "experiments.shapes_convergence",
     "shapes_render_times": "experiments.shapes_render_times",
     "speedup": "experiments.speedup",
-    "primitives": "experiments.primitives",
+    "octree_strength": "experiments.octree_strength",
+    "primitives": "experiments.primitives",          # cites octree_strength's measured 54x
     "claims": "experiments.claims",
     "tradeoffs": "experiments.tradeoffs",
     "bench_core": "experiments.bench_core",

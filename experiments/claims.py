@@ -314,13 +314,19 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     ratios = [r for r in pr if r["section"].startswith("The paper's comparison")]
     ours54 = float(ratios[0]["ours"])
     predicted = next((float(r["ours"]) for r in ratios if "predicted" in r["comparison"]), float("nan"))
+    weak = next((r for r in ratios if "measured with an octree as weak" in r["comparison"]), None)
+    if weak:    # octree_strength measured the ratio at an octree about 4.5x faster than brute force
+        weak_v, weak_what = float(weak["ours"]), "measured"
+        weak_text = f"{weak['comparison']}: {weak_v:.0f}x"
+    else:
+        weak_v, weak_what = predicted, "predicted"
+        weak_text = f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x"
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
-          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x; brute force's "
-          f"polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x",
+          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x; {weak_text}",
           speedup_verdict(ours54, 3800 / 70) + (
-              f"; it holds only for an octree as slow as the paper's ({predicted:.0f}x predicted)"
-              if speedup_verdict(predicted, 3800 / 70) == "holds" else ""), src_pr)
+              f"; it holds only for an octree as slow as the paper's ({weak_v:.0f}x {weak_what})"
+              if speedup_verdict(weak_v, 3800 / 70) == "holds" else ""), src_pr)
 
     # 4. At most three octants.
     d = oct_data["octree (defaults)"]

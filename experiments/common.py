@@ -161,9 +161,11 @@ TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of sing
 
 class Timings(dict):
     """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
-    `.loops` the calls per round."""
+    `.loops` the calls per round, `.samples` name -> the CPU seconds of one call in each round
+    (in round order: sample i of every name comes from the same round)."""
     wall: dict
     loops: dict
+    samples: dict
 
 
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
@@ -197,6 +199,7 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     out = Timings({n: float(np.median(v)) for n, v in cpu.items()})
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops
+    out.samples = cpu
     return out
 
 
@@ -523,3 +526,28 @@ def host() -> str:
     """The machine a task ran on (timing rows name it)."""
     import socket
     return socket.gethostname()
+
+
+# ---- timing hygiene ------------------------------------------------------------------------------
+MIN_SAMPLE_S = 0.2      # no headline time from a sample shorter than this
+
+
+def round_ratios(times: Timings, num: str, den: str) -> dict:
+    """The ratio times[num] / times[den] of an interleaved measurement, round by round (both
+    from the same round): its median, and its spread as the lowest and highest round."""
+    r = np.asarray(times.samples[num]) / np.maximum(np.asarray(times.samples[den]), 1e-12)
+    return dict(median=float(np.median(r)), lo=float(r.min()), hi=float(r.max()), rounds=len(r))
+
+
+def spread_verdict(lo: float, hi: float, threshold: float, above: str, below: str,
+                   shortest_s: float | None = None) -> str:
+    """`above` when a measured ratio's whole spread [lo, hi] lies above threshold, `below` when
+    it lies below, "not distinguishable" when the spread straddles it; and "not measured long
+    enough" when the shortest timed sample (shortest_s) is under MIN_SAMPLE_S."""
+    if shortest_s is not None and shortest_s < MIN_SAMPLE_S:
+        return f"not measured long enough (samples of {shortest_s:.2g} s < {MIN_SAMPLE_S} s)"
+    if lo > threshold:
+        return above
+    if hi < threshold:
+        return below
+    return "not distinguishable"

@@ -14,7 +14,7 @@ from pathlib import Path
 from .common import HEADLINE, header, read_results_csv
 
 NAME = "README"
-ORDER = ["speedup", "primitives", "claims", "tradeoffs", "quadrant_table", "validation", "bench_core",
+ORDER = ["speedup", "octree_strength", "primitives", "claims", "tradeoffs", "quadrant_table", "validation", "bench_core",
          "gallery"]
 
 

@@ -21,7 +21,8 @@ from tracer.imageio import write_image
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
-                     reference_renderer, six_spheres, subset, whitted_rays, write_results, save_figure)
+                     read_results_csv, reference_renderer, six_spheres, subset, whitted_rays,
+                     write_results, save_figure)
 
 NAME = "primitives"
 PAPER_MIN = {("polygons", "octree"): 3800.0, ("analytic", "brute"): 70.0}   # estimated minutes
@@ -93,6 +94,15 @@ def timing_table(cfg):
                               "(the 54x predicted for an octree as fast as the paper's)",
                    ours=t["polygons/brute"] / t["analytic/brute"] / 4.5, paper=PAPER_RATIO)]
     return rows, ratios
+
+
+def measured_weak_octree(out_dir):
+    """The section-3 ratio octree_strength measured at the octree setting closest to the paper's
+    4.5x (the first such row of that table), as a dict, or None when it has not been run."""
+    rows = read_results_csv("octree_strength", out_dir) or []
+    rows = [r for r in rows if r.get("section", "").startswith("The section-3 ratio")
+            and r.get("setting", "").startswith("near")]
+    return rows[0] if rows else None
 
 
 def _crop_box(camera, w, h, center, radius):
@@ -243,9 +253,21 @@ def run(quick: bool, out_dir: Path, **overrides) -> None:
     qrows, sweep, note = quality(cfg, out_dir)
     ours = ratios[0]["ours"]
     poly = next(r for r in rows if r["primitive"] == "polygons")
+    weak = measured_weak_octree(out_dir)
+    if weak:
+        ratios.append(dict(comparison=f"the 54x measured with an octree as weak as the paper's (max_objects="
+                                      f"{weak['max_objects']}, max_depth={weak['max_depth']}: "
+                                      f"{float(weak['octree_speedup_time']):.1f}x over brute force), in time "
+                                      f"(octree_strength.md)", ours=float(weak["ratio_time"]), paper=PAPER_RATIO))
+        ratios.append(dict(comparison="the same, in primitive tests (octree_strength.md)",
+                           ours=float(weak["ratio_tests"]), paper=PAPER_RATIO))
+        weak_text = (f"{float(weak['ratio_time']):.0f}x in time and {float(weak['ratio_tests']):.0f}x in tests "
+                     f"measured with an octree as weak as the paper's (octree_strength)")
+    else:
+        weak_text = (f"{ratios[6]['ours']:.0f}x predicted for an octree only 4.5x faster than brute force; "
+                     f"octree_strength not run")
     headline = (f"octree + {poly['primitives'] - 2} polygons takes {ours:.1f}x the time of brute force "
-                f"+ 6 analytic spheres (paper: 3800 min / 70 min = {PAPER_RATIO:.0f}x; {ratios[6]['ours']:.0f}x "
-                f"with an octree only 4.5x faster than brute force, as the paper's)")
+                f"+ 6 analytic spheres (paper: 3800 min / 70 min = {PAPER_RATIO:.0f}x; {weak_text})")
     if qrows:
         headline += (f"; CIEDE2000 mean vs Mitsuba: analytic {qrows[0]['de2000_mean']:.3f}, "
                      f"polygons {qrows[1]['de2000_mean']:.2f}")
@@ -266,7 +288,8 @@ ratio (54x) is comparable. Ours is much smaller because our octree is much faste
 paper's: over 2400 polygons it tests a few dozen triangles per ray, {ratios[5]['ours']:.0f}x fewer
 seconds than brute force where the paper's octree gained 4.5x. Brute force itself pays
 {ratios[1]['ours']:.0f}x for the polygons; divided by the paper's 4.5x, that predicts
-{ratios[6]['ours']:.0f}x, the paper's order of magnitude (last row of the second table).
+{ratios[6]['ours']:.0f}x. Measured, not predicted: {weak_text} (the last rows of the second
+table; octree_strength.md sweeps the octree's max_objects and max_depth to find such settings).
 
 Image quality: renders at {cfg['quality_size'][0]}x{cfg['quality_size'][1]}, {cfg['quality_spp']} spp,
 max_depth={cfg['max_depth']},

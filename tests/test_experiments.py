@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from experiments import bench_core, claims, common, index, primitives, speedup, tradeoffs
+from experiments import bench_core, claims, common, index, octree_strength, primitives, speedup, tradeoffs
 from experiments.__main__ import EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,6 +30,8 @@ TINY = {
     "speedup": dict(tessellate=30, width=12, height=9, repeats=1, check_rays=150, min_time=0.0,
                     scaling_n=[100, 1000], scaling_size=(10, 8), scaling_budget=2e4, scaling_repeats=1,
                     scaling_check=40),
+    "octree_strength": dict(tessellate=30, width=12, height=9, max_objects=[1, 8, "N"], max_depths=[1, 3, 10],
+                            repeats=2, min_time=0.0, check_rays=100, ratio_settings=2),
     "primitives": dict(tessellate=40, width=12, height=9, repeats=1, min_time=0.0, check_rays=150,
                        quality=False),
     "claims": dict(tessellate=30, width=12, height=9, probe_rays=500, repeats=1, min_time=0.0,
@@ -84,10 +86,12 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "octree_strength", "primitives", "claims", "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
+    # primitives cites the 54x that octree_strength measured.
+    assert list(EXPERIMENTS).index("octree_strength") < list(EXPERIMENTS).index("primitives")
 
 
 def test_unknown_parameter_is_an_error_naming_the_valid_ones():
@@ -122,6 +126,44 @@ def test_speedup(results):
     assert common.HEADLINE in (results / "speedup.md").read_text()
 
 
+def test_octree_strength(results):
+    octree_strength.run(True, results, **TINY["octree_strength"])
+    assert_header(results / "octree_strength.md")
+    rows = read_csv(results / "octree_strength.csv")
+    sweep = section(rows, "Octree settings")
+    assert {(r["scene"], r["max_objects"] if r["max_objects"] in ("1", "8") else "N", r["max_depth"])
+            for r in sweep} == {(s, m, d) for s in octree_strength.SCENES for m in ("1", "8", "N")
+                                for d in ("1", "3", "10")}
+    assert_positive(sweep, "speedup_time", "octree_strength")
+    assert_positive(sweep, "speedup_tests", "octree_strength")
+    assert_checked(sweep, "hit_disagreements", "octree_strength")
+    assert all(int(r["wrong_pixels"]) == 0 for r in sweep)
+    for r in sweep:
+        assert float(r["speedup_lo"]) <= float(r["speedup_time"]) <= float(r["speedup_hi"]), r
+        # max_objects = N: one leaf, every primitive tested by every ray that enters it.
+        if r["max_objects"] == r["primitives"]:
+            assert int(r["leaves"]) == 1 and float(r["speedup_tests"]) < 1.5, r
+        assert r["near_4_5x"] == ", ".join(k for k in ("time", "tests")
+                                           if octree_strength.near(float(r[f"speedup_{k}"]))), r
+    ratio = section(rows, "The section-3 ratio")
+    marked = {(r["max_objects"], r["max_depth"]) for r in sweep if r["near_4_5x"]}
+    weak = [r for r in ratio if r["setting"].startswith("near 4.5x")]
+    assert 0 < len(weak) <= 2 and {(r["max_objects"], r["max_depth"]) for r in weak} <= marked
+    assert (ratio[-1]["setting"], ratio[-1]["max_objects"], ratio[-1]["max_depth"]) == ("the defaults", "8", "10")
+    assert_positive(ratio, "ratio_time", "octree_strength ratio")
+    assert_positive(ratio, "ratio_tests", "octree_strength ratio")
+    assert all(int(r["wrong_pixels_octree"]) == 0 for r in ratio)
+    assert (results / "octree_strength.png").stat().st_size > 1000
+    assert (results / "octree_strength_ratio.png").stat().st_size > 1000
+
+
+def test_octree_strength_picks_the_settings_closest_to_the_paper():
+    rows = [dict(max_objects=m, max_depth=d, speedup_time=t, speedup_tests=k)
+            for m, d, t, k in ((1, 10, 30.0, 90.0), (256, 10, 5.0, 9.0), (8, 2, 3.0, 4.4), (64, 1, 9.0, 20.0))]
+    assert octree_strength.pick_settings(rows, 5) == [(8, 2), (256, 10)]
+    assert octree_strength.pick_settings(rows, 1) == [(8, 2)]
+
+
 def test_primitives(results):
     primitives.run(True, results, **TINY["primitives"])
     assert_header(results / "primitives.md")
@@ -136,6 +178,14 @@ def test_primitives(results):
     ratios = section(rows, "The paper's comparison")
     assert_positive(ratios, "ours", "primitives ratios")
     assert float(ratios[0]["paper"]) == pytest.approx(3800 / 70, rel=1e-3)
+    # It cites the 54x octree_strength measured (run just before, into the same folder).
+    weak = section(rows, "The paper's comparison")
+    measured = [r for r in weak if "measured with an octree as weak" in r["comparison"]]
+    strength = section(read_csv(results / "octree_strength.csv"), "The section-3 ratio")
+    assert len(measured) == 1 and float(measured[0]["ours"]) == pytest.approx(float(strength[0]["ratio_time"]),
+                                                                               rel=1e-2)
+    assert strength[0]["setting"].startswith("near 4.5x")
+    assert "measured with an octree as weak as the paper's" in (results / "primitives.md").read_text()
 
 
 @pytest.mark.reference
