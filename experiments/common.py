@@ -393,6 +393,16 @@ def quadrant_plane(camera) -> str:
     return {0: "yz", 1: "zx", 2: "xy"}[int(np.argmax(np.abs(f)))]
 
 
+def screen_params(camera) -> dict:
+    """The quadrant scheme's parameters for plane="screen": the camera's eye, viewing direction
+    and up direction (tracer/csrc/accel_quadrant.c splits the screen seen from the eye)."""
+    f, _, u = camera.frame()
+    out = dict(plane="screen")
+    for name, vec in (("eye", camera.origin), ("forward", f), ("up", u)):
+        out.update({f"{name}_{c}": float(x) for c, x in zip("xyz", vec)})
+    return out
+
+
 def config_label(accel: str, params: dict) -> str:
     """'octree (paper, graph)' style names for tables and plots."""
     shown = [str(v) for k, v in params.items() if k not in ("plane",)]

@@ -366,7 +366,18 @@ def _boundary_rays(rng):
     return np.array(O), np.array(D)
 
 
+def _screen(eye, forward, up=(0.0, 1.0, 0.0)):
+    """The quadrant scheme's plane="screen" parameters for a camera at eye."""
+    out = {"plane": "screen"}
+    for name, vec in (("eye", eye), ("forward", forward), ("up", up)):
+        out.update({f"{name}_{c}": float(x) for c, x in zip("xyz", vec)})
+    return out
+
+
+SCREENS = [_screen((0.0, 0.0, 5.0), (0.0, 0.0, -1.0)), _screen((0.3, -0.2, 0.1), (1.0, 0.5, -0.2)),
+           _screen((4.0, 3.0, -2.0), (-4.0, -3.0, 2.0), (0.0, 0.0, 1.0))]
 CONFIGS = ([("quadrant", {"plane": p}) for p in ("xy", "yz", "zx")]
+           + [("quadrant", p) for p in SCREENS]
            + [("octree", {"traversal": t, "max_objects": m, "max_depth": d})
               for t in ("graph", "parametric") for m, d in [(1, 6), (4, 3), (8, 10)]]
            + [("grid", {"resolution": r}) for r in (0, 1, 3, 8)])
@@ -396,7 +407,8 @@ def test_agreement_far_from_the_origin_and_with_bounded_intervals(precision):
     O = off + 3 * scale * o / np.linalg.norm(o, axis=1, keepdims=True)
     D = off + scale * rng.uniform(-1, 1, (1500, 3)) - O
     tnear, tfar = rng.uniform(0, 0.5, 1500), rng.uniform(0.5, 2, 1500)
-    for accel, params in [("quadrant", {}), ("octree", {"max_objects": 2}),
+    for accel, params in [("quadrant", {}), ("quadrant", _screen(off + [0, 0, 3 * scale], (0, 0, -1))),
+                          ("octree", {"max_objects": 2}),
                           ("octree", {"max_objects": 2, "traversal": "parametric"}), ("grid", {})]:
         assert_agrees_with_brute(s, O, D, precision, "far scene", accel, **params)
         ref = s.intersect(O, D, accel="brute", precision=precision, tnear=tnear, tfar=tfar)
@@ -405,6 +417,32 @@ def test_agreement_far_from_the_origin_and_with_bounded_intervals(precision):
         occ = s.occluded(O, D, tnear=tnear, tfar=tfar, accel=accel, precision=precision, **params)
         np.testing.assert_array_equal(occ, s.occluded(O, D, tnear=tnear, tfar=tfar, accel="brute",
                                                       precision=precision))
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_screen_plane_camera_rays_each_stay_in_one_wedge(precision):
+    # Rays from the eye itself (the camera's rays), toward random points of a scene of spheres and
+    # triangles: each lies on both planes through the eye, so it tests one wedge only, and the
+    # closest hits are brute force's.
+    rng = np.random.default_rng(21)
+    s = tr.Scene()
+    for _ in range(60):
+        s.add_sphere(rng.uniform(-1, 1, 3), rng.uniform(0.03, 0.2))
+    s.add_mesh(rng.uniform(-1, 1, (90, 3)), np.arange(90).reshape(30, 3))
+    eye = np.array([0.2, 0.4, 4.0])
+    params = _screen(eye, (0.0, 0.0, -1.0))
+    D = rng.uniform(-1.2, 1.2, (3000, 3)) - eye
+    O = np.repeat(eye[None, :], len(D), axis=0)
+    assert_agrees_with_brute(s, O, D, precision, "camera rays", "quadrant", **params)
+    h = s.intersect(O, D, accel="quadrant", precision=precision, stats=True, **params)
+    assert h.cells_visited.max() == 1, np.bincount(h.cells_visited)
+
+
+def test_screen_plane_needs_a_camera_frame():
+    s = tr.Scene()
+    s.add_sphere((0.0, 0.0, 0.0), 1.0)
+    with pytest.raises(ValueError, match="forward_x..z"):
+        s.build("quadrant", **_screen((0.0, 0.0, 5.0), (0.0, 1.0, 0.0), (0.0, 2.0, 0.0)))
 
 
 # ---- mailboxing and counters ------------------------------------------------------------------

@@ -20,6 +20,16 @@
  * order; each reference carries a bit mask of the quadrants holding its object, so an object
  * already tested in an earlier quadrant of the ray's list is skipped (tested once per ray).
  *
+ * plane = "screen" is the perspective reading: the paper's projection plane is the screen, seen
+ * from the projection centre E (the camera's eye, given as eye_x..z with its forward_x..z and
+ * up_x..z). NS and WE become the two planes through E and the point C of the screen at the
+ * centre of the area the objects' bounds project to: NS holds the up direction, WE the right
+ * direction. A cell is one of the four wedges they cut space into; a point P lies in wedge
+ * (su(P) >= 0) + 2 (sv(P) >= 0), su and sv its signed distances to NS and WE. Each camera ray
+ * starts on both planes and stays in the one wedge it moves into; any other ray crosses each
+ * plane at most once (su, sv are linear along it), so its wedges are found from the two
+ * crossing parameters, in order, instead of the paper's table.
+ *
  * Stop rules: "exact" stops after a quadrant only if the nearest hit so far lies before the
  * ray leaves that quadrant; "paper" stops at the first quadrant of the list with any hit, as
  * the paper writes (it can return a farther object than brute force: that is its cost).
@@ -37,6 +47,8 @@ typedef struct {
     int32_t *idx;                  /* primitive of each reference */
     uint8_t *mask;                 /* quadrants holding that primitive (bit k = quadrant k) */
     int32_t *extra, nextra;        /* primitives with unusable bounds: tested for every ray */
+    int screen;                    /* plane = "screen": the wedges around the eye */
+    real eye[3], n1[3], n2[3];     /* screen: E and the unit normals of NS and WE */
 } quad;
 
 #define QUAD_INF ((real)INFINITY)
@@ -57,6 +69,65 @@ static int quad_clip(const tr_box *b, const tr_ray *r, real t0, real t1, real *t
     return t0 <= t1;
 }
 
+static real quad_dot(const real a[3], const real b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+static int quad_unit(real a[3]) {
+    const real l = sqrt(quad_dot(a, a));
+    if (!(l > 0) || !isfinite(l)) return 0;
+    for (int k = 0; k < 3; k++) a[k] /= l;
+    return 1;
+}
+
+/* The range of n . (x - E) over the box b (n . x is linear: its extremes are at corners). */
+static void quad_range(const quad *Q, const real n[3], const tr_box *b, real *lo, real *hi) {
+    real a = -quad_dot(n, Q->eye), c = a;
+    for (int k = 0; k < 3; k++) {
+        const real x = n[k] * b->lo[k], y = n[k] * b->hi[k];
+        a += x < y ? x : y;
+        c += x < y ? y : x;
+    }
+    *lo = a; *hi = c;
+}
+
+/* plane = "screen": E, and NS and WE through E and the centre C of the objects' projected
+ * area on the screen (the corners of their bounds in front of the eye). */
+static tr_status quad_screen(quad *Q, const tr_scene *s, const tr_params *p, const tr_box *world, char *err) {
+    real f[3], up[3], r[3], u[3];
+    for (int k = 0; k < 3; k++) { Q->eye[k] = (real)p->v[2 + k]; f[k] = (real)p->v[5 + k]; up[k] = (real)p->v[8 + k]; }
+    r[0] = f[1] * up[2] - f[2] * up[1]; r[1] = f[2] * up[0] - f[0] * up[2]; r[2] = f[0] * up[1] - f[1] * up[0];
+    if (!quad_unit(f) || !quad_unit(r)) {
+        snprintf(err, TR_ERRLEN, "plane=\"screen\" needs a non-zero forward_x..z and an up_x..z not "
+                 "parallel to it, got forward (%g, %g, %g), up (%g, %g, %g)", p->v[5], p->v[6], p->v[7],
+                 p->v[8], p->v[9], p->v[10]);
+        return TR_ERR_VALUE;
+    }
+    u[0] = r[1] * f[2] - r[2] * f[1]; u[1] = r[2] * f[0] - r[0] * f[2]; u[2] = r[0] * f[1] - r[1] * f[0];
+    real xlo = QUAD_INF, xhi = -QUAD_INF, ylo = QUAD_INF, yhi = -QUAD_INF;
+    for (int32_t i = 0; i < s->nprims; i++) {
+        const tr_box *b = &s->bounds[i];
+        if (!cells_bounded(b)) continue;
+        for (int c = 0; c < 8; c++) {
+            real d[3];
+            for (int k = 0; k < 3; k++) d[k] = ((c >> k) & 1 ? b->hi[k] : b->lo[k]) - Q->eye[k];
+            const real z = quad_dot(d, f);
+            if (!(z > 0)) continue;
+            const real x = quad_dot(d, r) / z, y = quad_dot(d, u) / z;
+            xlo = x < xlo ? x : xlo; xhi = x > xhi ? x : xhi;
+            ylo = y < ylo ? y : ylo; yhi = y > yhi ? y : yhi;
+        }
+    }
+    const real xc = xlo <= xhi ? (real)0.5 * (xlo + xhi) : 0, yc = ylo <= yhi ? (real)0.5 * (ylo + yhi) : 0;
+    for (int k = 0; k < 3; k++) { Q->n1[k] = r[k] - xc * f[k]; Q->n2[k] = u[k] - yc * f[k]; }
+    quad_unit(Q->n1);
+    quad_unit(Q->n2);
+    /* The signed distances carry the rounding of E's coordinates as well as the world's. */
+    real m = 0;
+    for (int k = 0; k < 3; k++) m = rmax(m, fabs(Q->eye[k]));
+    Q->pad = 2 * (cells_pad(world) + 64 * REAL_EPS * m);
+    Q->screen = 1;
+    return TR_OK;
+}
+
 static void quad_free(void *state) {
     quad *Q = state;
     if (!Q) return;
@@ -68,8 +139,8 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     quad *Q = calloc(1, sizeof *Q);
     if (!Q) return TR_ERR_NOMEM;
     Q->paper = (int)p->v[0] == 1;
-    const int plane = (int)p->v[1];           /* xy | yz | zx */
-    Q->au = plane; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
+    const int plane = (int)p->v[1];           /* xy | yz | zx | screen */
+    Q->au = plane % 3; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
     const int32_t n = s->nprims;
     tr_box world;
     Q->extra = malloc((n ? n : 1) * sizeof *Q->extra);
@@ -90,6 +161,10 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     Q->u0 = Q->box.lo[u]; Q->v0 = Q->box.lo[v];
     Q->inv_du = 1 / (Q->box.hi[u] - Q->box.lo[u]);
     Q->inv_dv = 1 / (Q->box.hi[v] - Q->box.lo[v]);
+    if (plane == 3) {
+        const tr_status e = quad_screen(Q, s, p, &world, err);
+        if (e != TR_OK) { quad_free(Q); return e; }
+    }
 
     /* Which quadrants each object's projected bounds overlap (closed, padded). */
     uint8_t *pm = malloc(n);
@@ -98,8 +173,17 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
     for (int32_t i = 0; i < n; i++) {
         const tr_box *b = &s->bounds[i];
         if (!cells_bounded(b)) { pm[i] = 0; continue; }
-        const int ulo = b->lo[u] - Q->pad <= Q->uc, uhi = b->hi[u] + Q->pad >= Q->uc;
-        const int vlo = b->lo[v] - Q->pad <= Q->vc, vhi = b->hi[v] + Q->pad >= Q->vc;
+        int ulo, uhi, vlo, vhi;
+        if (Q->screen) {
+            real a, c;
+            quad_range(Q, Q->n1, b, &a, &c);
+            ulo = a <= Q->pad; uhi = c >= -Q->pad;
+            quad_range(Q, Q->n2, b, &a, &c);
+            vlo = a <= Q->pad; vhi = c >= -Q->pad;
+        } else {
+            ulo = b->lo[u] - Q->pad <= Q->uc; uhi = b->hi[u] + Q->pad >= Q->uc;
+            vlo = b->lo[v] - Q->pad <= Q->vc; vhi = b->hi[v] + Q->pad >= Q->vc;
+        }
         uint8_t m = 0;
         for (int k = 0; k < 4; k++) {
             const int in_u = (k & 1) ? uhi : ulo, in_v = (k & 2) ? vhi : vlo;
@@ -188,6 +272,30 @@ static int quad_path(const quad *Q, const tr_ray *r, real te, int list[3], real 
     return 2;
 }
 
+/* plane = "screen": the wedges the ray crosses from parameter te, in order (as quad_path). su
+ * and sv are linear along the ray, so it crosses NS and WE at most once each; a point on a
+ * plane belongs to the side the ray moves into. */
+static int quad_path_screen(const quad *Q, const tr_ray *r, int list[3], real bound[2], real te) {
+    real oe[3];
+    for (int k = 0; k < 3; k++) oe[k] = r->o[k] - Q->eye[k];
+    const real du = quad_dot(r->d, Q->n1), dv = quad_dot(r->d, Q->n2);
+    const real au = quad_dot(oe, Q->n1), av = quad_dot(oe, Q->n2);
+    const real pu = au + te * du, pv = av + te * dv;     /* camera rays: oe = 0, exact signs */
+    const int bu = pu > 0 || (pu == 0 && !signbit(du));
+    const int bv = pv > 0 || (pv == 0 && !signbit(dv));
+    const int k = bu | bv << 1;
+    list[0] = k;
+    const int cu = bu ? du < 0 : du > 0, cv = bv ? dv < 0 : dv > 0;   /* heads for the other side */
+    const real sNS = cu ? -au / du : QUAD_INF, sWE = cv ? -av / dv : QUAD_INF;
+    if (!cu && !cv) return 1;
+    if (cu && cv && sNS == sWE) { list[1] = k ^ 3; bound[0] = sNS; return 2; }
+    const int first = cu && (!cv || sNS < sWE) ? 1 : 2;
+    list[1] = k ^ first; bound[0] = first == 1 ? sNS : sWE;
+    if (!(cu && cv)) return 2;
+    list[2] = k ^ 3; bound[1] = first == 1 ? sWE : sNS;
+    return 3;
+}
+
 /* Walk one ray's quadrants. any = 1: stop at the first hit (occlusion). */
 static void quad_walk(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit *h,
                       tr_counters *c, int any) {
@@ -195,7 +303,7 @@ static void quad_walk(const quad *Q, const tr_scene *s, const tr_ray *r, tr_hit 
     if (Q->empty || !quad_clip(&Q->box, r, r->tnear, h->t, &te, &tx)) return;
     int list[3];
     real bound[2];
-    const int n = quad_path(Q, r, te, list, bound);
+    const int n = Q->screen ? quad_path_screen(Q, r, list, bound, te) : quad_path(Q, r, te, list, bound);
     unsigned visited = 0;
     real tin = te;
     for (int i = 0; i < n; i++) {
@@ -242,11 +350,21 @@ static const tr_param_def quad_params[] = {
     { "stop_rule", TR_PARAM_CHOICE, 0, 0, 0, "exact|paper",
       "exact: stop after a quadrant only if the hit lies inside it (always correct); "
       "paper: stop at the first quadrant with any hit (the paper's rule)" },
-    { "plane", TR_PARAM_CHOICE, 0, 0, 0, "xy|yz|zx",
-      "projection plane (in-plane axes u, v); xy is the image plane of a camera looking along z" },
+    { "plane", TR_PARAM_CHOICE, 0, 0, 0, "xy|yz|zx|screen",
+      "projection plane (in-plane axes u, v); xy is the image plane of a camera looking along z; "
+      "screen: the camera's screen in perspective, split by two planes through the eye" },
+    { "eye_x", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the projection centre (the camera's eye), x" },
+    { "eye_y", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the projection centre, y" },
+    { "eye_z", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the projection centre, z" },
+    { "forward_x", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the camera's viewing direction, x" },
+    { "forward_y", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the viewing direction, y" },
+    { "forward_z", TR_PARAM_REAL, -1, -1e30, 1e30, NULL, "plane=screen: the viewing direction, z" },
+    { "up_x", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the camera's up direction, x" },
+    { "up_y", TR_PARAM_REAL, 1, -1e30, 1e30, NULL, "plane=screen: the up direction, y" },
+    { "up_z", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the up direction, z" },
 };
 
 const tr_accel TR_SUF(tr_accel_quadrant) = {
-    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params, 2 },
+    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params, 11 },
     quad_build, quad_intersect, quad_occluded, quad_free
 };
