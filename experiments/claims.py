@@ -23,7 +23,7 @@ import tracer as tr
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
                      paper_scene, primitive_count, pyplot, read_results_csv, run_tasks, save_figure,
-                     six_spheres, whitted_rays, write_results, wrong_pixels)
+                     six_spheres, whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
@@ -109,11 +109,12 @@ def stop_rule(cfg, sname):
     O, D, _ = whitted_rays(scene, camera, w, h)
     check = BruteCheck(scene, O, D)
     for accel in accels:
+        p = with_plane(accel, {}, camera)       # the quadrant scheme: the plane facing the camera
         imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
-                                stop_rule=rule, progress=False) for rule in ("exact", "paper")}
-        rows.append(dict(scene=sname, accel=accel, rays=len(O),
-                         wrong_rays_exact=check.count(accel, stop_rule="exact"),
-                         wrong_rays_paper=check.count(accel, stop_rule="paper"),
+                                stop_rule=rule, progress=False, **p) for rule in ("exact", "paper")}
+        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), rays=len(O),
+                         wrong_rays_exact=check.count(accel, stop_rule="exact", **p),
+                         wrong_rays_paper=check.count(accel, stop_rule="paper", **p),
                          pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
     return rows
 
@@ -503,7 +504,7 @@ Sources: {src_sp}, {src_pr}, {src_qt}.
 
 ![octants](claims_octants.png)
 """
-    stop_cols = ["scene", "accel", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
+    stop_cols = ["scene", "accel", "plane", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
     oct_rows = []
     for name, dd in oct_data.items():
         ms_ = dd["max_siblings"]

@@ -22,7 +22,7 @@ from tracer.imageio import write_image
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
                      read_results_csv, reference_renderer, six_spheres, subset, whitted_rays,
-                     write_results, save_figure)
+                     with_plane, write_results, save_figure)
 
 NAME = "primitives"
 PAPER_MIN = {("polygons", "octree"): 3800.0, ("analytic", "brute"): 70.0}   # estimated minutes
@@ -50,18 +50,20 @@ def timing_table(cfg):
         check = BruteCheck(scene, O[pick], D[pick])
         for accel in ACCELS:
             key = f"{kind}/{accel}"
-            disagree = check.label(accel)
-            build = scene.build(accel)
+            p = with_plane(accel, {}, camera)     # the quadrant scheme: the plane facing the camera
+            disagree = check.label(accel, **p)
+            build = scene.build(accel, **p)
             stats = {}
             c0 = time.process_time()
             images[key] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
-                                    threads=TIMING_THREADS, progress=False)
+                                    threads=TIMING_THREADS, progress=False, **p)
             first[key] = time.process_time() - c0
-            fns[key] = (lambda s=scene, c=camera, a=accel:
+            fns[key] = (lambda s=scene, c=camera, a=accel, p=p:
                         tr.render(s, c, w, h, max_depth=depth, accel=a, threads=TIMING_THREADS,
-                                  progress=False))
+                                  progress=False, **p))
             rc = ray_columns(stats)
-            rows.append(dict(primitive=kind, accel=accel, primitives=primitive_count(scene),
+            rows.append(dict(primitive=kind, accel=accel, plane=p.get("plane", ""),
+                             primitives=primitive_count(scene),
                              build_s=build["time"], rays=rc["rays"],
                              prims_tested_per_ray=rc["prims_tested_per_ray"],
                              hit_disagreements=disagree))
@@ -302,7 +304,7 @@ accelerators first checked against brute force on the rays of a 16x12 render
 ![faceting](primitives_faceting.png)
 ![sweep](primitives_sweep.png)
 """
-    cols = ["primitive", "accel", "primitives", "build_s", "rays", "prims_tested_per_ray", "render_s",
+    cols = ["primitive", "accel", "plane", "primitives", "build_s", "rays", "prims_tested_per_ray", "render_s",
             "wall_s", "time_over_brute_analytic", "speedup_over_brute_same_primitive", "paper_minutes",
             "hit_disagreements", "wrong_pixels_vs_brute"]
     sections = [("Render time by primitive and accelerator", rows, cols),

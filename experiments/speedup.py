@@ -68,7 +68,8 @@ def scheme_task(cfg, accel, params):
     p = with_plane(accel, params, camera)
     disagree = check.label(accel, **p)
     build = scene.build(accel, **p)
-    return dict(scheme=config_label(accel, params), accel=accel, stop_rule=params.get("stop_rule", ""),
+    return dict(scheme=config_label(accel, params), accel=accel, plane=p.get("plane", ""),
+                stop_rule=params.get("stop_rule", ""),
                 traversal=params.get("traversal", ""), primitives=primitive_count(scene),
                 build_s=build["time"], nodes=int(build.get("nodes", 0)),
                 leaves=int(build.get("leaves", 0)), memory_KB=build.get("memory", 0) / 1024,
@@ -296,7 +297,7 @@ Fitted exponents (time per ray ~ N^a): {', '.join(f'{n}: {a:.2f}' for n, a in k.
 ![Graph 1](speedup.png)
 ![scaling](speedup_scaling.png)
 """
-    cols = ["scheme", "primitives", "build_s", "nodes", "leaves", "memory_KB", "primary", "shadow",
+    cols = ["scheme", "plane", "primitives", "build_s", "nodes", "leaves", "memory_KB", "primary", "shadow",
             "reflected", "refracted", "prims_tested_per_ray", "cells_visited_per_ray",
             "nodes_visited_per_ray", "render_s", "wall_s", "timed_renders", "speedup", "paper_speedup",
             "hit_disagreements", "wrong_pixels", "host"]

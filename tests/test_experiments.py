@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from experiments import bench_core, claims, common, index, octree_strength, primitives, speedup, tradeoffs
+from experiments import (bench_core, claims, common, index, octree_strength, primitives, quadrant_planes,
+                         speedup, tradeoffs)
 from experiments.__main__ import EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -86,7 +87,7 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "octree_strength", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "quadrant_planes", "octree_strength", "primitives", "claims", "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
@@ -162,6 +163,24 @@ def test_octree_strength_picks_the_settings_closest_to_the_paper():
             for m, d, t, k in ((1, 10, 30.0, 90.0), (256, 10, 5.0, 9.0), (8, 2, 3.0, 4.4), (64, 1, 9.0, 20.0))]
     assert octree_strength.pick_settings(rows, 5) == [(8, 2), (256, 10)]
     assert octree_strength.pick_settings(rows, 1) == [(8, 2)]
+
+
+def test_quadrant_planes(tmp_path):
+    quadrant_planes.run(True, tmp_path, tessellate=30, width=12, height=9, repeats=2, min_time=0.0, check_rays=100)
+    assert_header(tmp_path / "quadrant_planes.md")
+    rows = section(read_csv(tmp_path / "quadrant_planes.csv"), "Speedup over brute force by projection plane")
+    assert [(r["scene"], r["plane"]) for r in rows] == [(s, p) for s in quadrant_planes.SCENES
+                                                         for p in quadrant_planes.PLANES]
+    # Exact on every plane; the rule picks one plane per scene, the one facing the camera.
+    assert_checked(rows, "hit_disagreements", "quadrant_planes")
+    assert all(int(r["wrong_pixels"]) == 0 for r in rows)
+    assert [r["plane"] for r in rows if r["rule"] == "yes"] == ["zx", "xy"]
+    assert_positive(rows, "speedup_tests", "quadrant_planes")
+    assert_positive(rows, "speedup_time", "quadrant_planes")
+    # plane="screen": every camera ray stays in one wedge.
+    assert all(float(r["primary_cells_per_ray"]) <= 1 for r in rows if r["plane"] == "screen")
+    assert any(float(r["primary_cells_per_ray"]) > 1 for r in rows if r["plane"] != "screen")
+    assert (tmp_path / "quadrant_planes.png").stat().st_size > 1000
 
 
 def test_primitives(results):
