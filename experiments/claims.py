@@ -21,13 +21,14 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+                     round_ratios,
                      paper_scene, primitive_count, pyplot, read_results_csv, run_tasks, save_figure,
                      six_spheres, whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
-             min_time=0.1, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
+             min_time=MIN_SAMPLE_S, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
              depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8)
 FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
             min_time=0.3, res_size=(64, 48), res_repeats=9, res_min_time=0.5,
@@ -77,6 +78,12 @@ def quadrant_table_counts(out_dir, quick):
 
 def _f(row, key):
     return float(row[key])
+
+
+def _opt(row, key):
+    """float(row[key]), or None when the column is missing or empty."""
+    v = row.get(key, "")
+    return float(v) if v not in ("", None) else None
 
 
 # ---- measurements here ----------------------------------------------------------------------
@@ -199,8 +206,14 @@ def growth(cfg):
         st = {}
         tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
         rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
+    (w0, h0), (w1, h1) = sizes
+    d0, d1 = min(cfg["depths"]), max(cfg["depths"])
+    spread = dict(res=round_ratios(res_times, f"{w1}x{h1}", f"{w0}x{h0}"),
+                  res_sample_s=min(res_times[k] * res_times.loops[k] for k in res_times),
+                  depth=round_ratios(times, f"depth {d1}", f"depth {d0}"),
+                  depth_sample_s=min(times[k] * times.loops[k] for k in times))
     times.update(res_times)
-    return dict(times), rays, sizes, primitive_count(scene)
+    return dict(times), rays, sizes, primitive_count(scene), spread
 
 
 def analytic_paths(cfg, n):
@@ -224,16 +237,43 @@ def analytic_paths(cfg, n):
            for a in ("brute", "octree", "bvh")}
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n} spheres",
                                 min_time=cfg["min_time"])
+    sp = round_ratios(times, "brute", "octree")
     return dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
                 bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
+                octree_speedup_lo=sp["lo"], octree_speedup_hi=sp["hi"],
+                sample_s=min(times[k] * times.loops[k] for k in times),
                 bvh_speedup=times["brute"] / times["bvh"],
                 hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}", host=host())
 
 
 # ---- verdicts -------------------------------------------------------------------------------
-def speedup_verdict(ours, paper):
+def timing_verdict(lo, hi, edges, sample_s=None) -> str:
+    """"" when a timed ratio's spread [lo, hi] (the lowest and highest of its interleaved
+    rounds) decides against every verdict threshold in edges; else why it cannot: its samples
+    were shorter than MIN_SAMPLE_S, or the spread straddles a threshold."""
+    if sample_s is not None and sample_s < MIN_SAMPLE_S:
+        return f"not measured long enough: samples of {sample_s:.2g} s < {MIN_SAMPLE_S} s"
+    if lo is not None and hi is not None:
+        for e in edges:
+            if lo <= e <= hi:
+                return f"not distinguishable: the rounds' spread {lo:.3g}..{hi:.3g} straddles {e:.3g}"
+    return ""
+
+
+def verdict_class(verdict: str) -> str:
+    """The verdict without the measured numbers that follow a colon or a parenthesis: "holds",
+    "holds only as a lower bound", "not distinguishable", ..."""
+    return verdict.split(":")[0].split(" (")[0].strip()
+
+
+def speedup_verdict(ours, paper, lo=None, hi=None, sample_s=None):
     """Within a factor 1.5 of the paper's figure: holds; faster than brute force by more: holds
-    only as a lower bound; otherwise does not hold."""
+    only as a lower bound; otherwise does not hold. With the spread of the rounds (lo, hi) and
+    the shortest sample: "not distinguishable" when the spread straddles either edge of the
+    band, "not measured long enough" when a sample was shorter than MIN_SAMPLE_S."""
+    why = timing_verdict(lo, hi, (paper / 1.5, paper * 1.5), sample_s)
+    if why:
+        return why
     if paper / 1.5 <= ours <= paper * 1.5:
         return "holds"
     if ours > paper * 1.5:
@@ -278,7 +318,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
              + [(stop_rule, (cfg, sname)) for sname in STOP_SCENES]
              + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]])
     out = run_tasks(ex, tasks, desc="claims")
-    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth) = out[:3]
+    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth, spread) = out[:3]
     stops = [r for part in out[3:3 + len(STOP_SCENES)] for r in part]
     spheres = out[3 + len(STOP_SCENES):]
     plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
@@ -301,19 +341,24 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     for accel, scheme, paper in (("quadrant", "quadrant (exact)", 1.5), ("octree", "octree (exact, graph)", 4.5)):
         r = by[scheme]
         ours = _f(r, "speedup")
+        lo, hi, sample_s = (_opt(r, k) for k in ("speedup_lo", "speedup_hi", "sample_s"))
+        tests = _opt(r, "speedup_tests")
         others = ", ".join(f"{n} {_f(x, 'speedup'):.2f}x" for n, x in by.items()
                            if n.startswith(accel) and n != scheme)
         n_at = crossover(scale_f, scheme, paper)
         at = f"; the ratio equals {paper}x at N ~ {n_at:.0f} primitives" if n_at else ""
         claim("2.3", f"the {'quadrant' if accel == 'quadrant' else 'octant'} scheme makes the tracer about "
               f"{paper}x faster than the canonical method",
-              f"{ours:.2f}x on {r['primitives']} polygons (render, same run; {others}); hit disagreements "
-              f"{r['hit_disagreements']}{at}",
-              speedup_verdict(ours, paper) + (f" (the figure depends on N{at})" if n_at else ""), src_sp)
+              f"{ours:.2f}x in time on {r['primitives']} polygons (render, same run"
+              + (f"; rounds {lo:.2f}..{hi:.2f}; {tests:.2f}x in primitive tests" if tests is not None else "")
+              + f"; plane {r.get('plane') or '-'}; {others}); hit disagreements {r['hit_disagreements']}{at}",
+              speedup_verdict(ours, paper, lo, hi, sample_s), src_sp)
 
     # 3. The 54x of section 3.
     ratios = [r for r in pr if r["section"].startswith("The paper's comparison")]
     ours54 = float(ratios[0]["ours"])
+    lo54, hi54, s54 = (_opt(ratios[0], k) for k in ("lo", "hi", "sample_s"))
+    tests54 = _opt(ratios[0], "ours_tests")
     predicted = next((float(r["ours"]) for r in ratios if "predicted" in r["comparison"]), float("nan"))
     weak = next((r for r in ratios if "measured with an octree as weak" in r["comparison"]), None)
     if weak:    # octree_strength measured the ratio at an octree about 4.5x faster than brute force
@@ -324,8 +369,10 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         weak_text = f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x"
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
-          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x; {weak_text}",
-          speedup_verdict(ours54, 3800 / 70) + (
+          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x in time"
+          + (f" (rounds {lo54:.1f}..{hi54:.1f}), {tests54:.1f}x in primitive tests" if tests54 is not None else "")
+          + f"; {weak_text}",
+          speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54) + (
               f"; it holds only for an octree as slow as the paper's ({weak_v:.0f}x {weak_what})"
               if speedup_verdict(weak_v, 3800 / 70) == "holds" else ""), src_pr)
 
@@ -396,30 +443,46 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     brute_pts = [r for r in scale_f if r["scheme"] == "brute"]
     xs, ys = np.log([r["primitives"] for r in brute_pts]), np.log([r["us_per_ray"] for r in brute_pts])
     slope = float(np.polyfit(xs, ys, 1)[0]) if len(brute_pts) >= 2 else float("nan")
+    # The slope's spread: fitted through the rounds' extremes, the fastest round at small N and
+    # the slowest at large N, and the reverse.
+    raw = [r for r in scale if r["scheme"] == "brute"]
+    lo_hi = [(_opt(r, "us_per_ray_lo"), _opt(r, "us_per_ray_hi")) for r in raw]
+    s_lo = s_hi = samples = None
+    if len(raw) >= 2 and all(a is not None for pair in lo_hi for a in pair):
+        small = xs <= np.median(xs)
+        s_lo = float(np.polyfit(xs, np.log([hi if sm else lo for (lo, hi), sm in zip(lo_hi, small)]), 1)[0])
+        s_hi = float(np.polyfit(xs, np.log([lo if sm else hi for (lo, hi), sm in zip(lo_hi, small)]), 1)[0])
+        samples = min(float(r["sample_s"]) for r in raw)
     claim("2, 3", "the canonical method's time is proportional to the number of objects",
           f"brute force, time per ray ~ N^{slope:.2f} over N = {int(min(r['primitives'] for r in brute_pts))}.."
-          f"{int(max(r['primitives'] for r in brute_pts))} (fitted on log-log axes)",
-          "holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}", src_sp)
+          f"{int(max(r['primitives'] for r in brute_pts))} (fitted on log-log axes"
+          + (f"; through the rounds' extremes {s_lo:.2f}..{s_hi:.2f})" if s_lo is not None else ")"),
+          timing_verdict(s_lo, s_hi, (0.85, 1.15), samples)
+          or ("holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}"), src_sp)
 
     # 9. Proportional to resolution and to the depth of the ray tree.
     (w0, h0), (w1, h1) = sizes
-    t_res = times[f"{w1}x{h1}"] / times[f"{w0}x{h0}"]
+    t_res = spread["res"]["median"]
     px = (w1 * h1) / (w0 * h0)
     claim("2", "the method's time is proportional to the resolution",
           f"brute force, six spheres as {n_growth} polygons: {w1}x{h1} takes {t_res:.2f}x the time of {w0}x{h0} "
-          f"({px:.0f}x the pixels)",
-          "holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels",
+          f"(rounds {spread['res']['lo']:.2f}..{spread['res']['hi']:.2f}; {px:.0f}x the pixels)",
+          timing_verdict(spread["res"]["lo"], spread["res"]["hi"], (0.8 * px, 1.2 * px), spread["res_sample_s"])
+          or ("holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels"),
           "here")
     d0, d1_ = min(cfg["depths"]), max(cfg["depths"])
-    t_depth = times[f"depth {d1_}"] / times[f"depth {d0}"]
+    t_depth = spread["depth"]["median"]
     r_depth = rays_by_depth[d1_] / rays_by_depth[d0]
     claim("2", "the method's time is proportional to the depth of the ray tree",
           f"brute force: max_depth {d1_} takes {t_depth:.2f}x the time of max_depth {d0} "
-          f"({r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
+          f"(rounds {spread['depth']['lo']:.2f}..{spread['depth']['hi']:.2f}; "
+          f"{r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
           + ", ".join(f"{k}: {times[f'depth {k}'] * 1e3:.0f} ms" for k in cfg["depths"]),
-          "holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
-          "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
-          "surfaces (a factor set by the scene's mirrors and glass, not by the depth)", "here")
+          timing_verdict(spread["depth"]["lo"], spread["depth"]["hi"], (0.8 * d1_ / d0, 1.2 * d1_ / d0),
+                         spread["depth_sample_s"]) or
+          ("holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
+           "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
+           "surfaces (a factor set by the scene's mirrors and glass, not by the depth)"), "here")
 
     # 10. Analytic primitives give better images.
     q = [r for r in pr if r["section"].startswith("Image quality")]
@@ -475,18 +538,23 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
 
     # 12. Path finding over analytic primitives (the conclusion's future work).
     small, large = spheres[0], spheres[-1]
+    # The verdict turns on whether the octree beats brute force (1x) at the smallest and largest N.
+    undecided = next(filter(None, (timing_verdict(r["octree_speedup_lo"], r["octree_speedup_hi"], (1.0,),
+                                                  r["sample_s"]) for r in (small, large))), "")
     claim("4", "combining path finding with analytic primitives should accelerate the method further",
           "; ".join(f"{r['primitives']} analytic primitives: octree {r['octree_speedup']:.2f}x, BVH "
                     f"{r['bvh_speedup']:.2f}x over brute force" for r in spheres),
-          ("holds" if small["octree_speedup"] > 1 else
-           f"holds only when there are many objects: with {small['primitives']} primitives brute force is "
-           f"fastest; with {large['primitives']} the octree is {large['octree_speedup']:.0f}x faster")
-          if large["octree_speedup"] > 1 else "does not hold", "here")
+          undecided or (("holds" if small["octree_speedup"] > 1 else
+                         f"holds only when there are many objects: with {small['primitives']} primitives brute "
+                         f"force is fastest; with {large['primitives']} the octree is "
+                         f"{large['octree_speedup']:.0f}x faster")
+                        if large["octree_speedup"] > 1 else "does not hold"), "here")
 
     n_hold = sum(r["verdict"] == "holds" for r in rows)
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
-    headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not} hold only under conditions, "
-                f"{n_not} do not hold; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
+    n_open = sum(r["verdict"].startswith("not ") and not r["verdict"].startswith("not hold") for r in rows)
+    headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not - n_open} hold only under "
+                f"conditions, {n_not} do not hold, {n_open} not decided by the timings; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
     text = f"""
 Scene for the measurements made here: {scene_label} (octants, stop rule, children), plus the
 six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons; rays = the first
@@ -498,7 +566,11 @@ lower bound* when ours is larger still, else *does not hold*. Counts that the pa
 bounded or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
 Proportionality: *holds* when the exponent is within 0.15 of 1 or the ratio within 20% of the
 proportional one. Images: *holds* when the analytic render's CIEDE2000 to the reference is the
-smaller.
+smaller. Timings (timing_verdict): a verdict that rests on a time ratio is given only when
+every sample lasted at least {MIN_SAMPLE_S} s ("not measured long enough" otherwise) and the
+ratio's spread over its interleaved rounds (lowest..highest) lies on one side of each of the
+verdict's thresholds ("not distinguishable" otherwise). Counts (tests, wrong rays and
+pixels) decide wherever the claim is about them.
 
 Sources: {src_sp}, {src_pr}, {src_qt}.
 

@@ -174,7 +174,8 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
     runs several times per round (as many as fit in min_time, judged from the warm-up or from
-    `first`, name -> seconds of a call the caller already timed) and the round counts the mean.
+    `first`, name -> seconds of a call the caller already timed) and the round counts the mean;
+    a round in which some sample still fell short of min_time sets more calls and is run again.
     The times are the process's CPU time (time.process_time: the work done, whatever else the
     shared machine runs; with one thread it is the wall time of an idle machine); the
     wall-clock medians are in `.wall`."""
@@ -189,13 +190,32 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
              for n in names}
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
-    for _ in progress(range(repeats), desc=desc, unit="round"):
+    bar = progress(range(repeats), desc=desc, unit="round")
+    recalibrations = 0
+    while len(cpu[names[0]]) < repeats if names else False:
+        c_round, w_round = {}, {}
         for n in names:
             w0, c0 = time.perf_counter(), time.process_time()
             for _ in range(loops[n]):
                 fns[n]()
-            cpu[n].append((time.process_time() - c0) / loops[n])
-            wall[n].append((time.perf_counter() - w0) / loops[n])
+            c_round[n] = time.process_time() - c0
+            w_round[n] = time.perf_counter() - w0
+        # A sample shorter than min_time (the first call was slower than the warm ones): more
+        # calls per sample, and the round is run again (at most twice), so every counted
+        # sample lasts min_time.
+        short = [n for n in names if min_time > 0 and c_round[n] < min_time]
+        if short and recalibrations < 2:
+            for n in short:
+                loops[n] = int(np.ceil(loops[n] * 1.1 * min_time / max(c_round[n], 1e-9)))
+            recalibrations += 1
+            continue
+        for n in names:
+            cpu[n].append(c_round[n] / loops[n])
+            wall[n].append(w_round[n] / loops[n])
+        if hasattr(bar, "update"):
+            bar.update(1)
+    if hasattr(bar, "close"):
+        bar.close()
     out = Timings({n: float(np.median(v)) for n, v in cpu.items()})
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops

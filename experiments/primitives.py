@@ -21,7 +21,7 @@ from tracer.imageio import write_image
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
-                     read_results_csv, reference_renderer, six_spheres, subset, whitted_rays,
+                     read_results_csv, reference_renderer, round_ratios, six_spheres, subset, whitted_rays,
                      with_plane, write_results, save_figure)
 
 NAME = "primitives"
@@ -29,7 +29,7 @@ PAPER_MIN = {("polygons", "octree"): 3800.0, ("analytic", "brute"): 70.0}   # es
 PAPER_RATIO = 3800.0 / 70.0
 ACCELS = ["brute", "octree", "bvh", "grid", "quadrant"]
 
-QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, min_time=0.1,
+QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, min_time=0.2,
              check_rays=1500, quality_size=(160, 120), quality_spp=4,
              sweep=[20, 80, 400, 2000, 20000], sweep_accels=["bvh", "octree"], sweep_repeats=1,
              quality=True)
@@ -81,8 +81,13 @@ def timing_table(cfg):
         r["wrong_pixels_vs_brute"] = int(np.count_nonzero(
             np.any(np.abs(images[key] - images[f"{r['primitive']}/brute"]) > 1e-6, axis=-1)))
     t = {f"{r['primitive']}/{r['accel']}": r["render_s"] for r in rows}
+    tests = {f"{r['primitive']}/{r['accel']}": r["prims_tested_per_ray"] * r["rays"] for r in rows}
+    spread = round_ratios(times, "polygons/octree", "analytic/brute")
     ratios = [dict(comparison="octree + polygons / brute force + analytic spheres (the paper's 54x)",
-                   ours=t["polygons/octree"] / t["analytic/brute"], paper=PAPER_RATIO),
+                   ours=t["polygons/octree"] / t["analytic/brute"], paper=PAPER_RATIO,
+                   lo=spread["lo"], hi=spread["hi"],
+                   sample_s=min(times[k] * times.loops[k] for k in ("polygons/octree", "analytic/brute")),
+                   ours_tests=tests["polygons/octree"] / tests["analytic/brute"]),
               dict(comparison="brute force: polygons / analytic", ours=t["polygons/brute"] / t["analytic/brute"],
                    paper=""),
               dict(comparison="octree: polygons / analytic", ours=t["polygons/octree"] / t["analytic/octree"],
@@ -91,7 +96,8 @@ def timing_table(cfg):
               dict(comparison="bvh + polygons / brute force + analytic",
                    ours=t["polygons/bvh"] / t["analytic/brute"], paper=""),
               dict(comparison="brute force + polygons / octree + polygons (the octree's own speedup)",
-                   ours=t["polygons/brute"] / t["polygons/octree"], paper=4.5),
+                   ours=t["polygons/brute"] / t["polygons/octree"], paper=4.5,
+                   ours_tests=tests["polygons/brute"] / tests["polygons/octree"]),
               dict(comparison="brute force: polygons / analytic, divided by the paper's 4.5x octree speedup "
                               "(the 54x predicted for an octree as fast as the paper's)",
                    ours=t["polygons/brute"] / t["analytic/brute"] / 4.5, paper=PAPER_RATIO)]
@@ -285,6 +291,10 @@ interleaved rounds after an untimed render; every configuration's hits were firs
 against brute force on {cfg['check_rays']} of its render's rays (`hit_disagreements`), and its
 image against brute force's (`wrong_pixels_vs_brute`).
 
+In the second table `ours` is the ratio of times, `lo`..`hi` its lowest and highest
+interleaved round, `sample_s` the shortest timed sample, `ours_tests` the same ratio in
+primitive tests (deterministic: the ratio on a machine where intersection tests dominate).
+
 The paper's times were *estimates* for its 1989 machine and scene (not stated); only their
 ratio (54x) is comparable. Ours is much smaller because our octree is much faster than the
 paper's: over 2400 polygons it tests a few dozen triangles per ray, {ratios[5]['ours']:.0f}x fewer
@@ -308,7 +318,8 @@ accelerators first checked against brute force on the rays of a 16x12 render
             "wall_s", "time_over_brute_analytic", "speedup_over_brute_same_primitive", "paper_minutes",
             "hit_disagreements", "wrong_pixels_vs_brute"]
     sections = [("Render time by primitive and accelerator", rows, cols),
-                ("The paper's comparison and the others", ratios, ["comparison", "ours", "paper"])]
+                ("The paper's comparison and the others", ratios,
+                 ["comparison", "ours", "lo", "hi", "sample_s", "ours_tests", "paper"])]
     if qrows:
         sections.append(("Image quality against Mitsuba's analytic render", qrows,
                          ["image", "primitives", "de2000_mean", "de2000_p99", "de2000_max",

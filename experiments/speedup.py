@@ -47,7 +47,7 @@ def scaling_schemes():
 
 QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, check_rays=2000,
              scaling_n=[100, 1000, 10000, 100000], scaling_size=(48, 36),
-             scaling_budget=2e7, scaling_repeats=3, scaling_check=300, min_time=0.1)
+             scaling_budget=2e7, scaling_repeats=3, scaling_check=300, min_time=0.2)
 FULL = dict(tessellate=400, width=320, height=240, max_depth=5, repeats=5, check_rays=8000,
             scaling_n=[100, 300, 1000, 3000, 10000, 30000, 100000], scaling_size=(80, 60),
             scaling_budget=1e8, scaling_repeats=3, scaling_check=1000, min_time=0.3)
@@ -96,7 +96,7 @@ def timing_task(cfg, configs):
                                                     threads=TIMING_THREADS, progress=False, **p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc="speedup: timing",
                                 min_time=cfg["min_time"], first=first)
-    return dict(cpu=dict(times), wall=times.wall, loops=times.loops, images=images,
+    return dict(cpu=dict(times), wall=times.wall, loops=times.loops, samples=times.samples, images=images,
                 counters=counters, host=host())
 
 
@@ -113,6 +113,14 @@ def render_table(cfg, scheme_rows, timing):
         r["wall_s"] = timing["wall"][name]
         r["timed_renders"] = cfg["repeats"] * timing["loops"][name]
         r["speedup"] = t_brute / r["render_s"]
+        # The spread: brute force's time / the scheme's, round by round (lowest and highest).
+        per_round = np.asarray(timing["samples"][config_label("brute", {})]) / np.asarray(timing["samples"][name])
+        r["speedup_lo"], r["speedup_hi"] = float(per_round.min()), float(per_round.max())
+        r["sample_s"] = min(timing["cpu"][k] * timing["loops"][k] for k in (name, config_label("brute", {})))
+        # The machine-independent twin: brute force's primitive tests / the scheme's.
+        brute_c = timing["counters"][config_label("brute", {})]
+        r["speedup_tests"] = (brute_c["prims_tested_per_ray"] * brute_c["rays"]
+                              / max(r["prims_tested_per_ray"] * r["rays"], 1e-12))
         r["paper_speedup"] = PAPER.get(r["accel"], "")
         r["wrong_pixels"] = wrong_pixels(timing["images"][name], ref_img)
         r["host"] = timing["host"]
@@ -154,6 +162,9 @@ def scaling_task(cfg, n_target, configs):
         rows.append(dict(primitives=n, triangles_per_shape=per_shape, scheme=name,
                          accel=m["accel"], build_s=m["build_s"], rays=len(O),
                          rays_timed=m["rays_timed"], us_per_ray=per_ray * 1e6,
+                         us_per_ray_lo=min(times.samples[name]) / m["rays_timed"] * 1e6,
+                         us_per_ray_hi=max(times.samples[name]) / m["rays_timed"] * 1e6,
+                         sample_s=t * times.loops[name],
                          speedup=t_brute / per_ray, hit_disagreements=m["hit_disagreements"],
                          host=host()))
     return rows
@@ -268,7 +279,9 @@ control min_weight=1e-4, which prunes specular branches whose weight falls below
 {cfg['repeats']} interleaved rounds (every scheme in turn in each round; a scheme faster than
 {cfg['min_time']} s renders several times per round, `timed_renders` in all) after an untimed
 render that also gave the ray counts; speedup = brute force's median / the scheme's, in the
-same run; `wall_s` is the wall-clock median.
+same run (`speedup_lo`..`speedup_hi`: the lowest and highest round's ratio; `sample_s`: the
+shortest timed sample); `speedup_tests` = brute force's primitive tests / the scheme's (the
+machine-independent twin); `wall_s` is the wall-clock median.
 Build times are apart (not in render_s). The quadrant scheme projects on the
 `{plane}` plane (the one facing the camera).
 
@@ -299,9 +312,11 @@ Fitted exponents (time per ray ~ N^a): {', '.join(f'{n}: {a:.2f}' for n, a in k.
 """
     cols = ["scheme", "plane", "primitives", "build_s", "nodes", "leaves", "memory_KB", "primary", "shadow",
             "reflected", "refracted", "prims_tested_per_ray", "cells_visited_per_ray",
-            "nodes_visited_per_ray", "render_s", "wall_s", "timed_renders", "speedup", "paper_speedup",
+            "nodes_visited_per_ray", "render_s", "wall_s", "timed_renders", "speedup", "speedup_lo", "speedup_hi",
+            "sample_s", "speedup_tests", "paper_speedup",
             "hit_disagreements", "wrong_pixels", "host"]
-    scale_cols = ["primitives", "scheme", "build_s", "rays", "rays_timed", "us_per_ray", "speedup",
+    scale_cols = ["primitives", "scheme", "build_s", "rays", "rays_timed", "us_per_ray", "us_per_ray_lo",
+                  "us_per_ray_hi", "sample_s", "speedup",
                   "hit_disagreements", "host"]
     params = dict(quick=quick, scene=label, **{k: v for k, v in cfg.items()})
     write_results(NAME, "Speedup of the paper's schemes over brute force (paper 2.3, Graph 1)", params,

@@ -237,7 +237,8 @@ def test_claims(results):
         assert col in table[0]
     assert len(table) >= 10
     for r in table:
-        assert r["verdict"].startswith(("holds", "does not hold")), r
+        assert r["verdict"].startswith(("holds", "does not hold", "not distinguishable",
+                                        "not measured long enough")), r
     said = " ".join(r["paper_says"] for r in table)
     for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
                   "need not be tested", "decision table"):
@@ -310,6 +311,26 @@ def test_speedup_verdicts():
     assert claims.speedup_verdict(20.0, 4.5).startswith("holds only as a lower bound")
     assert claims.speedup_verdict(0.8, 1.5) == "does not hold"
     assert claims.speedup_verdict(2.0, 54.3).startswith("does not hold")
+    # The rounds' spread decides whether the timing can give a verdict at all.
+    assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9) == "holds"
+    assert claims.speedup_verdict(1.6, 1.5, lo=0.9, hi=1.9).startswith("not distinguishable")
+    assert claims.speedup_verdict(6.5, 4.5, lo=6.0, hi=7.0).startswith("not distinguishable")
+    assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9, sample_s=0.05).startswith("not measured long enough")
+
+
+def test_claims_verdicts_are_the_same_in_two_runs(tmp_path):
+    # Everything claims reads, run twice from scratch at a small size: the verdict column must not
+    # change (timings too short or too noisy to decide say so, the same way each time). The
+    # numbers a verdict quotes after its colon are measurements, and may differ.
+    verdicts = []
+    for run in ("first", "second"):
+        out = tmp_path / run
+        speedup.run(True, out, **TINY["speedup"])
+        primitives.run(True, out, **TINY["primitives"])
+        claims.run(True, out, **TINY["claims"])
+        verdicts.append([(r["paper_says"], claims.verdict_class(r["verdict"]))
+                         for r in section(read_csv(out / "claims.csv"), "Claims")])
+    assert verdicts[0] == verdicts[1]
 
 
 # ---- every registered accelerator ---------------------------------------------------------------
