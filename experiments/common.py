@@ -474,14 +474,20 @@ def analytic_scene():
 
 def log_axes(ax, x: bool = True, y: bool = True):
     """Log scales, without the crowded minor tick labels when an axis spans more than a
-    decade (call after plotting)."""
-    from matplotlib.ticker import NullFormatter
+    decade, and with a few plainly written ticks when it spans less (where matplotlib would
+    label every minor tick in scientific notation, and the labels run into each other).
+    Call after plotting."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
     for on, axis, scale, lim in ((x, ax.xaxis, ax.set_xscale, ax.get_xlim),
                                  (y, ax.yaxis, ax.set_yscale, ax.get_ylim)):
         if on:
             scale("log")
             lo, hi = lim()
             if lo > 0 and hi / lo > 10:
+                axis.set_minor_formatter(NullFormatter())
+            elif lo > 0:
+                axis.set_major_locator(MaxNLocator(nbins=4))
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
                 axis.set_minor_formatter(NullFormatter())
 
 

@@ -113,14 +113,40 @@ def _ruled_tile(kind, kw, size, spp):
     return _render_tile(add, lines, cam, size, spp, floor=True)
 
 
-def _label(img, text):
-    """Draw a caption with Pillow when it is installed (the figure works without it)."""
+LINE_PX = 11        # height of one caption line (Pillow's default font)
+
+
+def _wrap(text, width):
+    """The caption's lines, each at most `width` pixels wide in Pillow's default font (a word
+    longer than that gets a line of its own); [text] without Pillow."""
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError:
+        return [text]
+    draw = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    lines = []
+    for word in text.split():
+        if lines and draw.textlength(lines[-1] + " " + word) <= width:
+            lines[-1] += " " + word
+        else:
+            lines.append(word)
+    return lines
+
+
+def _label(img, text, band_lines=0):
+    """Draw a caption with Pillow when it is installed (the figure works without it): over the
+    top of the image, or with band_lines > 0 on a black band of that many lines above it,
+    wrapped to the image's width so that no caption runs into the next tile."""
     try:
         from PIL import Image, ImageDraw
     except ImportError:
         return img
+    if band_lines:
+        img = np.concatenate([np.zeros((LINE_PX * band_lines + 4, img.shape[1], 3)), img], axis=0)
     pil = Image.fromarray((np.clip(img, 0, 1) ** (1 / 2.2) * 255).astype(np.uint8))
-    ImageDraw.Draw(pil).text((4, 2), text, fill=(255, 255, 255))
+    draw = ImageDraw.Draw(pil)
+    for i, line in enumerate(_wrap(text, img.shape[1] - 6) if band_lines else [text]):
+        draw.text((3, 2 + LINE_PX * i), line, fill=(255, 255, 255))
     return (np.asarray(pil, np.float64) / 255) ** 2.2
 
 
@@ -134,7 +160,8 @@ def run(quick: bool = False, out_dir: Path = RESULTS, **overrides) -> Path:
     grid = np.concatenate(rows, axis=0)
     width = grid.shape[1]
     tile = width // len(RULED)
-    ruled = np.concatenate([_label(_ruled_tile(kind, kw, tile, spp), label)
+    band = max(len(_wrap(label, tile - 6)) for label, _, _, _ in RULED)
+    ruled = np.concatenate([_label(_ruled_tile(kind, kw, tile, spp), label, band_lines=band)
                             for label, _, kind, kw in RULED], axis=1)
     ruled = np.pad(ruled, ((0, 0), (0, width - ruled.shape[1]), (0, 0)))
     figure = np.concatenate([grid, np.zeros((4, width, 3)), ruled], axis=0)

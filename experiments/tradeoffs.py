@@ -249,24 +249,37 @@ def stop_rule_scene(cfg, sname):
 
 
 def plot_stop(rows, path):
+    """Per scene, one line per structure: its render time under the exact rule and under the
+    paper's, joined, with the paper rule's wrong pixels written beside it (one row each, so
+    that no label runs into another)."""
     plt = pyplot()
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.6), squeeze=False)
+    n = max(sum(r["scene"] == s for r in rows) for s in scenes)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 1.2 + 0.42 * n), squeeze=False)
     for ax, sname in zip(axes[0], scenes):
         pts = [r for r in rows if r["scene"] == sname]
-        name = [f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}" for r in pts]
-        plot_pareto_series(ax, [([r["exact_s"] for r in pts], [0.5] * len(pts), [n + " exact" for n in name],
-                                 "C0", "stop_rule='exact'"),
-                                ([r["paper_s"] for r in pts], [r["wrong_pixels"] + 0.5 for r in pts],
-                                 [n + " paper" for n in name], "C3", "stop_rule='paper'")])
-        log_axes(ax)
+        names = [f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}" for r in pts]
+        y = np.arange(len(pts))
+        for yi, r in zip(y, pts):
+            ax.plot([r["exact_s"], r["paper_s"]], [yi, yi], color="0.6", lw=1, zorder=1)
+            ax.annotate(f"{r['wrong_pixels']} px wrong", (max(r["exact_s"], r["paper_s"]), yi),
+                        textcoords="offset points", xytext=(6, -3), fontsize=7,
+                        color="C3" if r["wrong_pixels"] else "0.3")
+        ax.scatter([r["exact_s"] for r in pts], y, color="C0", s=22, zorder=3, label="stop_rule='exact'")
+        ax.scatter([r["paper_s"] for r in pts], y, color="C3", s=22, zorder=3, label="stop_rule='paper'")
+        ax.set_yticks(y)
+        ax.set_yticklabels(names, fontsize=8)
+        ax.set_ylim(len(pts) - 0.5, -0.5)
+        log_axes(ax, y=False)
+        lo, hi = ax.get_xlim()
+        ax.set_xlim(lo, hi * (hi / lo) ** 0.35)          # room for the labels on the right
+        log_axes(ax, y=False)
         ax.set_xlabel("render time (CPU s, one thread)")
-        ax.set_ylabel("wrong pixels + 0.5")
         ax.set_title(sname, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("The paper's stop rule: time against wrong pixels (labels: structure, max_objects; "
-                 "ringed: Pareto front)", fontsize=10)
+        ax.grid(True, axis="x", which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("The paper's stop rule against the exact one: render time, and the pixels it gets wrong",
+                 fontsize=10)
     save_figure(fig, path)
 
 
@@ -343,7 +356,7 @@ def depth_sweep(cfg):
 def plot_images(sets, path):
     """Three panels of time against CIEDE2000 mean, each with its Pareto front."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.8))
     tess, spp, depth = sets
     series = []
     for i, a in enumerate(("bvh", "octree")):
@@ -370,7 +383,8 @@ def plot_images(sets, path):
         ax.set_xlabel("render time (CPU s, one thread)")
         ax.set_ylabel("CIEDE2000 mean against the reference")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        # Below the axes, not over the points.
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     save_figure(fig, path)
 
 
