@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from experiments import (bench_core, claims, common, index, octree_strength, primitives, quadrant_planes,
-                         speedup, tradeoffs)
+from experiments import (bench_core, claims, common, cost_model, index, octree_strength, primitives,
+                         quadrant_planes, speedup, tradeoffs)
 from experiments.__main__ import EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,7 +87,7 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "quadrant_planes", "octree_strength", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
@@ -181,6 +181,44 @@ def test_quadrant_planes(tmp_path):
     assert all(float(r["primary_cells_per_ray"]) <= 1 for r in rows if r["plane"] == "screen")
     assert any(float(r["primary_cells_per_ray"]) > 1 for r in rows if r["plane"] != "screen")
     assert (tmp_path / "quadrant_planes.png").stat().st_size > 1000
+
+
+def test_cost_model(tmp_path):
+    cost_model.run(True, tmp_path, scenes=["paper scene, 50 triangles a shape", "30 spheres", "20 superellipsoids"],
+                   sizes=[(8, 6), (12, 9), (16, 12)], repeats=1, min_time=0.0, check_rays=50)
+    assert_header(tmp_path / "cost_model.md")
+    rows = read_csv(tmp_path / "cost_model.csv")
+    models = section(rows, "Models")
+    assert [r["accel"] for r in models] == list(cost_model.ACCELS)
+    assert all(int(r["held_out_rows"]) == 3 and int(r["fit_rows"]) == 6 for r in models)
+    renders = section(rows, "Renders")
+    assert len(renders) == 3 * 3 * len(cost_model.ACCELS)
+    assert_positive(renders, "render_s", "cost_model")
+    assert_checked(renders, "hit_disagreements", "cost_model")
+    sp = section(rows, "Speedups")
+    assert {r["accel"] for r in sp} == set(cost_model.ACCELS) - {"brute"}
+    assert_positive(sp, "speedup_tests", "cost_model")
+    assert (tmp_path / "cost_model.png").stat().st_size > 1000
+
+
+def test_cost_model_fit_recovers_known_costs():
+    # Renders whose times follow the model exactly: the fit finds the costs and predicts the
+    # held-out rows without error.
+    rng = np.random.default_rng(3)
+    rows = []
+    for accel in cost_model.ACCELS:
+        for i in range(9):
+            kind = cost_model.KINDS[i // 3]          # three "sizes" of each kind, as the scenes are
+            r = dict(accel=accel, kind=kind, rays=int(rng.integers(1000, 9000)),
+                     tests=int(rng.integers(1000, 90000)), nodes=int(rng.integers(0, 50000)))
+            b = {"triangle": 20e-9, "sphere": 40e-9, "superellipsoid": 300e-9}[kind]
+            r["render_s"] = 500e-9 * r["rays"] + b * r["tests"] + (0 if accel == "brute" else 5e-9 * r["nodes"])
+            rows.append(r)
+    models = cost_model.fit(rows)
+    for accel, m in models.items():
+        assert m["b_ns_per_superellipsoid_test"] == pytest.approx(300, rel=1e-6), m
+        assert m["a_ns_per_ray"] == pytest.approx(500, rel=1e-6), m
+        assert m["held_out_error_max"] < 1e-9, m
 
 
 def test_primitives(results):
