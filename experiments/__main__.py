@@ -3,10 +3,10 @@
 Regenerates results/: each experiment writes results/NAME.md and .csv (and plots). `all` runs
 every experiment in order; Ctrl-C stops after the current one finishes writing nothing partial,
 and keeps what the finished ones wrote. The experiments that sweep configurations (speedup,
-quadrant_planes, octree_strength, cost_model, claims, tradeoffs, bench_core, validation) run
-them as tasks: in this process by default (no Dask needed), on a Dask LocalCluster of N worker
-processes with --workers N, or on an existing Dask cluster with --scheduler tcp://HOST:8786
-(tracer.distributed)."""
+graph1, quadrant_planes, octree_strength, cost_model, claims, tradeoffs, bench_core,
+validation) run them as tasks: in this process by default (no Dask needed), on a Dask
+LocalCluster of N worker processes with --workers N, or on an existing Dask cluster with
+--scheduler tcp://HOST:8786 (tracer.distributed)."""
 from __future__ import annotations
 
 import argparse
@@ -28,6 +28,7 @@ EXPERIMENTS = {
     "shapes_convergence": "experiments.shapes_convergence",
     "shapes_render_times": "experiments.shapes_render_times",
     "speedup": "experiments.speedup",
+    "graph1": "experiments.graph1",
     "quadrant_planes": "experiments.quadrant_planes",
     "octree_strength": "experiments.octree_strength",
     "cost_model": "experiments.cost_model",

@@ -14,7 +14,7 @@ from pathlib import Path
 from .common import HEADLINE, header, read_results_csv
 
 NAME = "README"
-ORDER = ["speedup", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs",
+ORDER = ["speedup", "graph1", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs",
          "quadrant_table", "validation", "bench_core",
          "gallery"]
 

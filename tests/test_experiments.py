@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from experiments import (bench_core, claims, common, cost_model, index, octree_strength, primitives,
-                         quadrant_planes, speedup, tradeoffs)
+from experiments import (bench_core, claims, common, cost_model, graph1, index, octree_strength,
+                         primitives, quadrant_planes, speedup, tradeoffs)
 from experiments.__main__ import EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,7 +87,7 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "graph1", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
@@ -181,6 +181,24 @@ def test_quadrant_planes(tmp_path):
     assert all(float(r["primary_cells_per_ray"]) <= 1 for r in rows if r["plane"] == "screen")
     assert any(float(r["primary_cells_per_ray"]) > 1 for r in rows if r["plane"] != "screen")
     assert (tmp_path / "quadrant_planes.png").stat().st_size > 1000
+
+
+def test_graph1(tmp_path):
+    graph1.run(True, tmp_path, levels=[20, 60], brute_s=0.0, max_width=16, repeats=2, min_time=0.0, check_rays=50)
+    assert_header(tmp_path / "graph1.md")
+    rows = section(read_csv(tmp_path / "graph1.csv"), "Speedup over brute force")
+    assert {(r["scene"], r["per_shape"], r["accel"]) for r in rows} == {
+        (s, n, a) for s in graph1.SCENES for n in ("20", "60") for a in ("quadrant", "octree")}
+    assert_positive(rows, "speedup_time", "graph1")
+    assert_positive(rows, "speedup_tests", "graph1")
+    assert_checked(rows, "hit_disagreements", "graph1")
+    assert all(int(r["wrong_pixels"]) == 0 for r in rows)
+    assert [r["plane"] for r in rows if r["accel"] == "quadrant"] == ["zx", "zx", "xy", "xy"]
+    # The octree's advantage in tests grows with the polygons (a deterministic count).
+    for s in graph1.SCENES:
+        octs = sorted((r for r in rows if r["scene"] == s and r["accel"] == "octree"), key=lambda r: int(r["primitives"]))
+        assert float(octs[0]["speedup_tests"]) < float(octs[-1]["speedup_tests"]), octs
+    assert (tmp_path / "graph1.png").stat().st_size > 1000
 
 
 def test_cost_model(tmp_path):
