@@ -29,10 +29,11 @@ from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, conf
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
              min_time=MIN_SAMPLE_S, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
-             depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8)
+             depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8, kind_size=(40, 30))
 FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
             min_time=0.3, res_size=(64, 48), res_repeats=9, res_min_time=0.5,
-            depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000], literal_max_depth=10)
+            depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000], literal_max_depth=10,
+            kind_size=(96, 72))
 
 
 # ---- inputs from the other experiments ------------------------------------------------------
@@ -115,11 +116,15 @@ def stop_rule(cfg, sname):
     w, h = cfg["width"], cfg["height"]
     O, D, _ = whitted_rays(scene, camera, w, h)
     check = BruteCheck(scene, O, D)
-    for accel in accels:
-        p = with_plane(accel, {}, camera)       # the quadrant scheme: the plane facing the camera
+    # The octree at its defaults and at max_objects=1 (one object a leaf, as tradeoffs sweeps it):
+    # the paper's rule costs most where the leaves are smallest.
+    configs = [(a, q) for a in accels for q in ([{}, {"max_objects": 1}] if a == "octree" else [{}])]
+    for accel, q in configs:
+        p = with_plane(accel, q, camera)        # the quadrant scheme: the plane facing the camera
         imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
                                 stop_rule=rule, progress=False, **p) for rule in ("exact", "paper")}
-        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), rays=len(O),
+        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), max_objects=p.get("max_objects", ""),
+                         rays=len(O),
                          wrong_rays_exact=check.count(accel, stop_rule="exact", **p),
                          wrong_rays_paper=check.count(accel, stop_rule="paper", **p),
                          pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
@@ -214,6 +219,79 @@ def growth(cfg):
                   depth_sample_s=min(times[k] * times.loops[k] for k in times))
     times.update(res_times)
     return dict(times), rays, sizes, primitive_count(scene), spread
+
+
+KINDS = ("sphere", "superellipsoid", "conoid", "cylindroid")
+
+
+def kind_scene(kind: str, tessellate=None, shapes: bool = True):
+    """Nine shapes of one kind in a 3x3 grid on a floor of two triangles (shapes=False: the
+    floor alone), analytic or each a mesh of about `tessellate` triangles; (scene, camera)."""
+    s = tr.Scene()
+    s.add_mesh([[-4, -4, 0], [4, -4, 0], [4, 4, 0], [-4, 4, 0]], [[0, 1, 2], [0, 2, 3]])
+    for i, (x, y) in enumerate([(x, y) for y in (-2.2, 0.0, 2.2) for x in (-2.2, 0.0, 2.2)] if shapes else []):
+        if kind == "sphere":
+            s.add_sphere((x, y, 0.8), 0.8, tessellate=tessellate)
+        elif kind == "superellipsoid":
+            s.add_superellipsoid((x, y, 0.8), (0.8, 0.8, 0.8), e1=(0.3, 1.0, 2.0)[i % 3], e2=(0.3, 1.0, 2.0)[i // 3],
+                                 tessellate=tessellate)
+        elif kind == "conoid":
+            s.add_conoid((x, y, 0.0), width=1.8, depth=1.6, height=1.0, tessellate=tessellate)
+        else:
+            s.add_cylindroid((x, y, 0.0), width=1.8, depth=1.6, height=1.0, height2=0.6, tessellate=tessellate)
+    s.add_point_light((-3.0, -6.0, 8.0), (160.0, 160.0, 160.0))
+    return s, tr.Camera((0.0, -7.5, 5.5), (0.0, 0.0, 0.6), (0.0, 0.0, 1.0), 45)
+
+
+def analytic_vs_tessellated(cfg, kind):
+    """One primitive kind: render times of the analytic shapes and of their tessellations
+    under brute force, the BVH and the octree (interleaved); and the cost of one test of the
+    kind: brute force's time on the camera rays of the analytic scene less that on the floor
+    alone, per test more."""
+    w, h = cfg["kind_size"]
+    analytic, camera = kind_scene(kind)
+    tess, _ = kind_scene(kind, cfg["tessellate"])
+    floor, _ = kind_scene(kind, shapes=False)
+    O, D = (a.reshape(-1, 3) for a in camera.rays(w, h, 1))
+    fns, tests = {}, {}
+    for name, scene in (("analytic", analytic), ("tessellated", tess)):
+        for accel in ("brute", "bvh", "octree"):
+            st = {}
+            tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel, stats=st, progress=False)
+            tests[f"{name}/{accel}"] = int(st["prims_tested"])
+            fns[f"{name}/{accel}"] = (lambda s=scene, a=accel: tr.render(s, camera, w, h, max_depth=cfg["max_depth"],
+                                                                         accel=a, threads=TIMING_THREADS,
+                                                                         progress=False))
+    for name, scene in (("query/shapes", analytic), ("query/floor", floor)):
+        tests[name] = int(np.sum(scene.intersect(O, D, accel="brute", stats=True).prims_tested))
+        fns[name] = (lambda s=scene: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=kind, min_time=cfg["min_time"])
+    out = dict(kind=kind, triangles_per_shape=len(tess.geometries[1].faces), sample_s=min(
+        times[k] * times.loops[k] for k in times), host=host())
+    for accel in ("brute", "bvh", "octree"):
+        r = round_ratios(times, f"tessellated/{accel}", f"analytic/{accel}")
+        out.update({f"{accel}_tess_over_analytic": r["median"], f"{accel}_lo": r["lo"], f"{accel}_hi": r["hi"],
+                    f"{accel}_tests_ratio": tests[f"tessellated/{accel}"] / max(tests[f"analytic/{accel}"], 1)})
+    extra = tests["query/shapes"] - tests["query/floor"]
+    out["ns_per_test"] = 1e9 * (times["query/shapes"] - times["query/floor"]) / max(extra, 1)
+    return out
+
+
+def triangle_test_ns(cfg):
+    """The cost of one triangle test, measured as analytic_vs_tessellated measures the others:
+    brute force on the camera rays of the tessellated spheres less the floor alone. Returns
+    (ns per test, the shortest timed sample)."""
+    w, h = cfg["kind_size"]
+    tess, camera = kind_scene("sphere", cfg["tessellate"])
+    floor, _ = kind_scene("sphere", shapes=False)
+    O, D = (a.reshape(-1, 3) for a in camera.rays(w, h, 1))
+    fns = {n: (lambda s=s: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
+           for n, s in (("shapes", tess), ("floor", floor))}
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="triangle test",
+                                min_time=cfg["min_time"])
+    extra = sum(int(np.sum(s.intersect(O, D, accel="brute", stats=True).prims_tested)) * sign
+                for s, sign in ((tess, 1), (floor, -1)))
+    return 1e9 * (times["shapes"] - times["floor"]) / max(extra, 1), min(times[k] * times.loops[k] for k in times)
 
 
 def analytic_paths(cfg, n):
@@ -316,11 +394,14 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     # are divided by each other are measured in the same task.
     tasks = ([(octants, (cfg,)), (children, (cfg,)), (growth, (cfg,))]
              + [(stop_rule, (cfg, sname)) for sname in STOP_SCENES]
-             + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]])
+             + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]]
+             + [(analytic_vs_tessellated, (cfg, k)) for k in KINDS] + [(triangle_test_ns, (cfg,))])
     out = run_tasks(ex, tasks, desc="claims")
     (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth, spread) = out[:3]
     stops = [r for part in out[3:3 + len(STOP_SCENES)] for r in part]
-    spheres = out[3 + len(STOP_SCENES):]
+    spheres = out[3 + len(STOP_SCENES):3 + len(STOP_SCENES) + len(cfg["n_spheres"])]
+    per_kind = out[-1 - len(KINDS):-1]
+    tri_ns, tri_sample_s = out[-1]
     plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
 
     src_sp, src_pr = _source("speedup.md", out_dir), _source("primitives.md", out_dir)
@@ -367,14 +448,15 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     else:
         weak_v, weak_what = predicted, "predicted"
         weak_text = f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x"
+    v54 = speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54)
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
           f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x in time"
           + (f" (rounds {lo54:.1f}..{hi54:.1f}), {tests54:.1f}x in primitive tests" if tests54 is not None else "")
           + f"; {weak_text}",
-          speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54) + (
-              f"; it holds only for an octree as slow as the paper's ({weak_v:.0f}x {weak_what})"
-              if speedup_verdict(weak_v, 3800 / 70) == "holds" else ""), src_pr)
+          (f"holds only for an octree as weak as the paper's: {weak_v:.0f}x {weak_what} (at the octree's "
+           f"defaults: {v54})" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds" else v54),
+          src_pr)
 
     # 4. At most three octants.
     d = oct_data["octree (defaults)"]
@@ -398,8 +480,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     for accel in ("octree", "quadrant"):
         rs = [r for r in stops if r["accel"] == accel]
         wrong = sum(r["wrong_rays_paper"] for r in rs)
-        parts = "; ".join(f"{r['scene']}: {r['wrong_rays_paper']}/{r['rays']} rays, "
-                          f"{r['wrong_pixels_paper']}/{r['pixels']} pixels" for r in rs)
+        parts = "; ".join(f"{r['scene']}{', max_objects=' + str(r['max_objects']) if r['max_objects'] else ''}: "
+                          f"{r['wrong_rays_paper']}/{r['rays']} rays, {r['wrong_pixels_paper']}/{r['pixels']} pixels"
+                          for r in rs)
         exact_wrong = sum(r["wrong_rays_exact"] for r in rs)
         wrong_px = sum(r["wrong_pixels_paper"] for r in rs)
         verdict = ("holds" if wrong == 0 and wrong_px == 0 else
@@ -550,6 +633,35 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                          f"{large['octree_speedup']:.0f}x faster")
                         if large["octree_speedup"] > 1 else "does not hold"), "here")
 
+    # 13. Analytic primitives beat their tessellations, per kind (section 3 for the sphere).
+    for r in per_kind:
+        accels = ("brute", "bvh", "octree")
+        undecided = next(filter(None, (timing_verdict(r[f"{a}_lo"], r[f"{a}_hi"], (1.0,), r["sample_s"])
+                                       for a in accels)), "")
+        slower = [a for a in accels if r[f"{a}_tess_over_analytic"] < 1]     # the mesh is faster
+        faster = [a for a in accels if a not in slower]
+        verdict = (undecided or ("holds" if not slower else
+                                 "does not hold: the mesh is faster under every accelerator" if not faster else
+                                 f"holds only under {', '.join(faster)}: under {', '.join(slower)} the mesh is faster"))
+        claim("3", f"analytic primitives render faster than their tessellation ({r['kind']}s)",
+              f"nine {r['kind']}s against meshes of {r['triangles_per_shape']} triangles each: the mesh takes "
+              + ", ".join(f"{r[f'{a}_tess_over_analytic']:.2f}x ({r[f'{a}_lo']:.2f}..{r[f'{a}_hi']:.2f}) the time under "
+                          f"{a}, {r[f'{a}_tests_ratio']:.1f}x the tests" for a in accels),
+              verdict, "here")
+
+    # 14. The cost of one intersection test per kind (the 54x counts tests as if alike).
+    costs = "; ".join(f"{r['kind']} {r['ns_per_test']:.0f} ns" for r in per_kind) + f"; triangle {tri_ns:.0f} ns"
+    dearest = max(per_kind, key=lambda r: r["ns_per_test"])
+    claim("3", "an intersection test with an analytic primitive costs about as much as one with a polygon "
+          "(the comparison of section 3 counts tests)",
+          f"brute force, camera rays, time per test beyond the floor's: {costs}",
+          timing_verdict(None, None, (), min([tri_sample_s] + [r["sample_s"] for r in per_kind])) or
+          ("holds" if dearest["ns_per_test"] <= 1.5 * tri_ns else
+           "does not hold: every analytic test costs more than 1.5 triangle tests"
+           if all(r["ns_per_test"] > 1.5 * tri_ns for r in per_kind) else
+           f"holds only for the kinds within 1.5x of a triangle test: "
+           f"{', '.join(r['kind'] for r in per_kind if r['ns_per_test'] <= 1.5 * tri_ns)}"), "here")
+
     n_hold = sum(r["verdict"] == "holds" for r in rows)
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
     n_open = sum(r["verdict"].startswith("not ") and not r["verdict"].startswith("not hold") for r in rows)
@@ -576,7 +688,7 @@ Sources: {src_sp}, {src_pr}, {src_qt}.
 
 ![octants](claims_octants.png)
 """
-    stop_cols = ["scene", "accel", "plane", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
+    stop_cols = ["scene", "accel", "plane", "max_objects", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
     oct_rows = []
     for name, dd in oct_data.items():
         ms_ = dd["max_siblings"]
@@ -597,5 +709,6 @@ Sources: {src_sp}, {src_pr}, {src_qt}.
                    ("Octants per ray (claim 'at most three')", oct_rows, list(oct_rows[0])),
                    ("The paper's stop rule", stops, stop_cols),
                    ("Children against parents (the literal rule, and the tracer's build)", kid_rows, list(kid_rows[0])),
-                   ("Path finding over analytic spheres", spheres, list(spheres[0]))],
+                   ("Path finding over analytic spheres", spheres, list(spheres[0])),
+                   ("Analytic shapes against their tessellations, per kind", per_kind, list(per_kind[0]))],
                   text=text, out_dir=out_dir, headline=headline)

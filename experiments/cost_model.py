@@ -60,9 +60,8 @@ SCENES = {   # name -> (kind, builder)
     "20 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 20)),
     "100 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 100)),
 }
-QUICK = dict(scenes=["paper scene, 50 triangles a shape", "paper scene, 400 triangles a shape",
-                     "six spheres, 400 polygons each", "30 spheres", "300 spheres", "20 superellipsoids",
-                     "100 superellipsoids"],
+QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 400 polygons each", "30 spheres",
+                     "300 spheres", "20 superellipsoids", "100 superellipsoids"],
              sizes=[(24, 18), (40, 30)], max_depth=5, repeats=3, min_time=0.1, check_rays=300)
 FULL = dict(scenes=list(SCENES), sizes=[(32, 24), (64, 48), (96, 72)], max_depth=5, repeats=5,
             min_time=MIN_SAMPLE_S, check_rays=1000)

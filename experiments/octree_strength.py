@@ -39,7 +39,7 @@ BAND = 1.25                     # "about 4.5x": 4.5 / 1.25 .. 4.5 * 1.25
 DEFAULT = (8, 10)               # the octree's defaults (max_objects, max_depth)
 SCENES = ("paper scene", "six spheres")
 
-QUICK = dict(tessellate=400, width=48, height=36, ray_depth=5, max_objects=[1, 8, 256],
+QUICK = dict(tessellate=400, width=48, height=36, ray_depth=5, max_objects=[8, 256],
              max_depths=[2, 10], repeats=5, min_time=MIN_SAMPLE_S, check_rays=500, ratio_settings=2)
 FULL = dict(tessellate=400, width=160, height=120, ray_depth=5,
             max_objects=[1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, "N"], max_depths=list(range(1, 11)),

@@ -36,7 +36,8 @@ TINY = {
     "primitives": dict(tessellate=40, width=12, height=9, repeats=1, min_time=0.0, check_rays=150,
                        quality=False),
     "claims": dict(tessellate=30, width=12, height=9, probe_rays=500, repeats=1, min_time=0.0,
-                   res_size=(8, 6), depths=[1, 3], n_spheres=[8, 50], literal_max_depth=4),
+                   res_size=(8, 6), res_repeats=2, res_min_time=0.0, depths=[1, 3], n_spheres=[8, 50],
+                   literal_max_depth=4, kind_size=(8, 6)),
     "tradeoffs": dict(tessellate=30, ray_size=(10, 8), repeats=1, min_time=0.0, check_rays=100,
                       brute_rays=100, max_objects=[2, 8], max_depths=[3, 6], stop_max_objects=[8],
                       render_size=(10, 8), stop_min_time=0.0, tess_levels=[20, 80], image_size=(16, 12),
@@ -297,7 +298,8 @@ def test_claims(results):
                                         "not measured long enough")), r
     said = " ".join(r["paper_says"] for r in table)
     for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
-                  "need not be tested", "decision table"):
+                  "need not be tested", "decision table", "faster than their tessellation (superellipsoids)",
+                  "costs about as much as one with a polygon"):
         assert words in said, f"no claim row for {words!r}"
     octs = section(rows, "Octants per ray")
     counts = [sum(int(r[f"siblings_{k}"]) for k in range(5)) for r in octs]
