@@ -16,10 +16,11 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config, configurations,
-                     host, image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series,
-                     primitive_count, progress, pyplot, run_tasks, save_figure, six_spheres, special,
-                     subset, whitted_rays, with_plane, write_results, wrong_pixels)
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
+                     configurations, host, image_error, interleaved_medians, log_axes, paper_scene,
+                     plot_pareto_series, primitive_count, progress, pyplot, round_ratios, run_tasks,
+                     save_figure, six_spheres, special, subset, whitted_rays, with_plane, write_results,
+                     wrong_pixels)
 
 NAME = "tradeoffs"
 QUICK = dict(tessellate=400, ray_size=(64, 48), repeats=3, min_time=0.05, check_rays=1000,
@@ -223,15 +224,17 @@ def stop_rule_scene(cfg, sname):
     for a in tr.accelerators():
         if "stop_rule" in tr.accelerator_params(a):
             configs += ([(a, dict(max_objects=m)) for m in cfg["stop_max_objects"]] if a == "octree"
-                        else [(a, {})])
+                        else [(a, with_plane(a, {}, camera))])      # the quadrant: the plane facing the camera
     rows = []
     O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
     check = BruteCheck(scene, O, D)
-    fns, imgs = {}, {}
+    fns, imgs, tests = {}, {}, {}
     for accel, p in configs:
         for rule in ("exact", "paper"):
             key = (accel, tuple(p.items()), rule)
-            imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, **p)
+            st = {}
+            imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, stats=st, **p)
+            tests[key] = int(st["prims_tested"])
             fns[key] = (lambda a=accel, p=p, rule=rule:
                         _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
     times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
@@ -239,8 +242,16 @@ def stop_rule_scene(cfg, sname):
     for accel, p in configs:
         k = tuple(p.items())
         te, tp = times[(accel, k, "exact")], times[(accel, k, "paper")]
-        rows.append(dict(scene=sname, accel=accel, max_objects=p.get("max_objects", ""),
-                         exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - tp / te),
+        r = round_ratios(times, (accel, k, "paper"), (accel, k, "exact"))
+        lo, hi = 100 * (1 - r["hi"]), 100 * (1 - r["lo"])
+        short = min(times[key] * times.loops[key] for key in ((accel, k, "exact"), (accel, k, "paper")))
+        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), max_objects=p.get("max_objects", ""),
+                         exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - r["median"]),
+                         time_saved_lo=lo, time_saved_hi=hi, sample_s=short,
+                         time_verdict=("not measured long enough" if short < MIN_SAMPLE_S else
+                                       "not distinguishable" if lo <= 0 <= hi else
+                                       "saves time" if lo > 0 else "costs time"),
+                         tests_saved_pct=100 * (1 - tests[(accel, k, "paper")] / max(tests[(accel, k, "exact")], 1)),
                          wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
                          wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
                          pixels=cfg["render_size"][0] * cfg["render_size"][1],
@@ -445,6 +456,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     best_oct = min(octs, key=lambda r: r["us_per_ray"])
     default = next((r for r in octs if r["max_objects"] == 8 and r["max_depth"] == 10), None)
     saved = [r["time_saved_pct"] for r in stops]
+    tests_saved = [r["tests_saved_pct"] for r in stops]
+    decided = [r for r in stops if r["time_verdict"] in ("saves time", "costs time")]
     p32 = {r["accel"]: r for r in prec if r["precision"] == "float32"}
     headline = ""
     if p32:
@@ -456,8 +469,11 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         headline += (f"octree fastest at max_objects={best_oct['max_objects']}, max_depth={best_oct['max_depth']} "
                      f"({default['us_per_ray'] / best_oct['us_per_ray']:.2f}x faster than the defaults, "
                      f"{best_oct['memory_KB'] / default['memory_KB']:.1f}x their memory); ")
-    headline += (f"the paper's stop rule saves {np.median(saved):.0f}% of the time (median) for up to "
-                 f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}")
+    headline += (f"the paper's stop rule saves {np.median(tests_saved):.0f}% of the primitive tests (median; "
+                 f"{min(tests_saved):.0f}..{max(tests_saved):.0f}%) for up to "
+                 f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}; its time saving "
+                 + (f"is decided in {len(decided)} of {len(stops)} rows (median there {np.median([r['time_saved_pct'] for r in decided]):.0f}%)"
+                    if decided else f"is not distinguishable from noise in any row (median {np.median(saved):.0f}%)"))
     text = f"""
 Every table marks its Pareto front (`pareto` = yes: no other row is both faster and better;
 the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds
@@ -484,7 +500,11 @@ the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} inter
   stop_rule="exact" and "paper"; `wrong_rays` = rays of the render's first two generations whose
   hit differs from brute force's under the paper's rule, `wrong_pixels` = pixels that differ
   from the exact rule's image; `pareto` = the rules whose (time, wrong pixels) point is on the
-  scene's Pareto front. Savings of a few percent either way are this machine's noise: the
+  scene's Pareto front. `tests_saved_pct` (deterministic) is the share of primitive tests the
+  paper's rule saves; `time_saved_pct` the time saved, median of the rounds, with its spread
+  `time_saved_lo`..`time_saved_hi`; `time_verdict` says "not distinguishable" when the spread
+  contains 0, "not measured long enough" when a sample lasted under 0.2 s. Savings of a few
+  percent either way are this machine's noise: the
   octrees of 32 and 128 objects per leaf over the 8 analytic primitives are the same single
   leaf, and both rules do the same work there. [plot](tradeoffs_stop_rule.png)
 - **Tessellation level** ({tlabel}): each shape as a mesh of about N triangles, rendered

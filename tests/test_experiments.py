@@ -334,6 +334,10 @@ def test_tradeoffs(results):
     stops = section(rows, "Stop rule")
     assert_positive(stops, "exact_s", "tradeoffs stop rule")
     assert all(int(r["exact_wrong_rays"]) == 0 for r in stops), stops
+    assert {r["time_verdict"] for r in stops} <= {"saves time", "costs time", "not distinguishable",
+                                                  "not measured long enough"}
+    assert all(float(r["time_saved_lo"]) <= float(r["time_saved_pct"]) <= float(r["time_saved_hi"]) for r in stops)
+    assert all(r["plane"] == "zx" for r in stops if r["accel"] == "quadrant" and r["scene"].startswith("paper"))
     for name in ("Tessellation level", "Samples per pixel", "Depth of the ray tree"):
         part = section(rows, name)
         assert_positive(part, "render_s", f"tradeoffs {name}")
