@@ -390,6 +390,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     sp = _needed("speedup", out_dir, quick, ex)
     pr = _needed("primitives", out_dir, quick)
     qt = quadrant_table_counts(out_dir, quick)
+    g1 = [r for r in (read_results_csv("graph1", out_dir) or []) if r.get("section", "").startswith("Speedup")]
     # Each measurement a task (each stop-rule scene and each sphere count its own); times that
     # are divided by each other are measured in the same task.
     tasks = ([(octants, (cfg,)), (children, (cfg,)), (growth, (cfg,))]
@@ -428,12 +429,26 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                            if n.startswith(accel) and n != scheme)
         n_at = crossover(scale_f, scheme, paper)
         at = f"; the ratio equals {paper}x at N ~ {n_at:.0f} primitives" if n_at else ""
+        verdict = speedup_verdict(ours, paper, lo, hi, sample_s)
+        # The second scene: graph1's six spheres at about 400 polygons each, when it has run.
+        six = sorted((g for g in g1 if g["scene"] == "six spheres" and g["accel"] == accel),
+                     key=lambda g: abs(float(g["per_shape"]) - 400))[:1]
+        second = ""
+        if six:
+            g = six[0]
+            v2 = speedup_verdict(_f(g, "speedup_time"), paper, _f(g, "speedup_lo"), _f(g, "speedup_hi"),
+                                 _f(g, "sample_s"))
+            second = (f"; six spheres ({g['primitives']} polygons, {g['size']}, graph1.md): "
+                      f"{_f(g, 'speedup_time'):.2f}x in time ({_f(g, 'speedup_lo'):.2f}..{_f(g, 'speedup_hi'):.2f}), "
+                      f"{_f(g, 'speedup_tests'):.2f}x in tests")
+            if verdict_class(v2) != verdict_class(verdict):
+                verdict = f"{verdict_class(verdict)} on the paper scene, {verdict_class(v2)} on the six spheres"
         claim("2.3", f"the {'quadrant' if accel == 'quadrant' else 'octant'} scheme makes the tracer about "
               f"{paper}x faster than the canonical method",
-              f"{ours:.2f}x in time on {r['primitives']} polygons (render, same run"
+              f"paper scene: {ours:.2f}x in time on {r['primitives']} polygons (render, same run"
               + (f"; rounds {lo:.2f}..{hi:.2f}; {tests:.2f}x in primitive tests" if tests is not None else "")
-              + f"; plane {r.get('plane') or '-'}; {others}); hit disagreements {r['hit_disagreements']}{at}",
-              speedup_verdict(ours, paper, lo, hi, sample_s), src_sp)
+              + f"; plane {r.get('plane') or '-'}; {others}); hit disagreements {r['hit_disagreements']}{at}{second}",
+              verdict, src_sp + ("; [graph1.md](graph1.md)" if six else ""))
 
     # 3. The 54x of section 3.
     ratios = [r for r in pr if r["section"].startswith("The paper's comparison")]
