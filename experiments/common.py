@@ -487,7 +487,7 @@ def log_axes(ax, x: bool = True, y: bool = True):
                 axis.set_minor_formatter(NullFormatter())
             elif lo > 0:
                 axis.set_major_locator(MaxNLocator(nbins=4))
-                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.4g}"))
                 axis.set_minor_formatter(NullFormatter())
 
 

@@ -102,9 +102,7 @@ def plot(rows, path):
             ax.fill_between(x, [r["speedup_lo"] for r in pts], [r["speedup_hi"] for r in pts], color=f"C{i}",
                             alpha=0.2, lw=0)
             ax.plot(x, [r["speedup_tests"] for r in pts], "s--", ms=4, color=f"C{i}", label=f"{accel}, tests")
-            ax.axhline(PAPER[accel], color=f"C{i}", ls=":", lw=1.2)
-            ax.annotate(f"paper: {accel} {PAPER[accel]}x", (1, PAPER[accel]), xycoords=("axes fraction", "data"),
-                        xytext=(-4, 3), textcoords="offset points", ha="right", fontsize=7, color=f"C{i}")
+            ax.axhline(PAPER[accel], color=f"C{i}", ls=":", lw=1.2, label=f"paper: {accel} {PAPER[accel]}x")
         log_axes(ax)
         ax.set_xlabel("polygons")
         ax.set_ylabel("speedup over brute force")

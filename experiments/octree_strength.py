@@ -187,7 +187,7 @@ def plot_sweep(rows, path):
             ax.set_title(f"{scene} ({pts[0]['primitives'] if pts else '?'} polygons): {label}", fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
             if i == 1:
-                ax.set_xlabel("max_objects (last point: N, no split)")
+                ax.set_xlabel("max_objects (the largest: N, the root never splits, when swept)")
             if j == 0:
                 ax.set_ylabel("speedup over brute force")
     axes[0][1].legend(fontsize=7, ncol=2, loc="upper right")
