@@ -47,10 +47,10 @@ def scaling_schemes():
 
 QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, check_rays=2000,
              scaling_n=[100, 1000, 10000, 100000], scaling_size=(48, 36),
-             scaling_budget=2e7, scaling_repeats=3, scaling_check=300, min_time=0.2)
+             scaling_budget=2e7, scaling_repeats=5, scaling_check=300, min_time=0.2)
 FULL = dict(tessellate=400, width=320, height=240, max_depth=5, repeats=5, check_rays=8000,
             scaling_n=[100, 300, 1000, 3000, 10000, 30000, 100000], scaling_size=(80, 60),
-            scaling_budget=1e8, scaling_repeats=3, scaling_check=1000, min_time=0.3)
+            scaling_budget=1e8, scaling_repeats=5, scaling_check=1000, min_time=0.3)
 
 
 def _check_rays(cfg):
