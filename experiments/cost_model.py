@@ -133,6 +133,44 @@ def fit(rows):
     return models
 
 
+def breakdown(rows, models):
+    """Per render at the largest size: the model's split of its time into rays (ray set-up and
+    shading), intersection tests and nodes (traversal), as fractions of the predicted time."""
+    out = []
+    big = max(rows, key=lambda r: int(r["size"].split("x")[0]))["size"]
+    for r in rows:
+        if r["size"] != big:
+            continue
+        m = models[r["accel"]]
+        parts = dict(rays=m["a_ns_per_ray"] * r["rays"],
+                     tests=m[f"b_ns_per_{r['kind']}_test"] * r["tests"],
+                     nodes=m.get("c_ns_per_node", 0.0) * r["nodes"])
+        total = sum(parts.values()) or 1.0
+        out.append(dict(scene=r["scene"], accel=r["accel"], size=r["size"], render_s=r["render_s"],
+                        predicted_s=r["predicted_s"], **{f"{k}_share": v / total for k, v in parts.items()}))
+    return out
+
+
+def plot_breakdown(parts, path):
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(10, 0.8 + 0.22 * len(parts)))
+    y = np.arange(len(parts))
+    left = np.zeros(len(parts))
+    for k, color, label in (("rays", "C0", "rays: set-up and shading"), ("tests", "C3", "intersection tests"),
+                            ("nodes", "C2", "traversal: nodes")):
+        share = np.array([p[f"{k}_share"] for p in parts])
+        ax.barh(y, share, left=left, color=color, label=label)
+        left += share
+    ax.set_yticks(y)
+    ax.set_yticklabels([f"{p['scene']}, {p['accel']}" for p in parts], fontsize=7)
+    ax.set_ylim(len(parts) - 0.5, -0.5)
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(f"share of the modelled render time ({parts[0]['size'] if parts else ''})")
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, frameon=False)
+    ax.set_title("Where the time goes, by the cost model", fontsize=10, pad=20)
+    save_figure(fig, path)
+
+
 def speedups(rows):
     """Per scene and size, every accelerator's speedup over brute force in time and in tests."""
     out = []
@@ -178,6 +216,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     models = fit(rows)
     sp = speedups(rows)
     plot(rows, out_dir / f"{NAME}.png")
+    parts = breakdown(rows, models)
+    plot_breakdown(parts, out_dir / f"{NAME}_breakdown.png")
     worst = max(models.values(), key=lambda m: m["held_out_error_mean"])
     b = models["brute"]
     short = min(r["sample_s"] for r in rows)
@@ -206,7 +246,12 @@ The speedups table gives, for every scene, size and accelerator, the speedup ove
 time on this machine and in primitive tests (`speedup_tests`): on a machine where intersection
 tests dominate, as the paper's did, the speedup is the test ratio.
 
+The breakdown table splits every render at the largest size into the model's three terms:
+rays (ray set-up and shading), intersection tests and nodes (traversal), as shares of the
+predicted time.
+
 ![model](cost_model.png)
+![breakdown](cost_model_breakdown.png)
 """
     mcols = ["accel", "a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS] + [
         "c_ns_per_node", "fit_rows", "fit_error_mean", "held_out_rows", "held_out_error_mean", "held_out_error_max"]
@@ -217,5 +262,7 @@ tests dominate, as the paper's did, the speedup is the test ratio.
     write_results(NAME, "A cost model of the renders: time from rays, tests and nodes", dict(quick=quick, **cfg),
                   [("Models (coefficients in ns)", list(models.values()), mcols),
                    ("Speedups over brute force in time and in tests", sp, scols),
+                   ("Time breakdown by the model (largest size)", parts,
+                    ["scene", "accel", "size", "render_s", "predicted_s", "rays_share", "tests_share", "nodes_share"]),
                    ("Renders (fit and held out)", rows, rcols)],
                   text=text, out_dir=out_dir, headline=headline)

@@ -217,7 +217,12 @@ def test_cost_model(tmp_path):
     sp = section(rows, "Speedups")
     assert {r["accel"] for r in sp} == set(cost_model.ACCELS) - {"brute"}
     assert_positive(sp, "speedup_tests", "cost_model")
+    parts = section(rows, "Time breakdown")
+    assert len(parts) == 3 * len(cost_model.ACCELS) and {r["size"] for r in parts} == {"16x12"}
+    for r in parts:
+        assert sum(float(r[f"{k}_share"]) for k in ("rays", "tests", "nodes")) == pytest.approx(1, abs=1e-3), r
     assert (tmp_path / "cost_model.png").stat().st_size > 1000
+    assert (tmp_path / "cost_model_breakdown.png").stat().st_size > 1000
 
 
 def test_cost_model_fit_recovers_known_costs():
