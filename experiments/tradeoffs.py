@@ -84,7 +84,7 @@ def precision(cfg):
             key = f"{accel} {prec}"
             fns[key] = (lambda a=accel, p=prec, o=o, d=d, kw=params:
                         scene.intersect(o, d, accel=a, precision=p, threads=TIMING_THREADS, **kw))
-            rows.append(dict(accel=accel, precision=prec, rays=len(o),
+            rows.append(dict(accel=accel, plane=params.get("plane", ""), precision=prec, rays=len(o),
                              vs_embree_hit_miss=e["hit_miss"], vs_embree_prim=e["prim"],
                              vs_embree_ties=e["hit_miss_ties"] + e["prim_ties"],
                              vs_embree_t_err_max=e["t_err_max"],
