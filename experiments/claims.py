@@ -429,20 +429,25 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                            if n.startswith(accel) and n != scheme)
         n_at = crossover(scale_f, scheme, paper)
         at = f"; the ratio equals {paper}x at N ~ {n_at:.0f} primitives" if n_at else ""
-        verdict = speedup_verdict(ours, paper, lo, hi, sample_s)
+        # Decided in primitive tests (deterministic; the speedup on a machine where the tests
+        # dominate, as the paper's did); the verdict in time on this machine is quoted beside it.
+        v_time = speedup_verdict(ours, paper, lo, hi, sample_s)
+        verdict = speedup_verdict(tests, paper) if tests is not None else v_time
         # The second scene: graph1's six spheres at about 400 polygons each, when it has run.
         six = sorted((g for g in g1 if g["scene"] == "six spheres" and g["accel"] == accel),
                      key=lambda g: abs(float(g["per_shape"]) - 400))[:1]
         second = ""
         if six:
             g = six[0]
-            v2 = speedup_verdict(_f(g, "speedup_time"), paper, _f(g, "speedup_lo"), _f(g, "speedup_hi"),
-                                 _f(g, "sample_s"))
+            v2 = speedup_verdict(_f(g, "speedup_tests"), paper)
+            v2_time = speedup_verdict(_f(g, "speedup_time"), paper, _f(g, "speedup_lo"), _f(g, "speedup_hi"),
+                                      _f(g, "sample_s"))
             second = (f"; six spheres ({g['primitives']} polygons, {g['size']}, graph1.md): "
-                      f"{_f(g, 'speedup_time'):.2f}x in time ({_f(g, 'speedup_lo'):.2f}..{_f(g, 'speedup_hi'):.2f}), "
-                      f"{_f(g, 'speedup_tests'):.2f}x in tests")
+                      f"{_f(g, 'speedup_time'):.2f}x in time ({_f(g, 'speedup_lo'):.2f}..{_f(g, 'speedup_hi'):.2f}; "
+                      f"{verdict_class(v2_time)}), {_f(g, 'speedup_tests'):.2f}x in tests")
             if verdict_class(v2) != verdict_class(verdict):
                 verdict = f"{verdict_class(verdict)} on the paper scene, {verdict_class(v2)} on the six spheres"
+        verdict += f" (in primitive tests; in time on this machine, paper scene: {verdict_class(v_time)})"
         claim("2.3", f"the {'quadrant' if accel == 'quadrant' else 'octant'} scheme makes the tracer about "
               f"{paper}x faster than the canonical method",
               f"paper scene: {ours:.2f}x in time on {r['primitives']} polygons (render, same run"
@@ -677,9 +682,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
            f"holds only for the kinds within 1.5x of a triangle test: "
            f"{', '.join(r['kind'] for r in per_kind if r['ns_per_test'] <= 1.5 * tri_ns)}"), "here")
 
-    n_hold = sum(r["verdict"] == "holds" for r in rows)
+    n_hold = sum(verdict_class(r["verdict"]) == "holds" for r in rows)
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
-    n_open = sum(r["verdict"].startswith("not ") and not r["verdict"].startswith("not hold") for r in rows)
+    n_open = sum(verdict_class(r["verdict"]) in ("not distinguishable", "not measured long enough") for r in rows)
     headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not - n_open} hold only under "
                 f"conditions, {n_not} do not hold, {n_open} not decided by the timings; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
     text = f"""
@@ -689,7 +694,9 @@ two generations of a {cfg['width']}x{cfg['height']} render (camera rays, shadow 
 reflections from every hit). {TIMING_NOTE}
 
 Verdict rules. Speedups: *holds* within a factor 1.5 of the paper's figure, *holds only as a
-lower bound* when ours is larger still, else *does not hold*. Counts that the paper says are
+lower bound* when ours is larger still, else *does not hold*; the speedups of section 2.3 are
+judged in primitive tests (deterministic, and the speedup of a machine where the tests
+dominate, as the paper's did), with the verdict in time on this machine quoted beside. Counts that the paper says are
 bounded or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
 Proportionality: *holds* when the exponent is within 0.15 of 1 or the ratio within 20% of the
 proportional one. Images: *holds* when the analytic render's CIEDE2000 to the reference is the

@@ -206,7 +206,7 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
         short = [n for n in names if min_time > 0 and c_round[n] < min_time]
         if short and recalibrations < 2:
             for n in short:
-                loops[n] = int(np.ceil(loops[n] * 1.1 * min_time / max(c_round[n], 1e-9)))
+                loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
             recalibrations += 1
             continue
         for n in names:
