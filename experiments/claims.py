@@ -467,7 +467,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         weak_text = f"{weak['comparison']}: {weak_v:.0f}x"
     else:
         weak_v, weak_what = predicted, "predicted"
-        weak_text = f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x"
+        weak_text = (f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: "
+                     f"{predicted:.0f}x")
     v54 = speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54)
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
@@ -686,7 +687,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
     n_open = sum(verdict_class(r["verdict"]) in ("not distinguishable", "not measured long enough") for r in rows)
     headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not - n_open} hold only under "
-                f"conditions, {n_not} do not hold, {n_open} not decided by the timings; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
+                f"conditions, {n_not} do not hold, {n_open} not decided by the timings; "
+                f"{100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
     text = f"""
 Scene for the measurements made here: {scene_label} (octants, stop rule, children), plus the
 six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons; rays = the first
@@ -710,7 +712,8 @@ Sources: {src_sp}, {src_pr}, {src_qt}.
 
 ![octants](claims_octants.png)
 """
-    stop_cols = ["scene", "accel", "plane", "max_objects", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
+    stop_cols = ["scene", "accel", "plane", "max_objects", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels",
+                 "wrong_pixels_paper"]
     oct_rows = []
     for name, dd in oct_data.items():
         ms_ = dd["max_siblings"]

@@ -224,7 +224,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     caveat = "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
     headline = (f"held-out prediction error, mean over each accelerator's held-out renders: "
                 + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
-                + f" (target {TARGET:.0%}: {'met' if worst['held_out_error_mean'] <= TARGET else 'not met by ' + worst['accel']}); "
+                + f" (target {TARGET:.0%}: "
+                + ("met" if worst["held_out_error_mean"] <= TARGET else f"not met by {worst['accel']}") + "); "
                 f"one test costs {b['b_ns_per_triangle_test']:.0f} ns (triangle), {b['b_ns_per_sphere_test']:.0f} ns "
                 f"(sphere), {b['b_ns_per_superellipsoid_test']:.0f} ns (superellipsoid){caveat}")
     text = f"""

@@ -472,8 +472,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     headline += (f"the paper's stop rule saves {np.median(tests_saved):.0f}% of the primitive tests (median; "
                  f"{min(tests_saved):.0f}..{max(tests_saved):.0f}%) for up to "
                  f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}; its time saving "
-                 + (f"is decided in {len(decided)} of {len(stops)} rows (median there {np.median([r['time_saved_pct'] for r in decided]):.0f}%)"
-                    if decided else f"is not distinguishable from noise in any row (median {np.median(saved):.0f}%)"))
+                 + (f"is decided in {len(decided)} of {len(stops)} rows (median there "
+                    f"{np.median([r['time_saved_pct'] for r in decided]):.0f}%)" if decided else
+                    f"is not distinguishable from noise in any row (median {np.median(saved):.0f}%)"))
     text = f"""
 Every table marks its Pareto front (`pareto` = yes: no other row is both faster and better;
 the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds

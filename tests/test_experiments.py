@@ -88,7 +88,8 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "graph1", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "graph1", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims",
+                 "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
