@@ -37,6 +37,7 @@ EXPERIMENTS = {
     "tradeoffs": "experiments.tradeoffs",
     "bench_core": "experiments.bench_core",
     "stability": "experiments.stability",
+    "plan": "experiments.plan",
     "validation": "experiments.validation",
     "index": "experiments.index",          # results/README.md, from what the others wrote: last
 }

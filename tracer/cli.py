@@ -8,6 +8,7 @@
                             [--tessellate N] [--full] [-o DIR]
                                         (the tracer against Embree and Mitsuba: reference.check)
     tracer sweep SWEEP.toml -o OUTDIR   (tracer.sweep: a matrix of scenes x accelerators x ...)
+    tracer plan SCENE.toml --max-error 1.0 -o planned.toml   (tracer.plan: the cheapest setup)
     tracer --version
 
 `render` and `sweep` run in this process, or with --workers N / --scheduler ADDR on Dask
@@ -27,6 +28,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,16 +36,18 @@ import numpy as np
 from . import __version__, distributed, sweep
 from .camera import MAX_PIXELS, MAX_SPP, image_size
 from .imageio import FORMATS, image_format, write_image
-from .render import render
+from .plan import add_parser as add_plan_parser
+from .render import MAX_DEPTH, MIN_WEIGHT, BlackImageWarning, render
 from .scene import accelerator_params, accelerators
 from .sceneio import SceneFileError, load_scene
 from .shapes import MAX_TRIANGLES
-from .validate import int_in_range
+from .validate import arg_int
 
 EXIT_OK = 0
 EXIT_USAGE = 2     # bad arguments or a bad scene file (argparse's own status for usage errors)
 EXIT_FAILURE = 1   # the render or the output file failed; `check`: a tolerance is broken
 EXIT_INCOMPLETE = 3   # `check` compared no image: a reference is not installed, or not comparable
+EXIT_INTERRUPTED = 130   # Ctrl-C (128 + SIGINT, as shells report it)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -59,37 +63,9 @@ def parse_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def int_range(lo: int, hi: int):
-    """An argparse type: an integer in [lo, hi] (validate.int_in_range)."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text}")
-        return int_in_range("value", n, lo, hi)
-    return parse
-
-
-def positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
-
-
-def nonnegative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return n
+int_range = arg_int             # argparse types: an integer in [lo, hi]
+positive_int = arg_int(1)
+nonnegative_int = arg_int(0)
 
 
 def square_int(text: str) -> int:
@@ -98,6 +74,9 @@ def square_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a square number of samples (1, 4, 9, ...), "
                                          f"got {text!r}")
     return n
+
+
+depth = arg_int(0, MAX_DEPTH)   # max_depth: specular bounces
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,10 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"samples per pixel, a square: 1, 4, 9, 16, ... (at most {MAX_SPP})")
     render.add_argument("--size", type=parse_size, metavar="WxH",
                         help=f"image size, e.g. 640x480 (at most {MAX_PIXELS} pixels)")
-    render.add_argument("--depth", type=nonnegative_int, metavar="N",
-                        help="maximum number of specular bounces (max_depth)")
+    render.add_argument("--depth", type=depth, metavar="N",
+                        help=f"maximum number of specular bounces (max_depth, at most {MAX_DEPTH})")
     render.add_argument("--threads", type=positive_int, metavar="N",
-                        help="render threads (default: all cores; the image does not depend on it)")
+                        help="render threads (default and most: all cores; the image does not "
+                        "depend on it)")
     render.add_argument("--precision", choices=["float32", "float64"])
     render.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
                         help="render every analytic shape as a mesh of about N triangles "
@@ -137,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     distributed.add_options(render)
     render.set_defaults(run=run_render)
     sweep.add_parser(commands)
+    add_plan_parser(commands)
 
     info = commands.add_parser(
         "info", help="describe a scene file: bounds, primitives, memory",
@@ -170,12 +151,12 @@ def add_check_arguments(check: argparse.ArgumentParser) -> None:
                        "has it (repeatable)")
     check.add_argument("--precision", nargs="+", action="extend",
                        choices=["float32", "float64"], help="precisions (default float64)")
-    check.add_argument("--depth", type=nonnegative_int, metavar="N",
+    check.add_argument("--depth", type=depth, metavar="N",
                        help="max_depth (default: the scene file's)")
     check.add_argument("--rays", type=nonnegative_int, default=4096, metavar="N",
                        help="random secondary rays besides the camera rays (default 4096)")
     check.add_argument("--seed", type=int, default=0, help="seed of the random rays (default 0)")
-    check.add_argument("--tessellate", type=positive_int, metavar="N",
+    check.add_argument("--tessellate", type=int_range(1, MAX_TRIANGLES), metavar="N",
                        help="check the scene with every analytic shape as a mesh of about N "
                        "triangles (Mitsuba has no superellipsoids, conoids or cylindroids)")
     check.add_argument("--full", action="store_true",
@@ -264,7 +245,11 @@ def run_render(args) -> int:
     except SceneFileError as exc:
         return _fail(str(exc), EXIT_USAGE)
 
-    # Command-line options override the scene file's [render] table.
+    # Command-line options override the scene file's [render] table; its accel_params hold
+    # only for its own accelerator.
+    file_params = settings.pop("accel_params", {})
+    if args.accel not in (None, settings["accel"]):
+        file_params = {}
     overrides = {"accel": args.accel, "spp": args.spp, "max_depth": args.depth,
                  "precision": args.precision}
     settings.update({k: v for k, v in overrides.items() if v is not None})
@@ -273,17 +258,20 @@ def run_render(args) -> int:
 
     t0 = time.perf_counter()
     try:
-        params = accel_params(settings["accel"], args.accel_param)
+        params = {**file_params, **accel_params(settings["accel"], args.accel_param)}
         kw = dict(spp=settings["spp"], max_depth=settings["max_depth"], accel=settings["accel"],
-                  precision=settings["precision"], accel_params=params)
+                  precision=settings["precision"], accel_params=params,
+                  min_weight=settings.get("min_weight", MIN_WEIGHT))
         if args.workers or args.scheduler:      # bands of rows on Dask workers
             with distributed.executor(args.workers, args.scheduler) as ex:
                 image = distributed.render_tiles(ex, scene, camera, settings["width"],
                                                  settings["height"], threads=args.threads or 1,
                                                  **kw)
         else:
-            image = render(scene, camera, settings["width"], settings["height"],
-                           threads=args.threads, **kw)
+            with warnings.catch_warnings():   # warn_if_empty below says why, in more detail
+                warnings.simplefilter("ignore", BlackImageWarning)
+                image = render(scene, camera, settings["width"], settings["height"],
+                               threads=args.threads, **kw)
     except ValueError as exc:   # a bad override (spp not a square, unknown accelerator, no Dask)
         return _fail(str(exc), EXIT_USAGE)
     seconds = time.perf_counter() - t0
@@ -424,7 +412,10 @@ def _fail(message: str, status: int) -> int:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":

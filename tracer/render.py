@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 
@@ -12,7 +13,20 @@ from .materials import pack
 from .scene import Scene, _precision, _threads
 
 RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
+class BlackImageWarning(UserWarning):
+    """tr.render made an all-black image: no camera ray reached a lit surface."""
+
+
 MIN_WEIGHT = 1e-4   # default adaptive depth control; see render()
+MAX_DEPTH = _core.MAX_DEPTH   # most specular bounces (each is a C stack frame; tr_render.c)
+
+
+def check_max_depth(max_depth) -> int:
+    """max_depth as an int in [0, MAX_DEPTH]; ValueError naming it otherwise."""
+    ok = isinstance(max_depth, (int, np.integer)) and not isinstance(max_depth, bool)
+    if not ok or not 0 <= max_depth <= MAX_DEPTH:
+        raise ValueError(f"max_depth must be an integer in [0, {MAX_DEPTH}], got {max_depth!r}")
+    return int(max_depth)
 
 
 def _scene_tables(scene: Scene):
@@ -31,6 +45,9 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     Accelerator parameters go as keywords (accel="grid", resolution=32) or, for one whose name
     is also render's (the octree's max_depth), in accel_params={"max_depth": 12}.
 
+    max_depth: specular bounces, 0 to MAX_DEPTH (1000).
+    threads: None (all cores) or a positive integer, capped at os.cpu_count().
+    Ctrl-C stops the render within a fraction of a second (KeyboardInterrupt).
     progress: None (a bar only when the render takes more than ~2 s), True or False.
     stats: pass a dict to receive ray counts by type (primary, shadow, reflected, refracted,
     pruned) and traversal counters (nodes_visited, cells_visited, prims_tested).
@@ -47,8 +64,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     if not (int(y_first) == y_first and int(y_end) == y_end and 0 <= y_first < y_end <= height):
         raise ValueError(f"rows must be (y0, y1) with 0 <= y0 < y1 <= height ({height}), got {rows!r}")
     y_first, y_end = int(y_first), int(y_end)
-    if int(max_depth) != max_depth or max_depth < 0:
-        raise ValueError(f"max_depth must be a non-negative integer, got {max_depth!r}")
+    max_depth = check_max_depth(max_depth)
     min_weight = float(min_weight)
     if not (min_weight >= 0 and np.isfinite(min_weight)):
         raise ValueError(f"min_weight must be a finite number >= 0, got {min_weight!r}")
@@ -67,7 +83,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     totals = {}
 
     def run(y0, y1):
-        s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), int(max_depth),
+        s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), max_depth,
                          min_weight, y0, y1, nthreads, image)
         for k, v in s.items():
             totals[k] = totals.get(k, 0) + v
@@ -93,6 +109,10 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     if stats is not None:
         stats.update(totals)
         stats["time"] = time.perf_counter() - t0
+    if rows is None and not image.any():
+        warnings.warn("the image is black: no camera ray reached a lit surface (does the camera "
+                      "look at the scene, e.g. tr.Camera.framing(scene), and does it have lights?)",
+                      BlackImageWarning, stacklevel=2)
     return image if rows is None else image[y_first:y_end].copy()
 
 

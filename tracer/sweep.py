@@ -36,8 +36,8 @@ import numpy as np
 
 from . import distributed
 from .scene import accelerator_params, accelerators
-from .sceneio import (REQUIRED, SceneFileError, Where, _describe, choice, load_scene, positive_int,
-                      read_table, samples, nonnegative_int, string)
+from .sceneio import (REQUIRED, SceneFileError, Where, _describe, choice, depth, load_scene,
+                      nonnegative_int, positive_int, read_table, samples, string)
 
 MEASURES = ("counters", "hits", "build", "speed", "render")
 EMBREE = "embree"        # the pseudo-accelerator: Intel Embree through reference.embree
@@ -111,7 +111,7 @@ def _rays(value, where: Where) -> dict:
 _rays.expected = "a rays table"
 
 RENDER_KEYS = {"width": (positive_int, 160), "height": (positive_int, 120), "spp": (samples, 1),
-               "max_depth": (nonnegative_int, 5)}
+               "max_depth": (depth, 5)}
 
 
 def _render(value, where: Where) -> dict:

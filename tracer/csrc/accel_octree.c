@@ -240,11 +240,11 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     if (!T) return TR_ERR_NOMEM;
     ob_build B = { 0 };
     B.s = s;
-    B.max_objects = (int)p->v[0];
-    B.max_depth = (int)p->v[1];
-    T->paper = (int)p->v[2] == 1;
-    T->graph = (int)p->v[3] == 0;
-    const int probe = (int)p->v[4];
+    B.max_objects = (int)tr_param(p, "max_objects");
+    B.max_depth = (int)tr_param(p, "max_depth");
+    T->paper = (int)tr_param(p, "stop_rule") == 1;
+    T->graph = (int)tr_param(p, "traversal") == 0;
+    const int probe = (int)tr_param(p, "probe_rays");
     const int32_t n = s->nprims;
     tr_box root;
     T->extra = malloc((n ? n : 1) * sizeof *T->extra);
@@ -279,10 +279,16 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
         free(B.nodes); free(B.member); oct_free(T);
         return TR_ERR_NOMEM;
     }
+    /* The build's arrays at their largest, at this step: the node array (the part written;
+     * the rest of its capacity is never touched) and the leaf lists with their capacity, the
+     * split scratch and the unbounded list, beside the packed arrays just allocated. */
+    double peak = (double)B.nnodes * sizeof(ob_node) + (double)B.member_cap + (double)(n ? n : 1) * sizeof *T->extra
+                + (double)B.nnodes * sizeof *T->nodes + (double)(nrefs ? nrefs : 1) * sizeof *T->idx;
     int64_t off = 0;
     int32_t leaves = 0, depth = 0, most = 0;
     for (int32_t k = 0; k < B.nnodes; k++) {
         const ob_node *b = &B.nodes[k];
+        peak += (double)b->cap * sizeof(int32_t);
         oct_node *d = &T->nodes[k];
         d->box = b->box; d->child = b->child;
         d->first = (int32_t)off; d->count = b->n;
@@ -296,6 +302,8 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
         free(b->obj);
     }
     free(B.nodes); free(B.member);
+    int32_t *extra = realloc(T->extra, (size_t)(T->nextra ? T->nextra : 1) * sizeof *T->extra);
+    if (extra) T->extra = extra;        /* the unbounded list at the size used */
     *state = T;
     tr_stat(st, "nodes", T->nnodes);
     tr_stat(st, "leaves", leaves);
@@ -305,7 +313,9 @@ static tr_status oct_build(const tr_scene *s, const tr_params *p, void **state,
     tr_stat(st, "splits_rejected", B.rejected);
     tr_stat(st, "budget_exhausted", B.budget_hit);
     tr_stat(st, "unbounded", T->nextra);
-    tr_stat(st, "memory", (double)T->nnodes * sizeof(oct_node) + (double)nrefs * sizeof(int32_t));
+    tr_stat(st, "memory", (double)T->nnodes * sizeof(oct_node) + (double)nrefs * sizeof(int32_t)
+                          + (double)T->nextra * sizeof(int32_t));
+    tr_stat(st, "build_memory", peak);
     if (probe > 0) oct_probe(T, probe, st);
     return TR_OK;
 }
@@ -472,6 +482,10 @@ static void oct_query(oct_ctx *X) {
     cells_test_extra(X->s, X->T->extra, X->T->nextra, X->r, X->h, X->c, X->any);
 }
 
+/* The octree's own per-ray counter (hits.counters["max_siblings"], also hits.max_siblings). */
+enum { OCT_COUNTER_MAX_SIBLINGS };
+static const char *const oct_counters[] = { "max_siblings", NULL };
+
 static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                           tr_hit *hits, tr_counters *c) {
     cells_mailbox mb;
@@ -481,9 +495,7 @@ static void oct_intersect(const void *state, const tr_scene *s, const tr_ray *ra
         X.r = &rays[j]; X.h = &hits[j]; X.c = &c[j];
         oct_query(&X);
         cells_mb_clear(&mb);
-#ifdef TR_COUNTERS_MAX_SIBLINGS
-        c[j].max_siblings = X.max_sib;
-#endif
+        c[j].extra[OCT_COUNTER_MAX_SIBLINGS] = X.max_sib;
     }
 }
 
@@ -578,10 +590,11 @@ static const tr_param_def oct_params[] = {
     { "probe_rays", TR_PARAM_INT, 0, 0, 1000000, NULL,
       "measure the octants crossed by this many fixed random rays at build time "
       "(build statistics probe_*)" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_octree) = {
+static const tr_accel TR_SUF(tr_accel_octree) = {
     { "octree", "the paper's dynamic octree (section 2.2), adjacency-graph or parametric walk",
-      oct_params, 5 },
+      oct_params, oct_counters },
     oct_build, oct_intersect, oct_occluded, oct_free
 };

@@ -93,12 +93,18 @@ static void quad_range(const quad *Q, const real n[3], const tr_box *b, real *lo
  * area on the screen (the corners of their bounds in front of the eye). */
 static tr_status quad_screen(quad *Q, const tr_scene *s, const tr_params *p, const tr_box *world, char *err) {
     real f[3], up[3], r[3], u[3];
-    for (int k = 0; k < 3; k++) { Q->eye[k] = (real)p->v[2 + k]; f[k] = (real)p->v[5 + k]; up[k] = (real)p->v[8 + k]; }
+    static const char *const eye[3] = { "eye_x", "eye_y", "eye_z" };
+    static const char *const fwd[3] = { "forward_x", "forward_y", "forward_z" };
+    static const char *const upn[3] = { "up_x", "up_y", "up_z" };
+    for (int k = 0; k < 3; k++) {
+        Q->eye[k] = (real)tr_param(p, eye[k]); f[k] = (real)tr_param(p, fwd[k]); up[k] = (real)tr_param(p, upn[k]);
+    }
     r[0] = f[1] * up[2] - f[2] * up[1]; r[1] = f[2] * up[0] - f[0] * up[2]; r[2] = f[0] * up[1] - f[1] * up[0];
     if (!quad_unit(f) || !quad_unit(r)) {
         snprintf(err, TR_ERRLEN, "plane=\"screen\" needs a non-zero forward_x..z and an up_x..z not "
-                 "parallel to it, got forward (%g, %g, %g), up (%g, %g, %g)", p->v[5], p->v[6], p->v[7],
-                 p->v[8], p->v[9], p->v[10]);
+                 "parallel to it, got forward (%g, %g, %g), up (%g, %g, %g)", tr_param(p, fwd[0]),
+                 tr_param(p, fwd[1]), tr_param(p, fwd[2]), tr_param(p, upn[0]), tr_param(p, upn[1]),
+                 tr_param(p, upn[2]));
         return TR_ERR_VALUE;
     }
     u[0] = r[1] * f[2] - r[2] * f[1]; u[1] = r[2] * f[0] - r[0] * f[2]; u[2] = r[0] * f[1] - r[1] * f[0];
@@ -138,8 +144,8 @@ static tr_status quad_build(const tr_scene *s, const tr_params *p, void **state,
                             tr_build_stats *st, char *err) {
     quad *Q = calloc(1, sizeof *Q);
     if (!Q) return TR_ERR_NOMEM;
-    Q->paper = (int)p->v[0] == 1;
-    const int plane = (int)p->v[1];           /* xy | yz | zx | screen */
+    Q->paper = (int)tr_param(p, "stop_rule") == 1;
+    const int plane = (int)tr_param(p, "plane");           /* xy | yz | zx | screen */
     Q->au = plane % 3; Q->av = (plane + 1) % 3; Q->aw = (plane + 2) % 3;
     const int32_t n = s->nprims;
     tr_box world;
@@ -362,9 +368,10 @@ static const tr_param_def quad_params[] = {
     { "up_x", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the camera's up direction, x" },
     { "up_y", TR_PARAM_REAL, 1, -1e30, 1e30, NULL, "plane=screen: the up direction, y" },
     { "up_z", TR_PARAM_REAL, 0, -1e30, 1e30, NULL, "plane=screen: the up direction, z" },
+    TR_PARAM_END
 };
 
-const tr_accel TR_SUF(tr_accel_quadrant) = {
-    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params, 11 },
+static const tr_accel TR_SUF(tr_accel_quadrant) = {
+    { "quadrant", "the paper's four quadrants of the projection plane (section 2.1)", quad_params },
     quad_build, quad_intersect, quad_occluded, quad_free
 };

@@ -8,24 +8,29 @@
 #ifndef TR_CORE_H
 #define TR_CORE_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
-/* ---- status codes (the binding maps them to Python exceptions) ------------------------- */
-typedef enum {
-    TR_OK = 0,
-    TR_ERR_VALUE = 1,     /* bad argument: ValueError */
-    TR_ERR_NOMEM = 2,     /* allocation failed: MemoryError */
-    TR_ERR_INTERNAL = 3   /* a bug: RuntimeError */
-} tr_status;
-
-#define TR_ERRLEN 512
+#include "tracer/accel.h"   /* status codes, parameters, statistics, counters, the public types */
 
 /* ---- geometry kinds and materials (same codes as tracer/scene.py, tracer/materials.py) -- */
 enum { TR_GEOM_MESH = 0, TR_GEOM_SPHERE = 1,
        TR_GEOM_SUPERELLIPSOID = 2, TR_GEOM_CONOID = 3, TR_GEOM_CYLINDROID = 4,  /* tracer/shapes.py */
        TR_GEOM_KINDS };
 enum { TR_MAT_DIFFUSE = 0, TR_MAT_MIRROR = 1, TR_MAT_GLASS = 2 };
+
+/* ---- instruction sets of the BVH's query kernels (tr_isa.c, tr_simd.h) ------------------- */
+#define TR_ISA_PORTABLE 0
+#define TR_ISA_SSE 1
+#define TR_ISA_AVX2 2
+#define TR_ISA_AVX512 3
+#define TR_ISA_COUNT 4
+const char *tr_isa_name(int isa);        /* "portable", "sse", "avx2", "avx512" */
+int tr_isa_supported(int isa);           /* compiled in, and this CPU (and OS) runs it */
+/* The set a new build uses: the one named by the environment variable TR_ISA if it is set, else
+ * the widest supported. An unknown or unsupported TR_ISA: -1, with a message in err. */
+int tr_isa_select(char *err);
 
 #define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */
 
@@ -46,43 +51,39 @@ typedef struct {
     const tr_geom_desc *geoms;
 } tr_scene_desc;
 
-/* ---- accelerator parameters -------------------------------------------------------------- */
-typedef enum { TR_PARAM_INT, TR_PARAM_REAL, TR_PARAM_CHOICE } tr_param_type;
-
+/* ---- the registry (tr_params.c) -------------------------------------------------------------
+ * Every accelerator by name: the built-ins (tr_registry.c, the same list for both precisions),
+ * plugins (a tr_plugin from another package, tracer/accel.h) and Python-built trees
+ * (tr.register_accelerator; the core traverses their trees with accel_tree.c). Entries are only
+ * ever added (never removed or moved), with the GIL held. */
+typedef enum { TR_ACCEL_BUILTIN, TR_ACCEL_PLUGIN, TR_ACCEL_PYTHON } tr_accel_kind;
+#define TR_MAX_ACCELS 64
+#define TR_ORIGINLEN 160
 typedef struct {
-    const char *name;
-    tr_param_type type;
-    double def;             /* default (for CHOICE: index into choices) */
-    double lo, hi;          /* valid range, inclusive (INT, REAL) */
-    const char *choices;    /* CHOICE: "a|b|c" */
-    const char *doc;
-} tr_param_def;
+    const tr_accel_info *info;
+    int nparams;               /* counted up to TR_PARAM_END */
+    tr_accel_kind kind;
+    const void *impl[2];       /* BUILTIN: the f32 and f64 tables; PLUGIN: the tr_plugin in [0] */
+    char origin[TR_ORIGINLEN]; /* "built-in", "package NAME", "Python" */
+} tr_accel_entry;
 
-#define TR_MAX_PARAMS 16
-typedef struct { double v[TR_MAX_PARAMS]; } tr_params;   /* in definition order */
-
-/* What every accelerator tells about itself; the first member of its per-precision table. */
-typedef struct {
-    const char *name;
-    const char *doc;
-    const tr_param_def *params;
-    int nparams;
-} tr_accel_info;
-
-/* Build statistics: named values, filled by the accelerator's build. */
-#define TR_MAX_STATS 16
-typedef struct {
-    int n;
-    const char *name[TR_MAX_STATS];
-    double value[TR_MAX_STATS];
-} tr_build_stats;
-void tr_stat(tr_build_stats *st, const char *name, double value);
-
-/* Registry (tr_registry.c): NULL-terminated, the same for both precisions. */
-extern const tr_accel_info *const tr_accels_f32[];
+extern const tr_accel_info *const tr_accels_f32[];   /* tr_registry.c, NULL-terminated */
 extern const tr_accel_info *const tr_accels_f64[];
+int tr_accel_count(void);
+const tr_accel_entry *tr_accel_at(int index);
 int tr_accel_index(const char *name);               /* -1 if unknown */
-/* Defaults of an accelerator's parameters into `p`. */
+/* Checks one table (name, doc, parameters ended by TR_PARAM_END within TR_MAX_PARAMS, unique
+ * parameter names, defaults in range) and counts its parameters. */
+tr_status tr_accel_info_check(const tr_accel_info *info, int *nparams, char *err);
+/* Checks the built-in lists of both precisions (each table, the same names in the same order,
+ * no name twice, none already registered); tr_registry_init runs it on tr_accels_f32/f64. */
+tr_status tr_registry_check_lists(const tr_accel_info *const *f32, const tr_accel_info *const *f64,
+                                  char *err);
+tr_status tr_registry_init(char *err);
+/* Adds one accelerator (checked, and refused if its name is taken). */
+tr_status tr_registry_add(const tr_accel_info *info, tr_accel_kind kind, const void *impl32,
+                          const void *impl64, const char *origin, char *err);
+/* Defaults of an accelerator's parameters into `p` (p->info = info). */
 void tr_params_default(const tr_accel_info *info, tr_params *p);
 /* Checks one value for parameter `name`; a string for CHOICE, a number otherwise.
  * On error fills err with a message that lists what is valid. */
@@ -99,8 +100,16 @@ typedef struct {
 typedef struct {
     double *t; int32_t *geom_id, *prim_id; double *u, *v, *ng;   /* ng (n, 3) */
     int64_t *nodes, *cells, *prims;   /* per-ray counters, or NULL */
-    int64_t *max_siblings;            /* per ray, or NULL (with the counters) */
+    int64_t *extra;                   /* (n, TR_MAX_EXTRA_COUNTERS), or NULL (with the counters) */
 } tr_hits_out;
+
+/* ---- a tree built outside the core (accel_tree.c; tracer/registry.py's tr.Tree) ------------- */
+typedef struct {
+    int64_t nnodes, nrefs;
+    const double *lo, *hi;          /* (nnodes, 3) node boxes */
+    const int64_t *first, *count;   /* (nnodes,) */
+    const int64_t *prims;           /* (nrefs,) primitive indices */
+} tr_tree_desc;
 
 /* ---- rendering -------------------------------------------------------------------------------- */
 typedef struct {
@@ -113,10 +122,25 @@ typedef struct {
     int nlights; const double *lights;         /* px, py, pz, Ir, Ig, Ib */
 } tr_render_desc;
 
+#define TR_MAX_DEPTH 1000   /* most specular bounces: each is a stack frame of tr_render.c's trace */
+
 typedef struct {
     int64_t primary, shadow, reflected, refracted, pruned;
     int64_t nodes, cells, prims;
 } tr_render_stats;
+
+/* ---- interruption (tr_threads.c) ------------------------------------------------------------
+ * A query or render given a tr_interrupt with a poll function runs its work on worker threads
+ * while the calling thread waits and calls poll(ctx) every TR_POLL_MS milliseconds. A nonzero
+ * answer sets `cancel`; the workers stop at their next check (every chunk of work, and in the
+ * renderer every ray) and the call returns TR_CANCELLED. A call whose work is a single chunk of
+ * queries runs on the calling thread, unpolled. */
+#define TR_POLL_MS 20
+typedef struct {
+    int (*poll)(void *ctx);
+    void *ctx;
+    atomic_int cancel;
+} tr_interrupt;
 
 /* ---- the per-precision entry points ------------------------------------------------------- */
 #define TR_DECLARE_API(S)                                                                     \
@@ -124,25 +148,34 @@ typedef struct {
     void tr_scene_free_##S(void *scene);                                                     \
     void tr_scene_bounds_##S(const void *scene, double lo[3], double hi[3]);                 \
     int64_t tr_scene_nprims_##S(const void *scene);                                           \
+    void tr_scene_prim_bounds_##S(const void *scene, double *out);                           \
     tr_status tr_accel_build_##S(const void *scene, int index, const tr_params *p,           \
                                  void **out, tr_build_stats *st, char *err);                  \
+    /* Checks and takes a tree built outside the core (a bad one: TR_ERR_VALUE naming the node). */ \
+    tr_status tr_tree_build_##S(const void *scene, const tr_tree_desc *t, void **out,        \
+                                tr_build_stats *st, char *err);                               \
     void tr_accel_free_##S(void *accel);                                                      \
     tr_status tr_intersect_##S(const void *scene, const void *accel, const tr_rays_in *in,  \
-                               tr_hits_out *out, int nthreads);                              \
+                               tr_hits_out *out, int nthreads, tr_interrupt *intr);          \
     tr_status tr_occluded_##S(const void *scene, const void *accel, const tr_rays_in *in,   \
-                              uint8_t *blocked, int nthreads);                               \
+                              uint8_t *blocked, int nthreads, tr_interrupt *intr);           \
     tr_status tr_spawn_##S(const void *scene, const void *accel, const tr_rays_in *in,       \
-                           const double *w, double *spawn, int nthreads);                    \
+                           const double *w, double *spawn, int nthreads, tr_interrupt *intr);\
     tr_status tr_render_##S(const void *scene, const void *accel, const tr_render_desc *rd, \
-                            float *image, tr_render_stats *st, int nthreads, char *err);
+                            float *image, tr_render_stats *st, int nthreads, char *err,     \
+                            tr_interrupt *intr);
 TR_DECLARE_API(f32)
 TR_DECLARE_API(f64)
 
 /* ---- thread pool (tr_threads.c) ------------------------------------------------------------
  * Runs fn over [0, n) in chunks of `grain` items on `nthreads` threads. Chunks are handed out
  * dynamically, but every item's result depends only on the item, so the output never depends
- * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters). */
+ * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters).
+ * stack: 0, or the stack size in bytes the work needs; then it runs on threads created with
+ * that stack (never on the caller's, whose size is not known). intr: NULL, or see above.
+ * Returns TR_OK, TR_CANCELLED, or TR_ERR_NOMEM if no worker thread could be started. */
 typedef void (*tr_range_fn)(void *ctx, int64_t begin, int64_t end, int tid);
-void tr_parallel_for(int64_t n, int64_t grain, int nthreads, tr_range_fn fn, void *ctx);
+tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
+                          void *ctx, tr_interrupt *intr);
 
 #endif

@@ -70,7 +70,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             out->u[i] = 0; out->v[i] = 0;
             out->ng[3 * i] = out->ng[3 * i + 1] = out->ng[3 * i + 2] = 0;
             if (out->nodes) out->nodes[i] = out->cells[i] = out->prims[i] = 0;
-            if (out->max_siblings) out->max_siblings[i] = 0;
+            if (out->extra) memset(out->extra + TR_MAX_EXTRA_COUNTERS * i, 0, sizeof cnt[0].extra);
             if (!ray_init(&rays[n], in->o + 3 * i, in->d + 3 * i, in->tnear[i], in->tfar[i], &len[n]))
                 continue;
             hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
@@ -82,7 +82,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
         for (int j = 0; j < n; j++) {
             const int64_t k = id[j];
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
-            if (out->max_siblings) out->max_siblings[k] = cnt[j].max_siblings;
+            if (out->extra) memcpy(out->extra + TR_MAX_EXTRA_COUNTERS * k, cnt[j].extra, sizeof cnt[j].extra);
             if (hits[j].prim < 0) continue;
             const int32_t p = hits[j].prim, g = q->s->geom[p];
             real t = hits[j].t;
@@ -124,7 +124,8 @@ static void occluded_range(void *vctx, int64_t begin, int64_t end, int tid) {
 typedef struct { const tr_accel *acc; void *state; } accel_handle;
 
 static const tr_accel *accel_table(int index) {
-    return (const tr_accel *)TR_SUF(tr_accels)[index];
+    const tr_accel_entry *e = tr_accel_at(index);
+    return e->kind == TR_ACCEL_PLUGIN ? &TR_SUF(tr_accel_plugin) : e->impl[TR_PRECISION == 64];
 }
 
 tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
@@ -139,6 +140,18 @@ tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *
     return TR_OK;
 }
 
+tr_status TR_SUF(tr_tree_build)(const void *scene, const tr_tree_desc *t, void **out,
+                                tr_build_stats *st, char *err) {
+    *out = NULL;
+    accel_handle *h = calloc(1, sizeof *h);
+    if (!h) return TR_ERR_NOMEM;
+    h->acc = &TR_SUF(tr_accel_tree);
+    tr_status rc = tree_build(scene, t, &h->state, st, err);
+    if (rc != TR_OK) { free(h); return rc; }
+    *out = h;
+    return TR_OK;
+}
+
 void TR_SUF(tr_accel_free)(void *ptr) {
     accel_handle *h = ptr;
     if (!h) return;
@@ -147,19 +160,17 @@ void TR_SUF(tr_accel_free)(void *ptr) {
 }
 
 tr_status TR_SUF(tr_intersect)(const void *scene, const void *accel, const tr_rays_in *in,
-                               tr_hits_out *out, int nthreads) {
+                               tr_hits_out *out, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     query_ctx q = { scene, h->acc, h->state, in, out, NULL };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, intersect_range, &q);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, intersect_range, &q, intr);
 }
 
 tr_status TR_SUF(tr_occluded)(const void *scene, const void *accel, const tr_rays_in *in,
-                              uint8_t *blocked, int nthreads) {
+                              uint8_t *blocked, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     query_ctx q = { scene, h->acc, h->state, in, NULL, blocked };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, occluded_range, &q);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, occluded_range, &q, intr);
 }
 
 /* Spawn points: for each ray's closest hit, the origin a secondary ray leaving in direction
@@ -189,9 +200,8 @@ static void spawn_range(void *vctx, int64_t begin, int64_t end, int tid) {
 }
 
 tr_status TR_SUF(tr_spawn)(const void *scene, const void *accel, const tr_rays_in *in,
-                           const double *w, double *spawn, int nthreads) {
+                           const double *w, double *spawn, int nthreads, tr_interrupt *intr) {
     const accel_handle *h = accel;
     spawn_ctx sc = { { scene, h->acc, h->state, in, NULL, NULL }, w, spawn };
-    tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, spawn_range, &sc);
-    return TR_OK;
+    return tr_parallel_for(in->n, 4 * RAY_BATCH, nthreads, 0, spawn_range, &sc, intr);
 }

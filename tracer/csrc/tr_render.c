@@ -10,9 +10,18 @@
  * traced; it could add at most min_weight times the radiance it would have brought. This
  * bounds the ray tree when glass splits every ray in two (a glass object in a mirror box at
  * max_depth 50); min_weight = 0 traces the whole tree, as Mitsuba's Whitted integrator does.
+ *
+ * The recursion takes one stack frame of trace() per bounce: max_depth is at most TR_MAX_DEPTH
+ * (tr_core.h), and the render runs on worker threads whose stack holds RENDER_STACK_BASE plus
+ * RENDER_STACK_PER_BOUNCE per bounce (trace's frame is ~0.8 KB at -O3 and ~1.8 KB under ASan;
+ * the base covers the accelerators' walks and the primitive tests at the deepest bounce).
+ * Interruption: every ray first checks the caller's cancel flag (tr_interrupt), so that even a
+ * single pixel whose ray tree is astronomically large stops at once; the image is then void.
  */
 
 #define TR_PI 3.14159265358979323846
+#define RENDER_STACK_BASE (1 << 20)
+#define RENDER_STACK_PER_BOUNCE 4096
 
 typedef struct {
     const tr_scene *s;
@@ -21,17 +30,26 @@ typedef struct {
     const tr_render_desc *rd;
     float *image;
     tr_render_stats *stats;     /* one per thread */
+    const atomic_int *cancel;   /* NULL, or set when the caller asks to stop */
 } render_ctx;
 
-static void ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
+/* A ray from the renderer's own arithmetic; 0 (a miss) if it is not valid. As in
+ * tr_query.c's ray_init, a ray with a NaN or infinite origin or direction component, or a
+ * zero direction, never reaches an accelerator: a camera frame that overflowed, or a
+ * shading normal from float normals that overflowed to inf, gives such rays. */
+static int ray_make(tr_ray *r, const real o[3], const real d[3], real tfar) {
     for (int k = 0; k < 3; k++) {
+        if (!isfinite(o[k]) || !isfinite(d[k])) return 0;
         r->o[k] = o[k];
         r->d[k] = d[k];
     }
+    if (d[0] == 0 && d[1] == 0 && d[2] == 0) return 0;
+    if (!(tfar > 0)) return 0;
     r->tnear = 0;
     r->tfar = tfar;
     ray_slab_setup(r);
     triangle_ray_setup(r);
+    return 1;
 }
 
 static void add_counters(tr_render_stats *st, const tr_counters *c) {
@@ -61,8 +79,9 @@ static double max3(double a, double b, double c) { return a > b ? (a > c ? a : c
 static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], const real d[3],
                   int depth, double weight, double L[3]) {
     L[0] = L[1] = L[2] = 0;
+    if (c->cancel && atomic_load_explicit(c->cancel, memory_order_relaxed)) return;
     tr_ray r;
-    ray_make(&r, o, d, INFINITY);
+    if (!ray_make(&r, o, d, INFINITY)) return;
     tr_hit h = { r.tfar, 0, 0, -1 };
     tr_counters cnt = { 0 };
     c->acc->intersect(c->state, c->s, &r, 1, &h, &cnt);
@@ -97,7 +116,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
             if (!(slen > 0)) continue;
             for (int k = 0; k < 3; k++) sd[k] /= slen;
             tr_ray sr;
-            ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS));
+            if (!ray_make(&sr, so, sd, slen * (1 - 16 * REAL_EPS))) continue;   /* no light */
             uint8_t blocked = 0;
             tr_counters sc = { 0 };
             c->acc->occluded(c->state, c->s, &sr, 1, &blocked, &sc);
@@ -183,19 +202,30 @@ static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
 }
 
 tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_render_desc *rd,
-                            float *image, tr_render_stats *out, int nthreads, char *err) {
+                            float *image, tr_render_stats *out, int nthreads, char *err,
+                            tr_interrupt *intr) {
     const tr_scene *s = scene;
     const accel_handle *h = accel;
     if (rd->nmaterials != s->ngeoms) {
         snprintf(err, TR_ERRLEN, "materials: %d given for %d geometries", rd->nmaterials, s->ngeoms);
         return TR_ERR_VALUE;
     }
+    if (rd->max_depth < 0 || rd->max_depth > TR_MAX_DEPTH) {
+        snprintf(err, TR_ERRLEN, "max_depth must be in [0, %d], got %d", TR_MAX_DEPTH, rd->max_depth);
+        return TR_ERR_VALUE;
+    }
     if (nthreads < 1) nthreads = 1;
     tr_render_stats *per = calloc(nthreads, sizeof *per);
     if (!per) return TR_ERR_NOMEM;
-    render_ctx c = { s, h->acc, h->state, rd, image, per };
+    render_ctx c = { s, h->acc, h->state, rd, image, per, intr ? &intr->cancel : NULL };
     const int64_t npix = (int64_t)(rd->row1 - rd->row0) * rd->width;
-    tr_parallel_for(npix, 16, nthreads, render_range, &c);
+    const size_t stack = RENDER_STACK_BASE + (size_t)(rd->max_depth + 1) * RENDER_STACK_PER_BOUNCE;
+    const tr_status rc = tr_parallel_for(npix, 16, nthreads, stack, render_range, &c, intr);
+    if (rc != TR_OK) {
+        free(per);
+        if (rc == TR_ERR_NOMEM) snprintf(err, TR_ERRLEN, "render: could not start a thread");
+        return rc;
+    }
     memset(out, 0, sizeof *out);
     for (int t = 0; t < nthreads; t++) {
         out->primary += per[t].primary; out->shadow += per[t].shadow;
