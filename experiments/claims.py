@@ -21,17 +21,19 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+                     round_ratios,
                      paper_scene, primitive_count, pyplot, read_results_csv, run_tasks, save_figure,
-                     six_spheres, whitted_rays, write_results, wrong_pixels)
+                     six_spheres, whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
-             min_time=0.1, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
-             depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8)
+             min_time=MIN_SAMPLE_S, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
+             depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8, kind_size=(40, 30))
 FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
             min_time=0.3, res_size=(64, 48), res_repeats=9, res_min_time=0.5,
-            depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000], literal_max_depth=10)
+            depths=[1, 2, 3, 5, 8, 12], n_spheres=[8, 100, 1000, 10000], literal_max_depth=10,
+            kind_size=(96, 72))
 
 
 # ---- inputs from the other experiments ------------------------------------------------------
@@ -79,6 +81,12 @@ def _f(row, key):
     return float(row[key])
 
 
+def _opt(row, key):
+    """float(row[key]), or None when the column is missing or empty."""
+    v = row.get(key, "")
+    return float(v) if v not in ("", None) else None
+
+
 # ---- measurements here ----------------------------------------------------------------------
 def octants(cfg):
     """Sibling octants entered per parent and leaves per ray, on the render's rays (the walk
@@ -108,12 +116,17 @@ def stop_rule(cfg, sname):
     w, h = cfg["width"], cfg["height"]
     O, D, _ = whitted_rays(scene, camera, w, h)
     check = BruteCheck(scene, O, D)
-    for accel in accels:
+    # The octree at its defaults and at max_objects=1 (one object a leaf, as tradeoffs sweeps it):
+    # the paper's rule costs most where the leaves are smallest.
+    configs = [(a, q) for a in accels for q in ([{}, {"max_objects": 1}] if a == "octree" else [{}])]
+    for accel, q in configs:
+        p = with_plane(accel, q, camera)        # the quadrant scheme: the plane facing the camera
         imgs = {rule: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel,
-                                stop_rule=rule, progress=False) for rule in ("exact", "paper")}
-        rows.append(dict(scene=sname, accel=accel, rays=len(O),
-                         wrong_rays_exact=check.count(accel, stop_rule="exact"),
-                         wrong_rays_paper=check.count(accel, stop_rule="paper"),
+                                stop_rule=rule, progress=False, **p) for rule in ("exact", "paper")}
+        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), max_objects=p.get("max_objects", ""),
+                         rays=len(O),
+                         wrong_rays_exact=check.count(accel, stop_rule="exact", **p),
+                         wrong_rays_paper=check.count(accel, stop_rule="paper", **p),
                          pixels=w * h, wrong_pixels_paper=wrong_pixels(imgs["paper"], imgs["exact"])))
     return rows
 
@@ -198,8 +211,87 @@ def growth(cfg):
         st = {}
         tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
         rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
+    (w0, h0), (w1, h1) = sizes
+    d0, d1 = min(cfg["depths"]), max(cfg["depths"])
+    spread = dict(res=round_ratios(res_times, f"{w1}x{h1}", f"{w0}x{h0}"),
+                  res_sample_s=min(res_times[k] * res_times.loops[k] for k in res_times),
+                  depth=round_ratios(times, f"depth {d1}", f"depth {d0}"),
+                  depth_sample_s=min(times[k] * times.loops[k] for k in times))
     times.update(res_times)
-    return dict(times), rays, sizes, primitive_count(scene)
+    return dict(times), rays, sizes, primitive_count(scene), spread
+
+
+KINDS = ("sphere", "superellipsoid", "conoid", "cylindroid")
+
+
+def kind_scene(kind: str, tessellate=None, shapes: bool = True):
+    """Nine shapes of one kind in a 3x3 grid on a floor of two triangles (shapes=False: the
+    floor alone), analytic or each a mesh of about `tessellate` triangles; (scene, camera)."""
+    s = tr.Scene()
+    s.add_mesh([[-4, -4, 0], [4, -4, 0], [4, 4, 0], [-4, 4, 0]], [[0, 1, 2], [0, 2, 3]])
+    for i, (x, y) in enumerate([(x, y) for y in (-2.2, 0.0, 2.2) for x in (-2.2, 0.0, 2.2)] if shapes else []):
+        if kind == "sphere":
+            s.add_sphere((x, y, 0.8), 0.8, tessellate=tessellate)
+        elif kind == "superellipsoid":
+            s.add_superellipsoid((x, y, 0.8), (0.8, 0.8, 0.8), e1=(0.3, 1.0, 2.0)[i % 3], e2=(0.3, 1.0, 2.0)[i // 3],
+                                 tessellate=tessellate)
+        elif kind == "conoid":
+            s.add_conoid((x, y, 0.0), width=1.8, depth=1.6, height=1.0, tessellate=tessellate)
+        else:
+            s.add_cylindroid((x, y, 0.0), width=1.8, depth=1.6, height=1.0, height2=0.6, tessellate=tessellate)
+    s.add_point_light((-3.0, -6.0, 8.0), (160.0, 160.0, 160.0))
+    return s, tr.Camera((0.0, -7.5, 5.5), (0.0, 0.0, 0.6), (0.0, 0.0, 1.0), 45)
+
+
+def analytic_vs_tessellated(cfg, kind):
+    """One primitive kind: render times of the analytic shapes and of their tessellations
+    under brute force, the BVH and the octree (interleaved); and the cost of one test of the
+    kind: brute force's time on the camera rays of the analytic scene less that on the floor
+    alone, per test more."""
+    w, h = cfg["kind_size"]
+    analytic, camera = kind_scene(kind)
+    tess, _ = kind_scene(kind, cfg["tessellate"])
+    floor, _ = kind_scene(kind, shapes=False)
+    O, D = (a.reshape(-1, 3) for a in camera.rays(w, h, 1))
+    fns, tests = {}, {}
+    for name, scene in (("analytic", analytic), ("tessellated", tess)):
+        for accel in ("brute", "bvh", "octree"):
+            st = {}
+            tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel, stats=st, progress=False)
+            tests[f"{name}/{accel}"] = int(st["prims_tested"])
+            fns[f"{name}/{accel}"] = (lambda s=scene, a=accel: tr.render(s, camera, w, h, max_depth=cfg["max_depth"],
+                                                                         accel=a, threads=TIMING_THREADS,
+                                                                         progress=False))
+    for name, scene in (("query/shapes", analytic), ("query/floor", floor)):
+        tests[name] = int(np.sum(scene.intersect(O, D, accel="brute", stats=True).prims_tested))
+        fns[name] = (lambda s=scene: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=kind, min_time=cfg["min_time"])
+    out = dict(kind=kind, triangles_per_shape=len(tess.geometries[1].faces), sample_s=min(
+        times[k] * times.loops[k] for k in times), host=host())
+    for accel in ("brute", "bvh", "octree"):
+        r = round_ratios(times, f"tessellated/{accel}", f"analytic/{accel}")
+        out.update({f"{accel}_tess_over_analytic": r["median"], f"{accel}_lo": r["lo"], f"{accel}_hi": r["hi"],
+                    f"{accel}_tests_ratio": tests[f"tessellated/{accel}"] / max(tests[f"analytic/{accel}"], 1)})
+    extra = tests["query/shapes"] - tests["query/floor"]
+    out["ns_per_test"] = 1e9 * (times["query/shapes"] - times["query/floor"]) / max(extra, 1)
+    return out
+
+
+def triangle_test_ns(cfg):
+    """The cost of one triangle test, measured as analytic_vs_tessellated measures the others:
+    brute force on the camera rays of the tessellated spheres less the floor alone. Returns
+    (ns per test, the shortest timed sample)."""
+    w, h = cfg["kind_size"]
+    tess, camera = kind_scene("sphere", cfg["tessellate"])
+    floor, _ = kind_scene("sphere", shapes=False)
+    O, D = (a.reshape(-1, 3) for a in camera.rays(w, h, 1))
+    fns = {n: (lambda s=s: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
+           for n, s in (("shapes", tess), ("floor", floor))}
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="triangle test",
+                                min_time=cfg["min_time"])
+    extra = sum(int(np.sum(s.intersect(O, D, accel="brute", stats=True).prims_tested)) * sign
+                for s, sign in ((tess, 1), (floor, -1)))
+    return 1e9 * (times["shapes"] - times["floor"]) / max(extra, 1), min(times[k] * times.loops[k] for k in times)
 
 
 def analytic_paths(cfg, n):
@@ -223,16 +315,43 @@ def analytic_paths(cfg, n):
            for a in ("brute", "octree", "bvh")}
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n} spheres",
                                 min_time=cfg["min_time"])
+    sp = round_ratios(times, "brute", "octree")
     return dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
                 bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
+                octree_speedup_lo=sp["lo"], octree_speedup_hi=sp["hi"],
+                sample_s=min(times[k] * times.loops[k] for k in times),
                 bvh_speedup=times["brute"] / times["bvh"],
                 hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}", host=host())
 
 
 # ---- verdicts -------------------------------------------------------------------------------
-def speedup_verdict(ours, paper):
+def timing_verdict(lo, hi, edges, sample_s=None) -> str:
+    """"" when a timed ratio's spread [lo, hi] (the lowest and highest of its interleaved
+    rounds) decides against every verdict threshold in edges; else why it cannot: its samples
+    were shorter than MIN_SAMPLE_S, or the spread straddles a threshold."""
+    if sample_s is not None and sample_s < MIN_SAMPLE_S:
+        return f"not measured long enough: samples of {sample_s:.2g} s < {MIN_SAMPLE_S} s"
+    if lo is not None and hi is not None:
+        for e in edges:
+            if lo <= e <= hi:
+                return f"not distinguishable: the rounds' spread {lo:.3g}..{hi:.3g} straddles {e:.3g}"
+    return ""
+
+
+def verdict_class(verdict: str) -> str:
+    """The verdict without the measured numbers that follow a colon or a parenthesis: "holds",
+    "holds only as a lower bound", "not distinguishable", ..."""
+    return verdict.split(":")[0].split(" (")[0].strip()
+
+
+def speedup_verdict(ours, paper, lo=None, hi=None, sample_s=None):
     """Within a factor 1.5 of the paper's figure: holds; faster than brute force by more: holds
-    only as a lower bound; otherwise does not hold."""
+    only as a lower bound; otherwise does not hold. With the spread of the rounds (lo, hi) and
+    the shortest sample: "not distinguishable" when the spread straddles either edge of the
+    band, "not measured long enough" when a sample was shorter than MIN_SAMPLE_S."""
+    why = timing_verdict(lo, hi, (paper / 1.5, paper * 1.5), sample_s)
+    if why:
+        return why
     if paper / 1.5 <= ours <= paper * 1.5:
         return "holds"
     if ours > paper * 1.5:
@@ -271,15 +390,19 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     sp = _needed("speedup", out_dir, quick, ex)
     pr = _needed("primitives", out_dir, quick)
     qt = quadrant_table_counts(out_dir, quick)
+    g1 = [r for r in (read_results_csv("graph1", out_dir) or []) if r.get("section", "").startswith("Speedup")]
     # Each measurement a task (each stop-rule scene and each sphere count its own); times that
     # are divided by each other are measured in the same task.
     tasks = ([(octants, (cfg,)), (children, (cfg,)), (growth, (cfg,))]
              + [(stop_rule, (cfg, sname)) for sname in STOP_SCENES]
-             + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]])
+             + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]]
+             + [(analytic_vs_tessellated, (cfg, k)) for k in KINDS] + [(triangle_test_ns, (cfg,))])
     out = run_tasks(ex, tasks, desc="claims")
-    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth) = out[:3]
+    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth, spread) = out[:3]
     stops = [r for part in out[3:3 + len(STOP_SCENES)] for r in part]
-    spheres = out[3 + len(STOP_SCENES):]
+    spheres = out[3 + len(STOP_SCENES):3 + len(STOP_SCENES) + len(cfg["n_spheres"])]
+    per_kind = out[-1 - len(KINDS):-1]
+    tri_ns, tri_sample_s = out[-1]
     plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
 
     src_sp, src_pr = _source("speedup.md", out_dir), _source("primitives.md", out_dir)
@@ -300,27 +423,61 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     for accel, scheme, paper in (("quadrant", "quadrant (exact)", 1.5), ("octree", "octree (exact, graph)", 4.5)):
         r = by[scheme]
         ours = _f(r, "speedup")
+        lo, hi, sample_s = (_opt(r, k) for k in ("speedup_lo", "speedup_hi", "sample_s"))
+        tests = _opt(r, "speedup_tests")
         others = ", ".join(f"{n} {_f(x, 'speedup'):.2f}x" for n, x in by.items()
                            if n.startswith(accel) and n != scheme)
         n_at = crossover(scale_f, scheme, paper)
         at = f"; the ratio equals {paper}x at N ~ {n_at:.0f} primitives" if n_at else ""
+        # Decided in primitive tests (deterministic; the speedup on a machine where the tests
+        # dominate, as the paper's did); the verdict in time on this machine is quoted beside it.
+        v_time = speedup_verdict(ours, paper, lo, hi, sample_s)
+        verdict = speedup_verdict(tests, paper) if tests is not None else v_time
+        # The second scene: graph1's six spheres at about 400 polygons each, when it has run.
+        six = sorted((g for g in g1 if g["scene"] == "six spheres" and g["accel"] == accel),
+                     key=lambda g: abs(float(g["per_shape"]) - 400))[:1]
+        second = ""
+        if six:
+            g = six[0]
+            v2 = speedup_verdict(_f(g, "speedup_tests"), paper)
+            v2_time = speedup_verdict(_f(g, "speedup_time"), paper, _f(g, "speedup_lo"), _f(g, "speedup_hi"),
+                                      _f(g, "sample_s"))
+            second = (f"; six spheres ({g['primitives']} polygons, {g['size']}, graph1.md): "
+                      f"{_f(g, 'speedup_time'):.2f}x in time ({_f(g, 'speedup_lo'):.2f}..{_f(g, 'speedup_hi'):.2f}; "
+                      f"{verdict_class(v2_time)}), {_f(g, 'speedup_tests'):.2f}x in tests")
+            if verdict_class(v2) != verdict_class(verdict):
+                verdict = f"{verdict_class(verdict)} on the paper scene, {verdict_class(v2)} on the six spheres"
+        verdict += f" (in primitive tests; in time on this machine, paper scene: {verdict_class(v_time)})"
         claim("2.3", f"the {'quadrant' if accel == 'quadrant' else 'octant'} scheme makes the tracer about "
               f"{paper}x faster than the canonical method",
-              f"{ours:.2f}x on {r['primitives']} polygons (render, same run; {others}); hit disagreements "
-              f"{r['hit_disagreements']}{at}",
-              speedup_verdict(ours, paper) + (f" (the figure depends on N{at})" if n_at else ""), src_sp)
+              f"paper scene: {ours:.2f}x in time on {r['primitives']} polygons (render, same run"
+              + (f"; rounds {lo:.2f}..{hi:.2f}; {tests:.2f}x in primitive tests" if tests is not None else "")
+              + f"; plane {r.get('plane') or '-'}; {others}); hit disagreements {r['hit_disagreements']}{at}{second}",
+              verdict, src_sp + ("; [graph1.md](graph1.md)" if six else ""))
 
     # 3. The 54x of section 3.
     ratios = [r for r in pr if r["section"].startswith("The paper's comparison")]
     ours54 = float(ratios[0]["ours"])
+    lo54, hi54, s54 = (_opt(ratios[0], k) for k in ("lo", "hi", "sample_s"))
+    tests54 = _opt(ratios[0], "ours_tests")
     predicted = next((float(r["ours"]) for r in ratios if "predicted" in r["comparison"]), float("nan"))
+    weak = next((r for r in ratios if "measured with an octree as weak" in r["comparison"]), None)
+    if weak:    # octree_strength measured the ratio at an octree about 4.5x faster than brute force
+        weak_v, weak_what = float(weak["ours"]), "measured"
+        weak_text = f"{weak['comparison']}: {weak_v:.0f}x"
+    else:
+        weak_v, weak_what = predicted, "predicted"
+        weak_text = (f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: "
+                     f"{predicted:.0f}x")
+    v54 = speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54)
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
-          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x; brute force's "
-          f"polygons / analytic ratio divided by the paper's 4.5x octree speedup: {predicted:.0f}x",
-          speedup_verdict(ours54, 3800 / 70) + (
-              f"; it holds only for an octree as slow as the paper's ({predicted:.0f}x predicted)"
-              if speedup_verdict(predicted, 3800 / 70) == "holds" else ""), src_pr)
+          f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x in time"
+          + (f" (rounds {lo54:.1f}..{hi54:.1f}), {tests54:.1f}x in primitive tests" if tests54 is not None else "")
+          + f"; {weak_text}",
+          (f"holds only for an octree as weak as the paper's: {weak_v:.0f}x {weak_what} (at the octree's "
+           f"defaults: {v54})" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds" else v54),
+          src_pr)
 
     # 4. At most three octants.
     d = oct_data["octree (defaults)"]
@@ -344,8 +501,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     for accel in ("octree", "quadrant"):
         rs = [r for r in stops if r["accel"] == accel]
         wrong = sum(r["wrong_rays_paper"] for r in rs)
-        parts = "; ".join(f"{r['scene']}: {r['wrong_rays_paper']}/{r['rays']} rays, "
-                          f"{r['wrong_pixels_paper']}/{r['pixels']} pixels" for r in rs)
+        parts = "; ".join(f"{r['scene']}{', max_objects=' + str(r['max_objects']) if r['max_objects'] else ''}: "
+                          f"{r['wrong_rays_paper']}/{r['rays']} rays, {r['wrong_pixels_paper']}/{r['pixels']} pixels"
+                          for r in rs)
         exact_wrong = sum(r["wrong_rays_exact"] for r in rs)
         wrong_px = sum(r["wrong_pixels_paper"] for r in rs)
         verdict = ("holds" if wrong == 0 and wrong_px == 0 else
@@ -389,30 +547,46 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     brute_pts = [r for r in scale_f if r["scheme"] == "brute"]
     xs, ys = np.log([r["primitives"] for r in brute_pts]), np.log([r["us_per_ray"] for r in brute_pts])
     slope = float(np.polyfit(xs, ys, 1)[0]) if len(brute_pts) >= 2 else float("nan")
+    # The slope's spread: fitted through the rounds' extremes, the fastest round at small N and
+    # the slowest at large N, and the reverse.
+    raw = [r for r in scale if r["scheme"] == "brute"]
+    lo_hi = [(_opt(r, "us_per_ray_lo"), _opt(r, "us_per_ray_hi")) for r in raw]
+    s_lo = s_hi = samples = None
+    if len(raw) >= 2 and all(a is not None for pair in lo_hi for a in pair):
+        small = xs <= np.median(xs)
+        s_lo = float(np.polyfit(xs, np.log([hi if sm else lo for (lo, hi), sm in zip(lo_hi, small)]), 1)[0])
+        s_hi = float(np.polyfit(xs, np.log([lo if sm else hi for (lo, hi), sm in zip(lo_hi, small)]), 1)[0])
+        samples = min(float(r["sample_s"]) for r in raw)
     claim("2, 3", "the canonical method's time is proportional to the number of objects",
           f"brute force, time per ray ~ N^{slope:.2f} over N = {int(min(r['primitives'] for r in brute_pts))}.."
-          f"{int(max(r['primitives'] for r in brute_pts))} (fitted on log-log axes)",
-          "holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}", src_sp)
+          f"{int(max(r['primitives'] for r in brute_pts))} (fitted on log-log axes"
+          + (f"; through the rounds' extremes {s_lo:.2f}..{s_hi:.2f})" if s_lo is not None else ")"),
+          timing_verdict(s_lo, s_hi, (0.85, 1.15), samples)
+          or ("holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}"), src_sp)
 
     # 9. Proportional to resolution and to the depth of the ray tree.
     (w0, h0), (w1, h1) = sizes
-    t_res = times[f"{w1}x{h1}"] / times[f"{w0}x{h0}"]
+    t_res = spread["res"]["median"]
     px = (w1 * h1) / (w0 * h0)
     claim("2", "the method's time is proportional to the resolution",
           f"brute force, six spheres as {n_growth} polygons: {w1}x{h1} takes {t_res:.2f}x the time of {w0}x{h0} "
-          f"({px:.0f}x the pixels)",
-          "holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels",
+          f"(rounds {spread['res']['lo']:.2f}..{spread['res']['hi']:.2f}; {px:.0f}x the pixels)",
+          timing_verdict(spread["res"]["lo"], spread["res"]["hi"], (0.8 * px, 1.2 * px), spread["res_sample_s"])
+          or ("holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels"),
           "here")
     d0, d1_ = min(cfg["depths"]), max(cfg["depths"])
-    t_depth = times[f"depth {d1_}"] / times[f"depth {d0}"]
+    t_depth = spread["depth"]["median"]
     r_depth = rays_by_depth[d1_] / rays_by_depth[d0]
     claim("2", "the method's time is proportional to the depth of the ray tree",
           f"brute force: max_depth {d1_} takes {t_depth:.2f}x the time of max_depth {d0} "
-          f"({r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
+          f"(rounds {spread['depth']['lo']:.2f}..{spread['depth']['hi']:.2f}; "
+          f"{r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
           + ", ".join(f"{k}: {times[f'depth {k}'] * 1e3:.0f} ms" for k in cfg["depths"]),
-          "holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
-          "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
-          "surfaces (a factor set by the scene's mirrors and glass, not by the depth)", "here")
+          timing_verdict(spread["depth"]["lo"], spread["depth"]["hi"], (0.8 * d1_ / d0, 1.2 * d1_ / d0),
+                         spread["depth_sample_s"]) or
+          ("holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
+           "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
+           "surfaces (a factor set by the scene's mirrors and glass, not by the depth)"), "here")
 
     # 10. Analytic primitives give better images.
     q = [r for r in pr if r["section"].startswith("Image quality")]
@@ -468,18 +642,53 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
 
     # 12. Path finding over analytic primitives (the conclusion's future work).
     small, large = spheres[0], spheres[-1]
+    # The verdict turns on whether the octree beats brute force (1x) at the smallest and largest N.
+    undecided = next(filter(None, (timing_verdict(r["octree_speedup_lo"], r["octree_speedup_hi"], (1.0,),
+                                                  r["sample_s"]) for r in (small, large))), "")
     claim("4", "combining path finding with analytic primitives should accelerate the method further",
           "; ".join(f"{r['primitives']} analytic primitives: octree {r['octree_speedup']:.2f}x, BVH "
                     f"{r['bvh_speedup']:.2f}x over brute force" for r in spheres),
-          ("holds" if small["octree_speedup"] > 1 else
-           f"holds only when there are many objects: with {small['primitives']} primitives brute force is "
-           f"fastest; with {large['primitives']} the octree is {large['octree_speedup']:.0f}x faster")
-          if large["octree_speedup"] > 1 else "does not hold", "here")
+          undecided or (("holds" if small["octree_speedup"] > 1 else
+                         f"holds only when there are many objects: with {small['primitives']} primitives brute "
+                         f"force is fastest; with {large['primitives']} the octree is "
+                         f"{large['octree_speedup']:.0f}x faster")
+                        if large["octree_speedup"] > 1 else "does not hold"), "here")
 
-    n_hold = sum(r["verdict"] == "holds" for r in rows)
+    # 13. Analytic primitives beat their tessellations, per kind (section 3 for the sphere).
+    for r in per_kind:
+        accels = ("brute", "bvh", "octree")
+        undecided = next(filter(None, (timing_verdict(r[f"{a}_lo"], r[f"{a}_hi"], (1.0,), r["sample_s"])
+                                       for a in accels)), "")
+        slower = [a for a in accels if r[f"{a}_tess_over_analytic"] < 1]     # the mesh is faster
+        faster = [a for a in accels if a not in slower]
+        verdict = (undecided or ("holds" if not slower else
+                                 "does not hold: the mesh is faster under every accelerator" if not faster else
+                                 f"holds only under {', '.join(faster)}: under {', '.join(slower)} the mesh is faster"))
+        claim("3", f"analytic primitives render faster than their tessellation ({r['kind']}s)",
+              f"nine {r['kind']}s against meshes of {r['triangles_per_shape']} triangles each: the mesh takes "
+              + ", ".join(f"{r[f'{a}_tess_over_analytic']:.2f}x ({r[f'{a}_lo']:.2f}..{r[f'{a}_hi']:.2f}) the time under "
+                          f"{a}, {r[f'{a}_tests_ratio']:.1f}x the tests" for a in accels),
+              verdict, "here")
+
+    # 14. The cost of one intersection test per kind (the 54x counts tests as if alike).
+    costs = "; ".join(f"{r['kind']} {r['ns_per_test']:.0f} ns" for r in per_kind) + f"; triangle {tri_ns:.0f} ns"
+    dearest = max(per_kind, key=lambda r: r["ns_per_test"])
+    claim("3", "an intersection test with an analytic primitive costs about as much as one with a polygon "
+          "(the comparison of section 3 counts tests)",
+          f"brute force, camera rays, time per test beyond the floor's: {costs}",
+          timing_verdict(None, None, (), min([tri_sample_s] + [r["sample_s"] for r in per_kind])) or
+          ("holds" if dearest["ns_per_test"] <= 1.5 * tri_ns else
+           "does not hold: every analytic test costs more than 1.5 triangle tests"
+           if all(r["ns_per_test"] > 1.5 * tri_ns for r in per_kind) else
+           f"holds only for the kinds within 1.5x of a triangle test: "
+           f"{', '.join(r['kind'] for r in per_kind if r['ns_per_test'] <= 1.5 * tri_ns)}"), "here")
+
+    n_hold = sum(verdict_class(r["verdict"]) == "holds" for r in rows)
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
-    headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not} hold only under conditions, "
-                f"{n_not} do not hold; {100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
+    n_open = sum(verdict_class(r["verdict"]) in ("not distinguishable", "not measured long enough") for r in rows)
+    headline = (f"{len(rows)} claims: {n_hold} hold, {len(rows) - n_hold - n_not - n_open} hold only under "
+                f"conditions, {n_not} do not hold, {n_open} not decided by the timings; "
+                f"{100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
     text = f"""
 Scene for the measurements made here: {scene_label} (octants, stop rule, children), plus the
 six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons; rays = the first
@@ -487,17 +696,24 @@ two generations of a {cfg['width']}x{cfg['height']} render (camera rays, shadow 
 reflections from every hit). {TIMING_NOTE}
 
 Verdict rules. Speedups: *holds* within a factor 1.5 of the paper's figure, *holds only as a
-lower bound* when ours is larger still, else *does not hold*. Counts that the paper says are
+lower bound* when ours is larger still, else *does not hold*; the speedups of section 2.3 are
+judged in primitive tests (deterministic, and the speedup of a machine where the tests
+dominate, as the paper's did), with the verdict in time on this machine quoted beside. Counts that the paper says are
 bounded or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
 Proportionality: *holds* when the exponent is within 0.15 of 1 or the ratio within 20% of the
 proportional one. Images: *holds* when the analytic render's CIEDE2000 to the reference is the
-smaller.
+smaller. Timings (timing_verdict): a verdict that rests on a time ratio is given only when
+every sample lasted at least {MIN_SAMPLE_S} s ("not measured long enough" otherwise) and the
+ratio's spread over its interleaved rounds (lowest..highest) lies on one side of each of the
+verdict's thresholds ("not distinguishable" otherwise). Counts (tests, wrong rays and
+pixels) decide wherever the claim is about them.
 
 Sources: {src_sp}, {src_pr}, {src_qt}.
 
 ![octants](claims_octants.png)
 """
-    stop_cols = ["scene", "accel", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels", "wrong_pixels_paper"]
+    stop_cols = ["scene", "accel", "plane", "max_objects", "rays", "wrong_rays_exact", "wrong_rays_paper", "pixels",
+                 "wrong_pixels_paper"]
     oct_rows = []
     for name, dd in oct_data.items():
         ms_ = dd["max_siblings"]
@@ -518,5 +734,6 @@ Sources: {src_sp}, {src_pr}, {src_qt}.
                    ("Octants per ray (claim 'at most three')", oct_rows, list(oct_rows[0])),
                    ("The paper's stop rule", stops, stop_cols),
                    ("Children against parents (the literal rule, and the tracer's build)", kid_rows, list(kid_rows[0])),
-                   ("Path finding over analytic spheres", spheres, list(spheres[0]))],
+                   ("Path finding over analytic spheres", spheres, list(spheres[0])),
+                   ("Analytic shapes against their tessellations, per kind", per_kind, list(per_kind[0]))],
                   text=text, out_dir=out_dir, headline=headline)

@@ -161,9 +161,11 @@ TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of sing
 
 class Timings(dict):
     """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
-    `.loops` the calls per round."""
+    `.loops` the calls per round, `.samples` name -> the CPU seconds of one call in each round
+    (in round order: sample i of every name comes from the same round)."""
     wall: dict
     loops: dict
+    samples: dict
 
 
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
@@ -172,7 +174,8 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
     runs several times per round (as many as fit in min_time, judged from the warm-up or from
-    `first`, name -> seconds of a call the caller already timed) and the round counts the mean.
+    `first`, name -> seconds of a call the caller already timed) and the round counts the mean;
+    a round in which some sample still fell short of min_time sets more calls and is run again.
     The times are the process's CPU time (time.process_time: the work done, whatever else the
     shared machine runs; with one thread it is the wall time of an idle machine); the
     wall-clock medians are in `.wall`."""
@@ -187,16 +190,36 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
              for n in names}
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
-    for _ in progress(range(repeats), desc=desc, unit="round"):
+    bar = progress(range(repeats), desc=desc, unit="round")
+    recalibrations = 0
+    while len(cpu[names[0]]) < repeats if names else False:
+        c_round, w_round = {}, {}
         for n in names:
             w0, c0 = time.perf_counter(), time.process_time()
             for _ in range(loops[n]):
                 fns[n]()
-            cpu[n].append((time.process_time() - c0) / loops[n])
-            wall[n].append((time.perf_counter() - w0) / loops[n])
+            c_round[n] = time.process_time() - c0
+            w_round[n] = time.perf_counter() - w0
+        # A sample shorter than min_time (the first call was slower than the warm ones): more
+        # calls per sample, and the round is run again (at most twice), so every counted
+        # sample lasts min_time.
+        short = [n for n in names if min_time > 0 and c_round[n] < min_time]
+        if short and recalibrations < 2:
+            for n in short:
+                loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
+            recalibrations += 1
+            continue
+        for n in names:
+            cpu[n].append(c_round[n] / loops[n])
+            wall[n].append(w_round[n] / loops[n])
+        if hasattr(bar, "update"):
+            bar.update(1)
+    if hasattr(bar, "close"):
+        bar.close()
     out = Timings({n: float(np.median(v)) for n, v in cpu.items()})
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops
+    out.samples = cpu
     return out
 
 
@@ -390,6 +413,16 @@ def quadrant_plane(camera) -> str:
     return {0: "yz", 1: "zx", 2: "xy"}[int(np.argmax(np.abs(f)))]
 
 
+def screen_params(camera) -> dict:
+    """The quadrant scheme's parameters for plane="screen": the camera's eye, viewing direction
+    and up direction (tracer/csrc/accel_quadrant.c splits the screen seen from the eye)."""
+    f, _, u = camera.frame()
+    out = dict(plane="screen")
+    for name, vec in (("eye", camera.origin), ("forward", f), ("up", u)):
+        out.update({f"{name}_{c}": float(x) for c, x in zip("xyz", vec)})
+    return out
+
+
 def config_label(accel: str, params: dict) -> str:
     """'octree (paper, graph)' style names for tables and plots."""
     shown = [str(v) for k, v in params.items() if k not in ("plane",)]
@@ -441,14 +474,20 @@ def analytic_scene():
 
 def log_axes(ax, x: bool = True, y: bool = True):
     """Log scales, without the crowded minor tick labels when an axis spans more than a
-    decade (call after plotting)."""
-    from matplotlib.ticker import NullFormatter
+    decade, and with a few plainly written ticks when it spans less (where matplotlib would
+    label every minor tick in scientific notation, and the labels run into each other).
+    Call after plotting."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
     for on, axis, scale, lim in ((x, ax.xaxis, ax.set_xscale, ax.get_xlim),
                                  (y, ax.yaxis, ax.set_yscale, ax.get_ylim)):
         if on:
             scale("log")
             lo, hi = lim()
             if lo > 0 and hi / lo > 10:
+                axis.set_minor_formatter(NullFormatter())
+            elif lo > 0:
+                axis.set_major_locator(MaxNLocator(nbins=4))
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.4g}"))
                 axis.set_minor_formatter(NullFormatter())
 
 
@@ -523,3 +562,28 @@ def host() -> str:
     """The machine a task ran on (timing rows name it)."""
     import socket
     return socket.gethostname()
+
+
+# ---- timing hygiene ------------------------------------------------------------------------------
+MIN_SAMPLE_S = 0.2      # no headline time from a sample shorter than this
+
+
+def round_ratios(times: Timings, num: str, den: str) -> dict:
+    """The ratio times[num] / times[den] of an interleaved measurement, round by round (both
+    from the same round): its median, and its spread as the lowest and highest round."""
+    r = np.asarray(times.samples[num]) / np.maximum(np.asarray(times.samples[den]), 1e-12)
+    return dict(median=float(np.median(r)), lo=float(r.min()), hi=float(r.max()), rounds=len(r))
+
+
+def spread_verdict(lo: float, hi: float, threshold: float, above: str, below: str,
+                   shortest_s: float | None = None) -> str:
+    """`above` when a measured ratio's whole spread [lo, hi] lies above threshold, `below` when
+    it lies below, "not distinguishable" when the spread straddles it; and "not measured long
+    enough" when the shortest timed sample (shortest_s) is under MIN_SAMPLE_S."""
+    if shortest_s is not None and shortest_s < MIN_SAMPLE_S:
+        return f"not measured long enough (samples of {shortest_s:.2g} s < {MIN_SAMPLE_S} s)"
+    if lo > threshold:
+        return above
+    if hi < threshold:
+        return below
+    return "not distinguishable"

@@ -21,14 +21,15 @@ from tracer.imageio import write_image
 
 from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
-                     reference_renderer, six_spheres, subset, whitted_rays, write_results, save_figure)
+                     read_results_csv, reference_renderer, round_ratios, six_spheres, subset, whitted_rays,
+                     with_plane, write_results, save_figure)
 
 NAME = "primitives"
 PAPER_MIN = {("polygons", "octree"): 3800.0, ("analytic", "brute"): 70.0}   # estimated minutes
 PAPER_RATIO = 3800.0 / 70.0
 ACCELS = ["brute", "octree", "bvh", "grid", "quadrant"]
 
-QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, min_time=0.1,
+QUICK = dict(tessellate=400, width=96, height=72, max_depth=5, repeats=5, min_time=0.2,
              check_rays=1500, quality_size=(160, 120), quality_spp=4,
              sweep=[20, 80, 400, 2000, 20000], sweep_accels=["bvh", "octree"], sweep_repeats=1,
              quality=True)
@@ -49,18 +50,20 @@ def timing_table(cfg):
         check = BruteCheck(scene, O[pick], D[pick])
         for accel in ACCELS:
             key = f"{kind}/{accel}"
-            disagree = check.label(accel)
-            build = scene.build(accel)
+            p = with_plane(accel, {}, camera)     # the quadrant scheme: the plane facing the camera
+            disagree = check.label(accel, **p)
+            build = scene.build(accel, **p)
             stats = {}
             c0 = time.process_time()
             images[key] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
-                                    threads=TIMING_THREADS, progress=False)
+                                    threads=TIMING_THREADS, progress=False, **p)
             first[key] = time.process_time() - c0
-            fns[key] = (lambda s=scene, c=camera, a=accel:
+            fns[key] = (lambda s=scene, c=camera, a=accel, p=p:
                         tr.render(s, c, w, h, max_depth=depth, accel=a, threads=TIMING_THREADS,
-                                  progress=False))
+                                  progress=False, **p))
             rc = ray_columns(stats)
-            rows.append(dict(primitive=kind, accel=accel, primitives=primitive_count(scene),
+            rows.append(dict(primitive=kind, accel=accel, plane=p.get("plane", ""),
+                             primitives=primitive_count(scene),
                              build_s=build["time"], rays=rc["rays"],
                              prims_tested_per_ray=rc["prims_tested_per_ray"],
                              hit_disagreements=disagree))
@@ -78,8 +81,13 @@ def timing_table(cfg):
         r["wrong_pixels_vs_brute"] = int(np.count_nonzero(
             np.any(np.abs(images[key] - images[f"{r['primitive']}/brute"]) > 1e-6, axis=-1)))
     t = {f"{r['primitive']}/{r['accel']}": r["render_s"] for r in rows}
+    tests = {f"{r['primitive']}/{r['accel']}": r["prims_tested_per_ray"] * r["rays"] for r in rows}
+    spread = round_ratios(times, "polygons/octree", "analytic/brute")
     ratios = [dict(comparison="octree + polygons / brute force + analytic spheres (the paper's 54x)",
-                   ours=t["polygons/octree"] / t["analytic/brute"], paper=PAPER_RATIO),
+                   ours=t["polygons/octree"] / t["analytic/brute"], paper=PAPER_RATIO,
+                   lo=spread["lo"], hi=spread["hi"],
+                   sample_s=min(times[k] * times.loops[k] for k in ("polygons/octree", "analytic/brute")),
+                   ours_tests=tests["polygons/octree"] / tests["analytic/brute"]),
               dict(comparison="brute force: polygons / analytic", ours=t["polygons/brute"] / t["analytic/brute"],
                    paper=""),
               dict(comparison="octree: polygons / analytic", ours=t["polygons/octree"] / t["analytic/octree"],
@@ -88,11 +96,21 @@ def timing_table(cfg):
               dict(comparison="bvh + polygons / brute force + analytic",
                    ours=t["polygons/bvh"] / t["analytic/brute"], paper=""),
               dict(comparison="brute force + polygons / octree + polygons (the octree's own speedup)",
-                   ours=t["polygons/brute"] / t["polygons/octree"], paper=4.5),
+                   ours=t["polygons/brute"] / t["polygons/octree"], paper=4.5,
+                   ours_tests=tests["polygons/brute"] / tests["polygons/octree"]),
               dict(comparison="brute force: polygons / analytic, divided by the paper's 4.5x octree speedup "
                               "(the 54x predicted for an octree as fast as the paper's)",
                    ours=t["polygons/brute"] / t["analytic/brute"] / 4.5, paper=PAPER_RATIO)]
     return rows, ratios
+
+
+def measured_weak_octree(out_dir):
+    """The section-3 ratio octree_strength measured at the octree setting closest to the paper's
+    4.5x (the first such row of that table), as a dict, or None when it has not been run."""
+    rows = read_results_csv("octree_strength", out_dir) or []
+    rows = [r for r in rows if r.get("section", "").startswith("The section-3 ratio")
+            and r.get("setting", "").startswith("near")]
+    return rows[0] if rows else None
 
 
 def _crop_box(camera, w, h, center, radius):
@@ -243,9 +261,21 @@ def run(quick: bool, out_dir: Path, **overrides) -> None:
     qrows, sweep, note = quality(cfg, out_dir)
     ours = ratios[0]["ours"]
     poly = next(r for r in rows if r["primitive"] == "polygons")
+    weak = measured_weak_octree(out_dir)
+    if weak:
+        ratios.append(dict(comparison=f"the 54x measured with an octree as weak as the paper's (max_objects="
+                                      f"{weak['max_objects']}, max_depth={weak['max_depth']}: "
+                                      f"{float(weak['octree_speedup_time']):.1f}x over brute force), in time "
+                                      f"(octree_strength.md)", ours=float(weak["ratio_time"]), paper=PAPER_RATIO))
+        ratios.append(dict(comparison="the same, in primitive tests (octree_strength.md)",
+                           ours=float(weak["ratio_tests"]), paper=PAPER_RATIO))
+        weak_text = (f"{float(weak['ratio_time']):.0f}x in time and {float(weak['ratio_tests']):.0f}x in tests "
+                     f"measured with an octree as weak as the paper's (octree_strength)")
+    else:
+        weak_text = (f"{ratios[6]['ours']:.0f}x predicted for an octree only 4.5x faster than brute force; "
+                     f"octree_strength not run")
     headline = (f"octree + {poly['primitives'] - 2} polygons takes {ours:.1f}x the time of brute force "
-                f"+ 6 analytic spheres (paper: 3800 min / 70 min = {PAPER_RATIO:.0f}x; {ratios[6]['ours']:.0f}x "
-                f"with an octree only 4.5x faster than brute force, as the paper's)")
+                f"+ 6 analytic spheres (paper: 3800 min / 70 min = {PAPER_RATIO:.0f}x; {weak_text})")
     if qrows:
         headline += (f"; CIEDE2000 mean vs Mitsuba: analytic {qrows[0]['de2000_mean']:.3f}, "
                      f"polygons {qrows[1]['de2000_mean']:.2f}")
@@ -261,12 +291,17 @@ interleaved rounds after an untimed render; every configuration's hits were firs
 against brute force on {cfg['check_rays']} of its render's rays (`hit_disagreements`), and its
 image against brute force's (`wrong_pixels_vs_brute`).
 
+In the second table `ours` is the ratio of times, `lo`..`hi` its lowest and highest
+interleaved round, `sample_s` the shortest timed sample, `ours_tests` the same ratio in
+primitive tests (deterministic: the ratio on a machine where intersection tests dominate).
+
 The paper's times were *estimates* for its 1989 machine and scene (not stated); only their
 ratio (54x) is comparable. Ours is much smaller because our octree is much faster than the
 paper's: over 2400 polygons it tests a few dozen triangles per ray, {ratios[5]['ours']:.0f}x fewer
 seconds than brute force where the paper's octree gained 4.5x. Brute force itself pays
 {ratios[1]['ours']:.0f}x for the polygons; divided by the paper's 4.5x, that predicts
-{ratios[6]['ours']:.0f}x, the paper's order of magnitude (last row of the second table).
+{ratios[6]['ours']:.0f}x. Measured, not predicted: {weak_text} (the last rows of the second
+table; octree_strength.md sweeps the octree's max_objects and max_depth to find such settings).
 
 Image quality: renders at {cfg['quality_size'][0]}x{cfg['quality_size'][1]}, {cfg['quality_spp']} spp,
 max_depth={cfg['max_depth']},
@@ -279,11 +314,12 @@ accelerators first checked against brute force on the rays of a 16x12 render
 ![faceting](primitives_faceting.png)
 ![sweep](primitives_sweep.png)
 """
-    cols = ["primitive", "accel", "primitives", "build_s", "rays", "prims_tested_per_ray", "render_s",
+    cols = ["primitive", "accel", "plane", "primitives", "build_s", "rays", "prims_tested_per_ray", "render_s",
             "wall_s", "time_over_brute_analytic", "speedup_over_brute_same_primitive", "paper_minutes",
             "hit_disagreements", "wrong_pixels_vs_brute"]
     sections = [("Render time by primitive and accelerator", rows, cols),
-                ("The paper's comparison and the others", ratios, ["comparison", "ours", "paper"])]
+                ("The paper's comparison and the others", ratios,
+                 ["comparison", "ours", "lo", "hi", "sample_s", "ours_tests", "paper"])]
     if qrows:
         sections.append(("Image quality against Mitsuba's analytic render", qrows,
                          ["image", "primitives", "de2000_mean", "de2000_p99", "de2000_max",

@@ -16,10 +16,11 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config, configurations,
-                     host, image_error, interleaved_medians, log_axes, paper_scene, plot_pareto_series,
-                     primitive_count, progress, pyplot, run_tasks, save_figure, six_spheres, special,
-                     subset, whitted_rays, with_plane, write_results, wrong_pixels)
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
+                     configurations, host, image_error, interleaved_medians, log_axes, paper_scene,
+                     plot_pareto_series, primitive_count, progress, pyplot, round_ratios, run_tasks,
+                     save_figure, six_spheres, special, subset, whitted_rays, with_plane, write_results,
+                     wrong_pixels)
 
 NAME = "tradeoffs"
 QUICK = dict(tessellate=400, ray_size=(64, 48), repeats=3, min_time=0.05, check_rays=1000,
@@ -83,7 +84,7 @@ def precision(cfg):
             key = f"{accel} {prec}"
             fns[key] = (lambda a=accel, p=prec, o=o, d=d, kw=params:
                         scene.intersect(o, d, accel=a, precision=p, threads=TIMING_THREADS, **kw))
-            rows.append(dict(accel=accel, precision=prec, rays=len(o),
+            rows.append(dict(accel=accel, plane=params.get("plane", ""), precision=prec, rays=len(o),
                              vs_embree_hit_miss=e["hit_miss"], vs_embree_prim=e["prim"],
                              vs_embree_ties=e["hit_miss_ties"] + e["prim_ties"],
                              vs_embree_t_err_max=e["t_err_max"],
@@ -223,15 +224,17 @@ def stop_rule_scene(cfg, sname):
     for a in tr.accelerators():
         if "stop_rule" in tr.accelerator_params(a):
             configs += ([(a, dict(max_objects=m)) for m in cfg["stop_max_objects"]] if a == "octree"
-                        else [(a, {})])
+                        else [(a, with_plane(a, {}, camera))])      # the quadrant: the plane facing the camera
     rows = []
     O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
     check = BruteCheck(scene, O, D)
-    fns, imgs = {}, {}
+    fns, imgs, tests = {}, {}, {}
     for accel, p in configs:
         for rule in ("exact", "paper"):
             key = (accel, tuple(p.items()), rule)
-            imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, **p)
+            st = {}
+            imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, stats=st, **p)
+            tests[key] = int(st["prims_tested"])
             fns[key] = (lambda a=accel, p=p, rule=rule:
                         _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
     times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
@@ -239,8 +242,16 @@ def stop_rule_scene(cfg, sname):
     for accel, p in configs:
         k = tuple(p.items())
         te, tp = times[(accel, k, "exact")], times[(accel, k, "paper")]
-        rows.append(dict(scene=sname, accel=accel, max_objects=p.get("max_objects", ""),
-                         exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - tp / te),
+        r = round_ratios(times, (accel, k, "paper"), (accel, k, "exact"))
+        lo, hi = 100 * (1 - r["hi"]), 100 * (1 - r["lo"])
+        short = min(times[key] * times.loops[key] for key in ((accel, k, "exact"), (accel, k, "paper")))
+        rows.append(dict(scene=sname, accel=accel, plane=p.get("plane", ""), max_objects=p.get("max_objects", ""),
+                         exact_s=te, paper_s=tp, time_saved_pct=100 * (1 - r["median"]),
+                         time_saved_lo=lo, time_saved_hi=hi, sample_s=short,
+                         time_verdict=("not measured long enough" if short < MIN_SAMPLE_S else
+                                       "not distinguishable" if lo <= 0 <= hi else
+                                       "saves time" if lo > 0 else "costs time"),
+                         tests_saved_pct=100 * (1 - tests[(accel, k, "paper")] / max(tests[(accel, k, "exact")], 1)),
                          wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
                          wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
                          pixels=cfg["render_size"][0] * cfg["render_size"][1],
@@ -249,24 +260,37 @@ def stop_rule_scene(cfg, sname):
 
 
 def plot_stop(rows, path):
+    """Per scene, one line per structure: its render time under the exact rule and under the
+    paper's, joined, with the paper rule's wrong pixels written beside it (one row each, so
+    that no label runs into another)."""
     plt = pyplot()
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.6), squeeze=False)
+    n = max(sum(r["scene"] == s for r in rows) for s in scenes)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 1.2 + 0.42 * n), squeeze=False)
     for ax, sname in zip(axes[0], scenes):
         pts = [r for r in rows if r["scene"] == sname]
-        name = [f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}" for r in pts]
-        plot_pareto_series(ax, [([r["exact_s"] for r in pts], [0.5] * len(pts), [n + " exact" for n in name],
-                                 "C0", "stop_rule='exact'"),
-                                ([r["paper_s"] for r in pts], [r["wrong_pixels"] + 0.5 for r in pts],
-                                 [n + " paper" for n in name], "C3", "stop_rule='paper'")])
-        log_axes(ax)
+        names = [f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}" for r in pts]
+        y = np.arange(len(pts))
+        for yi, r in zip(y, pts):
+            ax.plot([r["exact_s"], r["paper_s"]], [yi, yi], color="0.6", lw=1, zorder=1)
+            ax.annotate(f"{r['wrong_pixels']} px wrong", (max(r["exact_s"], r["paper_s"]), yi),
+                        textcoords="offset points", xytext=(6, -3), fontsize=7,
+                        color="C3" if r["wrong_pixels"] else "0.3")
+        ax.scatter([r["exact_s"] for r in pts], y, color="C0", s=22, zorder=3, label="stop_rule='exact'")
+        ax.scatter([r["paper_s"] for r in pts], y, color="C3", s=22, zorder=3, label="stop_rule='paper'")
+        ax.set_yticks(y)
+        ax.set_yticklabels(names, fontsize=8)
+        ax.set_ylim(len(pts) - 0.5, -0.5)
+        log_axes(ax, y=False)
+        lo, hi = ax.get_xlim()
+        ax.set_xlim(lo, hi * (hi / lo) ** 0.35)          # room for the labels on the right
+        log_axes(ax, y=False)
         ax.set_xlabel("render time (CPU s, one thread)")
-        ax.set_ylabel("wrong pixels + 0.5")
         ax.set_title(sname, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("The paper's stop rule: time against wrong pixels (labels: structure, max_objects; "
-                 "ringed: Pareto front)", fontsize=10)
+        ax.grid(True, axis="x", which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("The paper's stop rule against the exact one: render time, and the pixels it gets wrong",
+                 fontsize=10)
     save_figure(fig, path)
 
 
@@ -343,7 +367,7 @@ def depth_sweep(cfg):
 def plot_images(sets, path):
     """Three panels of time against CIEDE2000 mean, each with its Pareto front."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.8))
     tess, spp, depth = sets
     series = []
     for i, a in enumerate(("bvh", "octree")):
@@ -370,7 +394,8 @@ def plot_images(sets, path):
         ax.set_xlabel("render time (CPU s, one thread)")
         ax.set_ylabel("CIEDE2000 mean against the reference")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        # Below the axes, not over the points.
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     save_figure(fig, path)
 
 
@@ -431,6 +456,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     best_oct = min(octs, key=lambda r: r["us_per_ray"])
     default = next((r for r in octs if r["max_objects"] == 8 and r["max_depth"] == 10), None)
     saved = [r["time_saved_pct"] for r in stops]
+    tests_saved = [r["tests_saved_pct"] for r in stops]
+    decided = [r for r in stops if r["time_verdict"] in ("saves time", "costs time")]
     p32 = {r["accel"]: r for r in prec if r["precision"] == "float32"}
     headline = ""
     if p32:
@@ -442,8 +469,12 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         headline += (f"octree fastest at max_objects={best_oct['max_objects']}, max_depth={best_oct['max_depth']} "
                      f"({default['us_per_ray'] / best_oct['us_per_ray']:.2f}x faster than the defaults, "
                      f"{best_oct['memory_KB'] / default['memory_KB']:.1f}x their memory); ")
-    headline += (f"the paper's stop rule saves {np.median(saved):.0f}% of the time (median) for up to "
-                 f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}")
+    headline += (f"the paper's stop rule saves {np.median(tests_saved):.0f}% of the primitive tests (median; "
+                 f"{min(tests_saved):.0f}..{max(tests_saved):.0f}%) for up to "
+                 f"{max(r['wrong_pixels'] for r in stops)} wrong pixels of {stops[0]['pixels']}; its time saving "
+                 + (f"is decided in {len(decided)} of {len(stops)} rows (median there "
+                    f"{np.median([r['time_saved_pct'] for r in decided]):.0f}%)" if decided else
+                    f"is not distinguishable from noise in any row (median {np.median(saved):.0f}%)"))
     text = f"""
 Every table marks its Pareto front (`pareto` = yes: no other row is both faster and better;
 the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds
@@ -470,7 +501,11 @@ the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} inter
   stop_rule="exact" and "paper"; `wrong_rays` = rays of the render's first two generations whose
   hit differs from brute force's under the paper's rule, `wrong_pixels` = pixels that differ
   from the exact rule's image; `pareto` = the rules whose (time, wrong pixels) point is on the
-  scene's Pareto front. Savings of a few percent either way are this machine's noise: the
+  scene's Pareto front. `tests_saved_pct` (deterministic) is the share of primitive tests the
+  paper's rule saves; `time_saved_pct` the time saved, median of the rounds, with its spread
+  `time_saved_lo`..`time_saved_hi`; `time_verdict` says "not distinguishable" when the spread
+  contains 0, "not measured long enough" when a sample lasted under 0.2 s. Savings of a few
+  percent either way are this machine's noise: the
   octrees of 32 and 128 objects per leaf over the 8 analytic primitives are the same single
   leaf, and both rules do the same work there. [plot](tradeoffs_stop_rule.png)
 - **Tessellation level** ({tlabel}): each shape as a mesh of about N triangles, rendered

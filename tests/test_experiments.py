@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import tracer as tr
-from experiments import bench_core, claims, common, index, primitives, speedup, tradeoffs
+from experiments import (bench_core, claims, common, cost_model, graph1, index, octree_strength,
+                         primitives, quadrant_planes, speedup, tradeoffs)
 from experiments.__main__ import EXPERIMENTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,10 +31,13 @@ TINY = {
     "speedup": dict(tessellate=30, width=12, height=9, repeats=1, check_rays=150, min_time=0.0,
                     scaling_n=[100, 1000], scaling_size=(10, 8), scaling_budget=2e4, scaling_repeats=1,
                     scaling_check=40),
+    "octree_strength": dict(tessellate=30, width=12, height=9, max_objects=[1, 8, "N"], max_depths=[1, 3, 10],
+                            repeats=2, min_time=0.0, check_rays=100, ratio_settings=2),
     "primitives": dict(tessellate=40, width=12, height=9, repeats=1, min_time=0.0, check_rays=150,
                        quality=False),
     "claims": dict(tessellate=30, width=12, height=9, probe_rays=500, repeats=1, min_time=0.0,
-                   res_size=(8, 6), depths=[1, 3], n_spheres=[8, 50], literal_max_depth=4),
+                   res_size=(8, 6), res_repeats=2, res_min_time=0.0, depths=[1, 3], n_spheres=[8, 50],
+                   literal_max_depth=4, kind_size=(8, 6)),
     "tradeoffs": dict(tessellate=30, ray_size=(10, 8), repeats=1, min_time=0.0, check_rays=100,
                       brute_rays=100, max_objects=[2, 8], max_depths=[3, 6], stop_max_objects=[8],
                       render_size=(10, 8), stop_min_time=0.0, tess_levels=[20, 80], image_size=(16, 12),
@@ -84,10 +88,13 @@ def results(tmp_path_factory):
 
 
 def test_runner_lists_every_experiment_with_the_index_last():
-    for name in ("speedup", "primitives", "claims", "tradeoffs", "validation", "index"):
+    for name in ("speedup", "graph1", "quadrant_planes", "octree_strength", "cost_model", "primitives", "claims",
+                 "tradeoffs", "validation", "index"):
         assert name in EXPERIMENTS, f"{name} is not registered in experiments/__main__.py"
     assert list(EXPERIMENTS)[-1] == "index"
     assert list(EXPERIMENTS).index("validation") == len(EXPERIMENTS) - 2
+    # primitives cites the 54x that octree_strength measured.
+    assert list(EXPERIMENTS).index("octree_strength") < list(EXPERIMENTS).index("primitives")
 
 
 def test_unknown_parameter_is_an_error_naming_the_valid_ones():
@@ -122,6 +129,123 @@ def test_speedup(results):
     assert common.HEADLINE in (results / "speedup.md").read_text()
 
 
+def test_octree_strength(results):
+    octree_strength.run(True, results, **TINY["octree_strength"])
+    assert_header(results / "octree_strength.md")
+    rows = read_csv(results / "octree_strength.csv")
+    sweep = section(rows, "Octree settings")
+    assert {(r["scene"], r["max_objects"] if r["max_objects"] in ("1", "8") else "N", r["max_depth"])
+            for r in sweep} == {(s, m, d) for s in octree_strength.SCENES for m in ("1", "8", "N")
+                                for d in ("1", "3", "10")}
+    assert_positive(sweep, "speedup_time", "octree_strength")
+    assert_positive(sweep, "speedup_tests", "octree_strength")
+    assert_checked(sweep, "hit_disagreements", "octree_strength")
+    assert all(int(r["wrong_pixels"]) == 0 for r in sweep)
+    for r in sweep:
+        assert float(r["speedup_lo"]) <= float(r["speedup_time"]) <= float(r["speedup_hi"]), r
+        # max_objects = N: one leaf, every primitive tested by every ray that enters it.
+        if r["max_objects"] == r["primitives"]:
+            assert int(r["leaves"]) == 1 and float(r["speedup_tests"]) < 1.5, r
+        assert r["near_4_5x"] == ", ".join(k for k in ("time", "tests")
+                                           if octree_strength.near(float(r[f"speedup_{k}"]))), r
+    ratio = section(rows, "The section-3 ratio")
+    marked = {(r["max_objects"], r["max_depth"]) for r in sweep if r["near_4_5x"]}
+    weak = [r for r in ratio if r["setting"].startswith("near 4.5x")]
+    assert 0 < len(weak) <= 2 and {(r["max_objects"], r["max_depth"]) for r in weak} <= marked
+    assert (ratio[-1]["setting"], ratio[-1]["max_objects"], ratio[-1]["max_depth"]) == ("the defaults", "8", "10")
+    assert_positive(ratio, "ratio_time", "octree_strength ratio")
+    assert_positive(ratio, "ratio_tests", "octree_strength ratio")
+    assert all(int(r["wrong_pixels_octree"]) == 0 for r in ratio)
+    assert (results / "octree_strength.png").stat().st_size > 1000
+    assert (results / "octree_strength_ratio.png").stat().st_size > 1000
+
+
+def test_octree_strength_picks_the_settings_closest_to_the_paper():
+    rows = [dict(max_objects=m, max_depth=d, speedup_time=t, speedup_tests=k)
+            for m, d, t, k in ((1, 10, 30.0, 90.0), (256, 10, 5.0, 9.0), (8, 2, 3.0, 4.4), (64, 1, 9.0, 20.0))]
+    assert octree_strength.pick_settings(rows, 5) == [(8, 2), (256, 10)]
+    assert octree_strength.pick_settings(rows, 1) == [(8, 2)]
+
+
+def test_quadrant_planes(tmp_path):
+    quadrant_planes.run(True, tmp_path, tessellate=30, width=12, height=9, repeats=2, min_time=0.0, check_rays=100)
+    assert_header(tmp_path / "quadrant_planes.md")
+    rows = section(read_csv(tmp_path / "quadrant_planes.csv"), "Speedup over brute force by projection plane")
+    assert [(r["scene"], r["plane"]) for r in rows] == [(s, p) for s in quadrant_planes.SCENES
+                                                         for p in quadrant_planes.PLANES]
+    # Exact on every plane; the rule picks one plane per scene, the one facing the camera.
+    assert_checked(rows, "hit_disagreements", "quadrant_planes")
+    assert all(int(r["wrong_pixels"]) == 0 for r in rows)
+    assert [r["plane"] for r in rows if r["rule"] == "yes"] == ["zx", "xy"]
+    assert_positive(rows, "speedup_tests", "quadrant_planes")
+    assert_positive(rows, "speedup_time", "quadrant_planes")
+    # plane="screen": every camera ray stays in one wedge.
+    assert all(float(r["primary_cells_per_ray"]) <= 1 for r in rows if r["plane"] == "screen")
+    assert any(float(r["primary_cells_per_ray"]) > 1 for r in rows if r["plane"] != "screen")
+    assert (tmp_path / "quadrant_planes.png").stat().st_size > 1000
+
+
+def test_graph1(tmp_path):
+    graph1.run(True, tmp_path, levels=[20, 60], brute_s=0.0, max_width=16, repeats=2, min_time=0.0, check_rays=50)
+    assert_header(tmp_path / "graph1.md")
+    rows = section(read_csv(tmp_path / "graph1.csv"), "Speedup over brute force")
+    assert {(r["scene"], r["per_shape"], r["accel"]) for r in rows} == {
+        (s, n, a) for s in graph1.SCENES for n in ("20", "60") for a in ("quadrant", "octree")}
+    assert_positive(rows, "speedup_time", "graph1")
+    assert_positive(rows, "speedup_tests", "graph1")
+    assert_checked(rows, "hit_disagreements", "graph1")
+    assert all(int(r["wrong_pixels"]) == 0 for r in rows)
+    assert [r["plane"] for r in rows if r["accel"] == "quadrant"] == ["zx", "zx", "xy", "xy"]
+    # The octree's advantage in tests grows with the polygons (a deterministic count).
+    for s in graph1.SCENES:
+        octs = sorted((r for r in rows if r["scene"] == s and r["accel"] == "octree"), key=lambda r: int(r["primitives"]))
+        assert float(octs[0]["speedup_tests"]) < float(octs[-1]["speedup_tests"]), octs
+    assert (tmp_path / "graph1.png").stat().st_size > 1000
+
+
+def test_cost_model(tmp_path):
+    cost_model.run(True, tmp_path, scenes=["paper scene, 50 triangles a shape", "30 spheres", "20 superellipsoids"],
+                   sizes=[(8, 6), (12, 9), (16, 12)], repeats=1, min_time=0.0, check_rays=50)
+    assert_header(tmp_path / "cost_model.md")
+    rows = read_csv(tmp_path / "cost_model.csv")
+    models = section(rows, "Models")
+    assert [r["accel"] for r in models] == list(cost_model.ACCELS)
+    assert all(int(r["held_out_rows"]) == 3 and int(r["fit_rows"]) == 6 for r in models)
+    renders = section(rows, "Renders")
+    assert len(renders) == 3 * 3 * len(cost_model.ACCELS)
+    assert_positive(renders, "render_s", "cost_model")
+    assert_checked(renders, "hit_disagreements", "cost_model")
+    sp = section(rows, "Speedups")
+    assert {r["accel"] for r in sp} == set(cost_model.ACCELS) - {"brute"}
+    assert_positive(sp, "speedup_tests", "cost_model")
+    parts = section(rows, "Time breakdown")
+    assert len(parts) == 3 * len(cost_model.ACCELS) and {r["size"] for r in parts} == {"16x12"}
+    for r in parts:
+        assert sum(float(r[f"{k}_share"]) for k in ("rays", "tests", "nodes")) == pytest.approx(1, abs=1e-3), r
+    assert (tmp_path / "cost_model.png").stat().st_size > 1000
+    assert (tmp_path / "cost_model_breakdown.png").stat().st_size > 1000
+
+
+def test_cost_model_fit_recovers_known_costs():
+    # Renders whose times follow the model exactly: the fit finds the costs and predicts the
+    # held-out rows without error.
+    rng = np.random.default_rng(3)
+    rows = []
+    for accel in cost_model.ACCELS:
+        for i in range(9):
+            kind = cost_model.KINDS[i // 3]          # three "sizes" of each kind, as the scenes are
+            r = dict(accel=accel, kind=kind, rays=int(rng.integers(1000, 9000)),
+                     tests=int(rng.integers(1000, 90000)), nodes=int(rng.integers(0, 50000)))
+            b = {"triangle": 20e-9, "sphere": 40e-9, "superellipsoid": 300e-9}[kind]
+            r["render_s"] = 500e-9 * r["rays"] + b * r["tests"] + (0 if accel == "brute" else 5e-9 * r["nodes"])
+            rows.append(r)
+    models = cost_model.fit(rows)
+    for accel, m in models.items():
+        assert m["b_ns_per_superellipsoid_test"] == pytest.approx(300, rel=1e-6), m
+        assert m["a_ns_per_ray"] == pytest.approx(500, rel=1e-6), m
+        assert m["held_out_error_max"] < 1e-9, m
+
+
 def test_primitives(results):
     primitives.run(True, results, **TINY["primitives"])
     assert_header(results / "primitives.md")
@@ -136,6 +260,14 @@ def test_primitives(results):
     ratios = section(rows, "The paper's comparison")
     assert_positive(ratios, "ours", "primitives ratios")
     assert float(ratios[0]["paper"]) == pytest.approx(3800 / 70, rel=1e-3)
+    # It cites the 54x octree_strength measured (run just before, into the same folder).
+    weak = section(rows, "The paper's comparison")
+    measured = [r for r in weak if "measured with an octree as weak" in r["comparison"]]
+    strength = section(read_csv(results / "octree_strength.csv"), "The section-3 ratio")
+    assert len(measured) == 1 and float(measured[0]["ours"]) == pytest.approx(float(strength[0]["ratio_time"]),
+                                                                               rel=1e-2)
+    assert strength[0]["setting"].startswith("near 4.5x")
+    assert "measured with an octree as weak as the paper's" in (results / "primitives.md").read_text()
 
 
 @pytest.mark.reference
@@ -168,10 +300,12 @@ def test_claims(results):
         assert col in table[0]
     assert len(table) >= 10
     for r in table:
-        assert r["verdict"].startswith(("holds", "does not hold")), r
+        assert r["verdict"].startswith(("holds", "does not hold", "not distinguishable",
+                                        "not measured long enough")), r
     said = " ".join(r["paper_says"] for r in table)
     for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
-                  "need not be tested", "decision table"):
+                  "need not be tested", "decision table", "faster than their tessellation (superellipsoids)",
+                  "costs about as much as one with a polygon"):
         assert words in said, f"no claim row for {words!r}"
     octs = section(rows, "Octants per ray")
     counts = [sum(int(r[f"siblings_{k}"]) for k in range(5)) for r in octs]
@@ -206,6 +340,10 @@ def test_tradeoffs(results):
     stops = section(rows, "Stop rule")
     assert_positive(stops, "exact_s", "tradeoffs stop rule")
     assert all(int(r["exact_wrong_rays"]) == 0 for r in stops), stops
+    assert {r["time_verdict"] for r in stops} <= {"saves time", "costs time", "not distinguishable",
+                                                  "not measured long enough"}
+    assert all(float(r["time_saved_lo"]) <= float(r["time_saved_pct"]) <= float(r["time_saved_hi"]) for r in stops)
+    assert all(r["plane"] == "zx" for r in stops if r["accel"] == "quadrant" and r["scene"].startswith("paper"))
     for name in ("Tessellation level", "Samples per pixel", "Depth of the ray tree"):
         part = section(rows, name)
         assert_positive(part, "render_s", f"tradeoffs {name}")
@@ -241,6 +379,26 @@ def test_speedup_verdicts():
     assert claims.speedup_verdict(20.0, 4.5).startswith("holds only as a lower bound")
     assert claims.speedup_verdict(0.8, 1.5) == "does not hold"
     assert claims.speedup_verdict(2.0, 54.3).startswith("does not hold")
+    # The rounds' spread decides whether the timing can give a verdict at all.
+    assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9) == "holds"
+    assert claims.speedup_verdict(1.6, 1.5, lo=0.9, hi=1.9).startswith("not distinguishable")
+    assert claims.speedup_verdict(6.5, 4.5, lo=6.0, hi=7.0).startswith("not distinguishable")
+    assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9, sample_s=0.05).startswith("not measured long enough")
+
+
+def test_claims_verdicts_are_the_same_in_two_runs(tmp_path):
+    # Everything claims reads, run twice from scratch at a small size: the verdict column must not
+    # change (timings too short or too noisy to decide say so, the same way each time). The
+    # numbers a verdict quotes after its colon are measurements, and may differ.
+    verdicts = []
+    for run in ("first", "second"):
+        out = tmp_path / run
+        speedup.run(True, out, **TINY["speedup"])
+        primitives.run(True, out, **TINY["primitives"])
+        claims.run(True, out, **TINY["claims"])
+        verdicts.append([(r["paper_says"], claims.verdict_class(r["verdict"]))
+                         for r in section(read_csv(out / "claims.csv"), "Claims")])
+    assert verdicts[0] == verdicts[1]
 
 
 # ---- every registered accelerator ---------------------------------------------------------------
