@@ -48,6 +48,9 @@ LADDER = (100, 400, 1600, 6400, 25600)          # triangles per tessellated shap
 MIN_WEIGHTS = (1e-4, 1e-3, 1e-2, 0.05)
 SPP_LEVELS = (9, 4, 1)                           # when the scene leaves spp free (reference 16)
 FREE_SPP_REFERENCE = 16
+PROBE_RAYS = 30_000       # rays per shape-cost probe (about a millisecond per timing or more)
+PROBE_ROUNDS = 5          # interleaved rounds of a probe; medians
+MESH_MARGIN = 0.1         # a mesh replaces an analytic shape only when >10 % cheaper to trace
 # The accelerators' main parameters tried on the chosen state (others: their defaults).
 ACCEL_GRID = {"bvh": [{"leaf_size": n} for n in (2, 4, 8)],
               "grid": [{"resolution": r} for r in (0, 32, 64)],
@@ -291,28 +294,34 @@ class _Search:
 
     def probe(self, gid, shape, rays) -> float:
         """Predicted full-size seconds that geometry gid saves (< 0: costs) as the mesh `shape`
-        (N, smooth): the reference's primary rays that hit it (tiled to >= 10000), traced
-        against it alone, analytic and as the mesh, interleaved (bvh, best of 3 each), x
-        `rays`, the render's rays per pixel."""
+        (N, smooth): the reference's primary rays that hit it (tiled to >= PROBE_RAYS), traced
+        against it alone, analytic and as the mesh, in PROBE_ROUNDS interleaved rounds (bvh,
+        medians), x `rays`, the render's rays per pixel. A mesh must beat the analytic shape by
+        more than MESH_MARGIN to count as saving anything: where an expression exists it is
+        kept unless the mesh is clearly cheaper (timings within that margin are noise here)."""
         hit = self.ref_ids_full == gid
         if not hit.any():
             return 0.0
         O, D = self.camera.rays(*self.full)
         O, D = O.reshape(-1, 3)[hit], D.reshape(-1, 3)[hit]
-        reps = -(-10000 // len(O))
+        reps = -(-PROBE_RAYS // len(O))
         O, D = np.tile(O, (reps, 1)), np.tile(D, (reps, 1))
         analytic = Scene()
         analytic._add(self.scene.geometries[gid])
         mesh = variant(analytic, {0: shape})
         times = {}
-        for _ in range(3):
+        for alone in (analytic, mesh):
+            alone.build("bvh")
+        for _ in range(PROBE_ROUNDS):
             for name, alone in (("analytic", analytic), ("mesh", mesh)):
-                alone.build("bvh")
                 t0 = time.perf_counter()
                 alone.intersect(O, D, accel="bvh", threads=self.threads)
                 times.setdefault(name, []).append(time.perf_counter() - t0)
         self.counts["probes"] += 1
-        return (min(times["analytic"]) - min(times["mesh"])) / len(O) * int(hit.sum()) * rays
+        t_analytic, t_mesh = np.median(times["analytic"]), np.median(times["mesh"])
+        if t_mesh > (1 - MESH_MARGIN) * t_analytic:
+            t_mesh = max(t_mesh, t_analytic)      # not clearly cheaper: saves nothing
+        return (t_analytic - t_mesh) / len(O) * int(hit.sum()) * rays
 
 
 def _check_args(scene, camera, width, height, max_error, metric, budget_s, margin, spp):
