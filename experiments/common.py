@@ -575,6 +575,13 @@ def round_ratios(times: Timings, num: str, den: str) -> dict:
     return dict(median=float(np.median(r)), lo=float(r.min()), hi=float(r.max()), rounds=len(r))
 
 
+def short_sample_caveat(samples_s) -> str:
+    """" (samples of X s < 0.2 s: indicative)" for a headline whose shortest timed sample is
+    under MIN_SAMPLE_S, else ""."""
+    short = min(samples_s)
+    return "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
+
+
 def spread_verdict(lo: float, hi: float, threshold: float, above: str, below: str,
                    shortest_s: float | None = None) -> str:
     """`above` when a measured ratio's whole spread [lo, hi] lies above threshold, `below` when

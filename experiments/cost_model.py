@@ -25,7 +25,7 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
                      run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane, write_results)
 
@@ -220,8 +220,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     plot_breakdown(parts, out_dir / f"{NAME}_breakdown.png")
     worst = max(models.values(), key=lambda m: m["held_out_error_mean"])
     b = models["brute"]
-    short = min(r["sample_s"] for r in rows)
-    caveat = "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
+    caveat = short_sample_caveat(r["sample_s"] for r in rows)
     headline = (f"held-out prediction error, mean over each accelerator's held-out renders: "
                 + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
                 + f" (target {TARGET:.0%}: "

@@ -19,7 +19,7 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
                      round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane,
                      write_results, wrong_pixels)
@@ -127,8 +127,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             parts.append(f"{scene}, {accel}: {rs[0]['speedup_time']:.1f}x..{rs[-1]['speedup_time']:.1f}x in time "
                          f"({rs[0]['speedup_tests']:.1f}x..{rs[-1]['speedup_tests']:.1f}x in tests) over "
                          f"{rs[0]['primitives']}..{rs[-1]['primitives']} polygons")
-    short = min(r["sample_s"] for r in rows)
-    caveat = "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
+    caveat = short_sample_caveat(r["sample_s"] for r in rows)
     headline = "; ".join(parts) + f" (paper: quadrant 1.5x, octree 4.5x){caveat}"
     text = f"""
 Scenes: the paper scene (tracer.shapes.paper_scene) and the six spheres of

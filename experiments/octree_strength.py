@@ -27,7 +27,7 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
                      round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays,
                      write_results, wrong_pixels)
@@ -229,8 +229,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     if ratios:
         plot_ratio(ratios, out_dir / f"{NAME}_ratio.png")
     default = {r["scene"]: r for r in rows if (r["max_objects"], r["max_depth"]) == DEFAULT}
-    short = min([r["sample_s"] for r in rows] + [r["sample_s"] for r in ratios])
-    caveat = "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
+    caveat = short_sample_caveat([r["sample_s"] for r in rows] + [r["sample_s"] for r in ratios])
     weak = [r for r in ratios if r["setting"].startswith("near")]
     if weak:
         r0 = weak[0]

@@ -20,7 +20,7 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
                      interleaved_medians, paper_scene, primitive_count, pyplot, quadrant_plane, ray_columns,
                      round_ratios, run_tasks, save_figure, screen_params, six_spheres, subset, whitted_rays,
                      write_results, wrong_pixels)
@@ -133,8 +133,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         parts.append(f"{scene}: the rule's {rule['plane']} {rule['speedup_time']:.2f}x in time "
                      f"({rule['speedup_tests']:.2f}x in tests), screen {scr['speedup_time']:.2f}x "
                      f"({scr['speedup_tests']:.2f}x), fewest tests on {best['plane']}")
-    short = min(r["sample_s"] for r in rows)
-    caveat = "" if short >= MIN_SAMPLE_S else f" (samples of {short:.2g} s < {MIN_SAMPLE_S} s: indicative)"
+    caveat = short_sample_caveat(r["sample_s"] for r in rows)
     headline = "; ".join(parts) + f" (paper: {PAPER}x){caveat}"
     text = f"""
 The rule every experiment uses for the quadrant scheme (experiments.common.quadrant_plane): the

@@ -27,27 +27,35 @@ static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, 
 #define TRIANGLE_TINY ((real)(TR_PRECISION == 32 ? 0x1p-102 : 0x1p-969))
 static inline int triangle_in_range(real x) { return fabs(x) >= TRIANGLE_TINY && fabs(x) <= REAL_MAX; }
 
-TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
+/* The sheared vertices' edge functions U, V, W (Woop, Benthin & Wald 2013), A, B, C being the
+ * vertices relative to the ray origin; 0 when their signs differ (the ray misses). */
+static inline int triangle_edges(const real *A, const real *B, const real *C, const tr_ray *r,
+                                 real *U, real *V, real *W) {
     const int kx = r->kx, ky = r->ky, kz = r->kz;
-    /* Translate the vertices to the ray origin, then permute and shear them. */
-    real A[3], B[3], C[3];
-    sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
     const real Ax = A[kx] - r->Sx * A[kz], Ay = A[ky] - r->Sy * A[kz];
     const real Bx = B[kx] - r->Sx * B[kz], By = B[ky] - r->Sy * B[kz];
     const real Cx = C[kx] - r->Sx * C[kz], Cy = C[ky] - r->Sy * C[kz];
-    /* Scaled barycentrics: the edge functions. */
-    real U = Cx * By - Cy * Bx;
-    real V = Ax * Cy - Ay * Cx;
-    real W = Bx * Ay - By * Ax;
+    *U = Cx * By - Cy * Bx;
+    *V = Ax * Cy - Ay * Cx;
+    *W = Bx * Ay - By * Ax;
 #if TR_PRECISION == 32
     /* An edge function of exactly 0 may be a rounding artefact: redo it in double. */
-    if (U == 0 || V == 0 || W == 0) {
-        U = (real)((double)Cx * By - (double)Cy * Bx);
-        V = (real)((double)Ax * Cy - (double)Ay * Cx);
-        W = (real)((double)Bx * Ay - (double)By * Ax);
+    if (*U == 0 || *V == 0 || *W == 0) {
+        *U = (real)((double)Cx * By - (double)Cy * Bx);
+        *V = (real)((double)Ax * Cy - (double)Ay * Cx);
+        *W = (real)((double)Bx * Ay - (double)By * Ax);
     }
 #endif
-    if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
+    return !((*U < 0 || *V < 0 || *W < 0) && (*U > 0 || *V > 0 || *W > 0));
+}
+
+TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
+    const int kz = r->kz;
+    /* Translate the vertices to the ray origin, then permute and shear them. */
+    real A[3], B[3], C[3];
+    sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
+    real U, V, W;
+    if (!triangle_edges(A, B, C, r, &U, &V, &W)) return 0;
     const real det = U + V + W;
     /* The edge functions grow as the square of the vertices' distance to the ray origin, T as
      * the cube: past ~5e12 (float) or ~5e102 (double) they overflow, and at small scales they
@@ -71,25 +79,15 @@ TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t
  * unchanged; t comes back multiplied by 2^e. Needs |v_k - o_k| <= REAL_MAX / 4
  * (docs/stability.md, "Limits"). */
 static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
-    const int kx = r->kx, ky = r->ky, kz = r->kz;
+    const int kz = r->kz;
     real A[3], B[3], C[3];
     sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
     const real m = rmax(max_abs3(A), rmax(max_abs3(B), max_abs3(C)));
     if (!(m > 0 && m <= REAL_MAX)) return 0;
     const int e = ilogb(m);
     for (int k = 0; k < 3; k++) { A[k] = ldexp(A[k], -e); B[k] = ldexp(B[k], -e); C[k] = ldexp(C[k], -e); }
-    const real Ax = A[kx] - r->Sx * A[kz], Ay = A[ky] - r->Sy * A[kz];
-    const real Bx = B[kx] - r->Sx * B[kz], By = B[ky] - r->Sy * B[kz];
-    const real Cx = C[kx] - r->Sx * C[kz], Cy = C[ky] - r->Sy * C[kz];
-    real U = Cx * By - Cy * Bx, V = Ax * Cy - Ay * Cx, W = Bx * Ay - By * Ax;
-#if TR_PRECISION == 32
-    if (U == 0 || V == 0 || W == 0) {
-        U = (real)((double)Cx * By - (double)Cy * Bx);
-        V = (real)((double)Ax * Cy - (double)Ay * Cx);
-        W = (real)((double)Bx * Ay - (double)By * Ax);
-    }
-#endif
-    if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return 0;
+    real U, V, W;
+    if (!triangle_edges(A, B, C, r, &U, &V, &W)) return 0;
     const real det = U + V + W;
     if (det == 0) return 0;
     const real T = U * (r->Sz * A[kz]) + V * (r->Sz * B[kz]) + W * (r->Sz * C[kz]);
