@@ -93,19 +93,21 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     band = max(1, min(height, 16))
     bar = None
     y = y_first
-    while y < y_end:
-        y1 = min(y_end, y + band)
-        run(y, y1)
-        y = y1
-        elapsed = time.perf_counter() - t0
-        if bar is None and y < y_end and progress is not False and (progress or elapsed > 0.5):
-            est = elapsed / (y - y_first) * (y_end - y_first)
-            if progress or est > 2.0:
-                bar = _bar(y_end - y_first, y - y_first)
+    try:
+        while y < y_end:
+            y1 = min(y_end, y + band)
+            run(y, y1)
+            y = y1
+            elapsed = time.perf_counter() - t0
+            if bar is None and y < y_end and progress is not False and (progress or elapsed > 0.5):
+                est = elapsed / (y - y_first) * (y_end - y_first)
+                if progress or est > 2.0:
+                    bar = _bar(y_end - y_first, y - y_first)
+            if bar is not None:
+                bar.update(y1 - y_first - bar.n)
+    finally:                # Ctrl-C too: the bar's line is cleared
         if bar is not None:
-            bar.update(y1 - y_first - bar.n)
-    if bar is not None:
-        bar.close()
+            bar.close()
     if stats is not None:
         stats.update(totals)
         stats["time"] = time.perf_counter() - t0
