@@ -310,6 +310,16 @@ def paper_scene(tessellate: int | None = None):
     return scene, camera, "tracer.shapes.paper_scene" + (f"(tessellate={tessellate})" if tessellate else "()")
 
 
+def paper_polygon_scene(name: str, tessellate: int | None):
+    """(scene, camera) of "paper scene" or "six spheres", as polygons (about `tessellate`
+    triangles per shape) or analytic (None): the two scenes the reproduction sweeps run on."""
+    if name == "paper scene":
+        scene, camera, _ = paper_scene(tessellate)
+    else:
+        scene, camera, _ = six_spheres(tessellate)
+    return scene, camera
+
+
 def six_spheres(tessellate: int | None = None, smooth: bool = False):
     """(scene, camera, settings) of experiments/scenes/six_spheres.toml: the six analytic
     spheres on their floor, or each sphere a mesh of about `tessellate` triangles

@@ -19,10 +19,11 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
-                     interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
-                     round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane,
-                     write_results, wrong_pixels)
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+                     interleaved_medians, log_axes, paper_polygon_scene,
+                     primitive_count, pyplot, ray_columns, round_ratios,
+                     run_tasks, save_figure, short_sample_caveat, subset,
+                     whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "graph1"
 PAPER = {"quadrant": 1.5, "octree": 4.5}        # section 2.3
@@ -33,14 +34,6 @@ QUICK = dict(levels=[50, 400], brute_s=MIN_SAMPLE_S, max_width=160, ray_depth=5,
              min_time=MIN_SAMPLE_S, check_rays=500)
 FULL = dict(levels=[20, 50, 100, 200, 400, 1000, 2000], brute_s=1.0, max_width=640, ray_depth=5, repeats=5,
             min_time=MIN_SAMPLE_S, check_rays=2000)
-
-
-def make_scene(name, tessellate):
-    if name == "paper scene":
-        scene, camera, _ = paper_scene(tessellate)
-    else:
-        scene, camera, _ = six_spheres(tessellate)
-    return scene, camera
 
 
 def _render(scene, camera, size, cfg, accel, p, stats=None):
@@ -59,7 +52,7 @@ def size_for(scene, camera, cfg):
 
 
 def level_task(cfg, scene_name, level):
-    scene, camera = make_scene(scene_name, level)
+    scene, camera = paper_polygon_scene(scene_name, level)
     size = size_for(scene, camera, cfg)
     O, D, _ = whitted_rays(scene, camera, *size)
     check = BruteCheck(scene, *(a[subset(len(O), cfg["check_rays"], seed=1)] for a in (O, D)))

@@ -27,10 +27,11 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
-                     interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
-                     round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays,
-                     write_results, wrong_pixels)
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+                     interleaved_medians, log_axes, paper_polygon_scene,
+                     primitive_count, pyplot, ray_columns, round_ratios,
+                     run_tasks, save_figure, short_sample_caveat, subset,
+                     whitted_rays, write_results, wrong_pixels)
 
 NAME = "octree_strength"
 PAPER_SPEEDUP = 4.5             # section 2.3
@@ -46,15 +47,6 @@ FULL = dict(tessellate=400, width=160, height=120, ray_depth=5,
             repeats=5, min_time=MIN_SAMPLE_S, check_rays=2000, ratio_settings=6)
 
 
-def make_scene(name: str, tessellate):
-    """(scene, camera) of one of SCENES, as polygons (tessellate) or analytic (None)."""
-    if name == "paper scene":
-        scene, camera, _ = paper_scene(tessellate)
-    else:
-        scene, camera, _ = six_spheres(tessellate)
-    return scene, camera
-
-
 def _render(scene, camera, cfg, accel, params, stats=None):
     return tr.render(scene, camera, cfg["width"], cfg["height"], max_depth=cfg["ray_depth"], accel=accel,
                      accel_params=params, stats=stats, threads=TIMING_THREADS, progress=False)
@@ -67,7 +59,7 @@ def _leaf_limit(value, n: int) -> int:
 def sweep_task(cfg, scene_name, max_depth):
     """Brute force and the octree at every max_objects for one max_depth on one scene: checks,
     counters from an untimed render, then interleaved timed renders. One row per setting."""
-    scene, camera = make_scene(scene_name, cfg["tessellate"])
+    scene, camera = paper_polygon_scene(scene_name, cfg["tessellate"])
     n = primitive_count(scene)
     O, D, _ = whitted_rays(scene, camera, cfg["width"], cfg["height"])
     check = BruteCheck(scene, *(a[subset(len(O), cfg["check_rays"], seed=1)] for a in (O, D)))
@@ -133,8 +125,8 @@ def pick_settings(rows, k: int):
 def ratio_task(cfg, max_objects, max_depth, why):
     """The section-3 ratio at one octree setting, measured: the six spheres as polygons under
     that octree, as polygons under brute force, and analytic under brute force, interleaved."""
-    analytic, camera = make_scene("six spheres", None)
-    polys, _ = make_scene("six spheres", cfg["tessellate"])
+    analytic, camera = paper_polygon_scene("six spheres", None)
+    polys, _ = paper_polygon_scene("six spheres", cfg["tessellate"])
     p = dict(max_objects=max_objects, max_depth=max_depth)
     runs = {"analytic/brute": (analytic, "brute", {}), "polygons/brute": (polys, "brute", {}),
             "polygons/octree": (polys, "octree", p)}

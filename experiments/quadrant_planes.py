@@ -20,10 +20,12 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
-                     interleaved_medians, paper_scene, primitive_count, pyplot, quadrant_plane, ray_columns,
-                     round_ratios, run_tasks, save_figure, screen_params, six_spheres, subset, whitted_rays,
-                     write_results, wrong_pixels)
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+                     interleaved_medians, paper_polygon_scene, primitive_count,
+                     pyplot, quadrant_plane, ray_columns, round_ratios,
+                     run_tasks, save_figure, screen_params,
+                     short_sample_caveat, subset, whitted_rays, write_results,
+                     wrong_pixels)
 
 NAME = "quadrant_planes"
 PLANES = ("xy", "yz", "zx", "screen")
@@ -35,14 +37,6 @@ FULL = dict(tessellate=400, width=160, height=120, ray_depth=5, repeats=5, min_t
             check_rays=2000)
 
 
-def make_scene(name, tessellate):
-    if name == "paper scene":
-        scene, camera, _ = paper_scene(tessellate)
-    else:
-        scene, camera, _ = six_spheres(tessellate)
-    return scene, camera
-
-
 def plane_params(plane: str, camera) -> dict:
     return screen_params(camera) if plane == "screen" else dict(plane=plane)
 
@@ -50,7 +44,7 @@ def plane_params(plane: str, camera) -> dict:
 def scene_task(cfg, scene_name):
     """Brute force and the quadrant scheme on every plane, on one scene: checks, counters, then
     interleaved timed renders. One row per plane."""
-    scene, camera = make_scene(scene_name, cfg["tessellate"])
+    scene, camera = paper_polygon_scene(scene_name, cfg["tessellate"])
     w, h, depth = cfg["width"], cfg["height"], cfg["ray_depth"]
     O, D, kinds = whitted_rays(scene, camera, w, h)
     check = BruteCheck(scene, *(a[subset(len(O), cfg["check_rays"], seed=1)] for a in (O, D)))

@@ -36,3 +36,13 @@ def pytest_make_collect_report(collector):
     if _in_ci() and report.skipped and name.startswith("test_reference"):
         report.outcome = "failed"
         report.longrepr = f"reference test module {name} skipped in CI: {report.longrepr}"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Dask LocalCluster of 2 worker processes (tracer.distributed), one per test module."""
+    pytest.importorskip("distributed")
+    from tracer import distributed
+    ex = distributed.DaskExecutor(workers=2, allowed_failures=1)
+    yield ex
+    ex.close()

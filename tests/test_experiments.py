@@ -462,15 +462,6 @@ DETERMINISTIC = {"Schemes": ["scheme", "accel", "primitives", "nodes", "leaves",
                  "Scaling": ["primitives", "scheme", "rays", "rays_timed", "hit_disagreements"]}
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    pytest.importorskip("distributed")
-    from tracer import distributed
-    ex = distributed.DaskExecutor(workers=2, allowed_failures=1)
-    yield ex
-    ex.close()
-
-
 def test_speedup_on_a_cluster_equals_in_process(tmp_path, cluster):
     speedup.run(True, tmp_path / "local", **TINY["speedup"])
     speedup.run(True, tmp_path / "remote", ex=cluster, **TINY["speedup"])

@@ -88,14 +88,6 @@ def deterministic(rows):
     return [{k: v for k, v in r.items() if k not in drop} for r in rows]
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    pytest.importorskip("distributed")
-    ex = distributed.DaskExecutor(workers=2, allowed_failures=1)
-    yield ex
-    ex.close()
-
-
 @pytest.fixture
 def spec(tmp_path):
     return write_spec(tmp_path)
