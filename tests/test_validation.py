@@ -304,6 +304,9 @@ def test_scalars_and_colours_must_be_real(make, message):
     (dict(spp=46340 ** 2), rf"spp must be an integer in \[1, {MAX_SPP}\], got 2147395600"),
     (dict(spp=4611686014132420609), "spp must be an integer in"),
     (dict(width=8192, height=8192, spp=MAX_SPP), r"camera samples; at most 1099511627776"),
+    (dict(min_weight=True), "min_weight must be a real number, got True"),
+    (dict(min_weight="0.1"), "min_weight must be a real number, got '0.1'"),
+    (dict(min_weight=-0.5), "min_weight must be a finite number >= 0, got -0.5"),
 ])
 def test_render_checks_sizes_before_allocating(kw, message):
     s = tr.Scene()

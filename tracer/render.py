@@ -11,6 +11,7 @@ from . import _core
 from .camera import Camera, image_size
 from .materials import pack
 from .scene import Scene, _precision, _threads
+from .validate import real_number
 
 RAY_TYPES = ("primary", "shadow", "reflected", "refracted")
 class BlackImageWarning(UserWarning):
@@ -65,7 +66,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
         raise ValueError(f"rows must be (y0, y1) with 0 <= y0 < y1 <= height ({height}), got {rows!r}")
     y_first, y_end = int(y_first), int(y_end)
     max_depth = check_max_depth(max_depth)
-    min_weight = float(min_weight)
+    min_weight = real_number("min_weight", min_weight)
     if not (min_weight >= 0 and np.isfinite(min_weight)):
         raise ValueError(f"min_weight must be a finite number >= 0, got {min_weight!r}")
     bits = _precision(precision)
