@@ -296,6 +296,21 @@ def test_tile_render_in_process_and_bad_arguments():
         tr.render(scene, camera, 20, 10, rows=(5, 5))
 
 
+def test_a_band_allocates_only_its_rows():
+    """rows=(y0, y1) of an 8192 x 8192 image: the band (one row, 96 KiB), not the 768 MiB image."""
+    import tracemalloc
+    scene, camera, _ = load_scene(SCENES / "six_spheres.toml")
+    tracemalloc.start()
+    band = tr.render(scene, camera, 8192, 8192, rows=(4096, 4097), threads=1)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert band.shape == (1, 8192, 3)
+    assert peak < 8 * 2 ** 20
+    whole = tr.render(scene, camera, 64, 64, threads=1)
+    assert np.array_equal(np.concatenate([tr.render(scene, camera, 64, 64, rows=r, threads=1)
+                                          for r in [(0, 17), (17, 18), (18, 64)]]), whole)
+
+
 def test_a_worker_killed_mid_sweep_still_yields_all_rows(tmp_path, cluster):
     spec = write_spec(tmp_path, spec=SPEC.replace("width = 24, height = 18", "width = 96, "
                                                   "height = 72").replace("repeats = 1",

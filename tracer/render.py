@@ -80,12 +80,12 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     f, r, u = camera.frame()
     th = math.tan(math.radians(camera.fov) / 2.0)     # as Camera.rays computes it
     cam = np.ascontiguousarray(np.concatenate([camera.origin, f, r, u, [th]]), np.float64)
-    image = np.zeros((height, width, 3), dtype=np.float32)
+    image = np.zeros((y_end - y_first, width, 3), dtype=np.float32)    # the rows asked for only
     totals = {}
 
     def run(y0, y1):
         s = _core.render(core, cap, cam, mats, lights, width, height, int(spp), max_depth,
-                         min_weight, y0, y1, nthreads, image)
+                         min_weight, y0, y1, nthreads, image[y0 - y_first:y1 - y_first])
         for k, v in s.items():
             totals[k] = totals.get(k, 0) + v
 
@@ -116,7 +116,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
         warnings.warn("the image is black: no camera ray reached a lit surface (does the camera "
                       "look at the scene, e.g. tr.Camera.framing(scene), and does it have lights?)",
                       BlackImageWarning, stacklevel=2)
-    return image if rows is None else image[y_first:y_end].copy()
+    return image
 
 
 def _bar(total, done):

@@ -424,7 +424,8 @@ static PyObject *py_spawn(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* ---- render(scene, accel, camera[13], materials, lights, w, h, spp, depth, y0, y1, threads, image) */
+/* ---- render(scene, accel, camera[13], materials, lights, w, h, spp, depth, y0, y1, threads, image)
+ * image: the band of rows y0 .. y1 - 1 only, (y1 - y0) * w * 3 floats */
 static PyObject *py_render(PyObject *self, PyObject *args) {
     PyObject *scap, *acap, *cam, *mats, *lights, *image;
     int w, h, spp, depth, y0, y1, nthreads;
@@ -445,7 +446,7 @@ static PyObject *py_render(PyObject *self, PyObject *args) {
     Py_buffer mv, lv;
     const double *c;
     float *img;
-    if (!(c = buf(&b, cam, 'd', 13, 0, "camera")) || !(img = buf(&b, image, 'f', 3 * (Py_ssize_t)w * h, 1, "image"))) {
+    if (!(c = buf(&b, cam, 'd', 13, 0, "camera")) || !(img = buf(&b, image, 'f', 3 * (Py_ssize_t)w * (y1 - y0), 1, "image"))) {
         release(&b);
         return NULL;
     }

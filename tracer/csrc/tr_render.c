@@ -196,7 +196,7 @@ static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
                 for (int q = 0; q < 3; q++) sum[q] += L[q];
             }
         }
-        float *px = c->image + 3 * ((int64_t)j * rd->width + i);
+        float *px = c->image + 3 * ((int64_t)(j - rd->row0) * rd->width + i);
         for (int q = 0; q < 3; q++) px[q] = (float)(sum[q] / (k * k));
     }
 }
