@@ -55,6 +55,63 @@ def test_obj_with_a_byte_order_mark_keeps_its_first_vertex(tmp_path):
     assert len(V) == 3 and len(F) == 1
 
 
+OBJ_FORMS = {
+    "plain": "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n",
+    "refs": "o quad\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\n"
+            "f 1/1/1 2/1/1 3/1/1 4/1/1\nf 1//1 3//1 4//1\nf 4/1 3/1 2/1",
+    "comments and tabs": "# made by hand\nv\t0 0 0\nv 1 0 0 # x\nv 1 1 0\nf 1 2 3\n",
+    "relative": "v 0 0 0\nv 1 0 0\nv 1 1 0\nf -3 -2 -1\nv 0 1 0\nf -4 -2 -1\n",
+    "w coordinate": "v 0 0 0 1\nv 1 0 0 1\nv 1 1 0 1\nf 1 2 3\n",
+}
+
+
+@pytest.mark.parametrize("form", OBJ_FORMS)
+def test_obj_block_reader_equals_the_line_reader(tmp_path, monkeypatch, form):
+    """The numpy block reader and the line reader give the same mesh, whichever of them takes
+    the file, also when blocks end mid-file (blocks of 16 characters)."""
+    from tracer import meshio
+    path = tmp_path / "m.obj"
+    path.write_text(OBJ_FORMS[form])
+    V, F = meshio._obj_by_lines(path)
+    for block in (meshio.OBJ_BLOCK_CHARS, 16):
+        monkeypatch.setattr(meshio, "OBJ_BLOCK_CHARS", block)
+        V2, F2 = load_mesh(path)
+        assert np.array_equal(V, V2) and np.array_equal(F, F2)
+    taken = meshio._obj_by_blocks(path) is not None
+    assert taken == (form in ("plain", "refs"))
+
+
+def test_ascii_stl_blocks_equal_lines_and_errors_name_the_line(tmp_path, monkeypatch):
+    from tracer import meshio
+    facet = "facet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n  vertex {} 1 0\n" \
+            " endloop\nendfacet\n"
+    path = tmp_path / "m.stl"
+    path.write_text("solid t\n" + facet.format(1) + facet.format(2) + "endsolid t\n")
+    with open(path, "rb") as f:
+        lines = meshio._stl_ascii_by_lines(f, path)
+    for block in (meshio.OBJ_BLOCK_CHARS, 16):
+        monkeypatch.setattr(meshio, "OBJ_BLOCK_CHARS", block)
+        with open(path, "rb") as f:
+            assert np.array_equal(meshio._stl_ascii_by_blocks(f), lines)
+    path.write_text("solid t\n" + facet.format(1) + facet.format("x") + "endsolid t\n")
+    with pytest.raises(ValueError, match=r"m.stl:13: expected 'vertex x y z', got 'vertex x 1 0'"):
+        load_mesh(path)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 4\n", r"m.obj:4: vertex index 4 out of range"),
+    ("v 0 0 0\nv 1 0 0\nv 1 x 0\nf 1 2 3\n", r"m.obj:3: expected 'v x y z'"),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2\n", r"m.obj:4: a face needs at least 3 vertices"),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", r"m.obj:4: vertex index 0"),
+    ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3/\nf 1 a 3\n", r"m.obj:5: bad vertex reference 'a'"),
+])
+def test_obj_errors_name_the_line(tmp_path, text, message):
+    path = tmp_path / "m.obj"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        load_mesh(path)
+
+
 def test_strips_alternate_winding_restart_and_drop_degenerate_joins():
     # Strip 0 1 2 3 4, restart, strip 5 6 7 with a repeated vertex (a join).
     tris = strips_to_triangles(np.array([0, 1, 2, 3, 4, -1, 5, 6, 6, 7]))

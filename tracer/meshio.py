@@ -11,6 +11,9 @@
   `tristrips` element's strips (restart index -1, alternate triangles flipped to keep the
   winding; degenerate joining triangles dropped). Other elements and properties are read past.
   ASCII bodies are read in blocks of lines, so memory stays near the size of the arrays.
+- OBJ and ASCII STL are decoded a block of lines at a time with numpy; a block with anything
+  else (comments after data, tabs, relative indices, errors) goes to a line-by-line reader,
+  which gives the same mesh or names the line of the error.
 - STL: binary or ASCII; vertices shared between facets are merged.
 
 Every file must be a regular file (symlinks are followed) of at most MESH_FILE_LIMIT bytes, and
@@ -145,14 +148,60 @@ def strips_to_triangles(flat: np.ndarray) -> np.ndarray:
 
 
 # ---- OBJ ----------------------------------------------------------------------------------
+OBJ_BLOCK_CHARS = 1 << 22      # characters of OBJ text decoded at a time (about 4 MB)
+
+
 def load_obj(path) -> tuple[np.ndarray, np.ndarray]:
-    """Wavefront OBJ (see the module docstring). Returns (vertices (V, 3), faces (F, 3));
-    faces may be empty here (load_mesh rejects that)."""
+    """Wavefront OBJ (see the module docstring). Returns (vertices (V, 3), faces (F, 3))."""
     with open(path, "rb") as f:
         head = f.read(4096)
     if b"\0" in head:
         raise ValueError(f"{path}: not an OBJ file (binary data; OBJ is text with 'v' and 'f' "
                          f"lines)")
+    mesh = _obj_by_blocks(path)
+    return mesh if mesh is not None else _obj_by_lines(path)
+
+
+def _obj_by_blocks(path):
+    """The common case, `v x y z` and `f a b c ...` lines with positive indices (and /t/n
+    references), decoded a block at a time with numpy. None when a block holds anything else
+    (tabs, trailing comments, relative indices, bad numbers, `v` with w ...): then the line
+    reader, which names the line of any error, reads the file."""
+    vertices, flats, sizes = [], [], []
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
+        while True:
+            lines = f.readlines(OBJ_BLOCK_CHARS)
+            if not lines:
+                break
+            vl = [line[2:] for line in lines if line.startswith("v ")]
+            fl = [line[2:] for line in lines if line.startswith("f ")]
+            text = "".join(vl) + "".join(fl)
+            if "\t" in text or "#" in text or "-" in "".join(fl):
+                return None
+            try:
+                v = np.array(" ".join(vl).split(), dtype=np.float64)
+                n = np.fromiter(map(len, map(str.split, fl)), np.int64, len(fl))
+                refs = " ".join(fl).split()
+                if "/" in text:                   # i/t, i//n, i/t/n: the vertex index i
+                    refs = [ref.partition("/")[0] for ref in refs]
+                flat = np.array(refs, dtype=np.int64)
+            except (ValueError, OverflowError):
+                return None
+            if len(v) != 3 * len(vl) or not np.all(np.isfinite(v)) or np.any(n < 3) or \
+                    np.any(flat < 1):
+                return None
+            vertices.append(v)
+            flats.append(flat - 1)
+            sizes.append(n)
+    V = np.concatenate(vertices).reshape(-1, 3) if vertices else np.zeros((0, 3))
+    flat = np.concatenate(flats) if flats else np.zeros(0, np.int64)
+    if not len(flat) or flat.max() >= len(V):
+        return None
+    return V, fan_triangulate_flat(flat, np.concatenate(sizes))
+
+
+def _obj_by_lines(path) -> tuple[np.ndarray, np.ndarray]:
+    """load_obj, one line at a time, for whatever the block reader does not take."""
     vertices, polygons, face_lines = [], [], []
     with open(path, encoding="utf-8-sig", errors="replace") as f:
         for lineno, line in enumerate(f, 1):
@@ -471,20 +520,10 @@ def load_stl(path) -> tuple[np.ndarray, np.ndarray]:
             corners = np.fromfile(f, facet, count=n)["v"].reshape(-1, 3)
         elif head.lstrip().startswith(b"solid"):
             f.seek(0)
-            coords = []
-            for lineno, line in enumerate(f, 1):
-                words = line.split()
-                if words and words[0] == b"vertex":
-                    try:
-                        coords.append([float(x) for x in words[1:4]])
-                    except ValueError:
-                        coords.append([])
-                    if len(coords[-1]) != 3:
-                        raise ValueError(f"{path}:{lineno}: expected 'vertex x y z', got "
-                                         f"{line.decode('latin-1').strip()!r}")
-            if len(coords) % 3:
-                raise ValueError(f"{path}: ASCII STL has {len(coords)} vertices, not 3 a facet")
-            corners = np.array(coords, dtype=np.float64).reshape(-1, 3)
+            corners = _stl_ascii_by_blocks(f)
+            if corners is None:
+                f.seek(0)
+                corners = _stl_ascii_by_lines(f, path)
         else:
             raise ValueError(f"{path}: not an STL file (neither a binary STL of 84 + 50 n bytes "
                              f"nor ASCII text starting with 'solid')")
@@ -493,6 +532,46 @@ def load_stl(path) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"{path}: STL vertices must be finite (found NaN or inf)")
     vertices, index = np.unique(corners, axis=0, return_inverse=True)
     return vertices, index.reshape(-1, 3).astype(np.int64)
+
+
+def _stl_ascii_by_blocks(f):
+    """The corners of an ASCII STL's `vertex x y z` lines, decoded a block at a time with numpy;
+    None when a line does not fit (then the line reader names it)."""
+    blocks = []
+    while True:
+        lines = f.readlines(OBJ_BLOCK_CHARS)
+        if not lines:
+            break
+        words = b" ".join(line for line in lines if line.lstrip().startswith(b"vertex")).split()
+        if len(words) % 4:
+            return None
+        words = np.array(words).reshape(-1, 4)
+        if not np.all(words[:, 0] == b"vertex"):
+            return None
+        try:
+            blocks.append(words[:, 1:].astype(np.float64))
+        except ValueError:
+            return None
+    corners = np.concatenate(blocks) if blocks else np.zeros((0, 3))
+    return corners if len(corners) % 3 == 0 else None
+
+
+def _stl_ascii_by_lines(f, path) -> np.ndarray:
+    """The corners of an ASCII STL, one line at a time, naming the line of any error."""
+    coords = []
+    for lineno, line in enumerate(f, 1):
+        words = line.split()
+        if words and words[0] == b"vertex":
+            try:
+                coords.append([float(x) for x in words[1:4]])
+            except ValueError:
+                coords.append([])
+            if len(coords[-1]) != 3:
+                raise ValueError(f"{path}:{lineno}: expected 'vertex x y z', got "
+                                 f"{line.decode('latin-1').strip()!r}")
+    if len(coords) % 3:
+        raise ValueError(f"{path}: ASCII STL has {len(coords)} vertices, not 3 a facet")
+    return np.array(coords, dtype=np.float64).reshape(-1, 3)
 
 
 LOADERS = {".obj": load_obj, ".ply": load_ply, ".stl": load_stl}
