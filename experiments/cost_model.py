@@ -3,18 +3,25 @@ the speedups would be on a machine where intersection tests dominate (as in 1989
 
     python -m experiments cost_model [--quick] [--workers N | --scheduler ADDR]
 
-Per accelerator: time = a * rays + sum over primitive kinds of b_kind * tests_kind + c * nodes,
-with rays, primitive tests and nodes visited the render's own counters (tr.render stats). Each
-scene holds primitives of one kind (triangles, spheres or superellipsoids), so its tests are
-all of that kind. The coefficients are fitted by non-negative least squares on relative
-errors, on two thirds of the configurations (scene x resolution), and the model is checked on
-the third held out of the fit: the target is a prediction error under 10 %.
+Per accelerator: time = d + a * rays + sum over primitive kinds of b_kind * tests_kind
++ c * nodes, with rays, primitive tests and nodes visited the render's own counters (tr.render
+stats) and d the fixed cost of one render (argument checks, the image's allocation, a worker
+thread started for every band of 16 rows: about 0.2 ms, as much as a whole 48x36 render under
+a BVH). Each scene holds primitives of one kind (triangles, spheres or superellipsoids), so its
+tests are all of that kind. The coefficients are fitted by non-negative least squares on
+relative errors. Held out of the fit are whole scenes: of each kind, the scenes whose
+primitive count lies between two fitted ones (the 2nd, 4th, ... by primitive count, never the
+last), all their sizes; the target is a prediction error under 10 % on them.
+
+The time a row is fitted on is the quietest of its interleaved rounds (render_min_s): on this
+shared machine another job's load slows a round (by up to 1.8x, measured, in CPU time too: the
+cores and caches are shared), never speeds it up; the median and the spread are in the table.
 
 b_kind of brute force is the cost of one intersection test of that kind on this machine.
 Beside every time speedup over brute force stands its machine-independent twin, the speedup in
 primitive tests: on a machine where the tests dominate the time, it is the speedup.
 
-One task per scene (common.run_tasks): every accelerator at both resolutions, interleaved.
+One task per scene (common.run_tasks): every accelerator at every size, interleaved.
 """
 from __future__ import annotations
 
@@ -27,7 +34,8 @@ import tracer as tr
 
 from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
-                     run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane, write_results)
+                     round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane,
+                     write_results)
 
 NAME = "cost_model"
 KINDS = ("triangle", "sphere", "superellipsoid")
@@ -50,42 +58,55 @@ def _random_shapes(kind: str, n: int):
     return scene, tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
 
 
-SCENES = {   # name -> (kind, builder)
-    "paper scene, 50 triangles a shape": ("triangle", lambda: paper_scene(50)[:2]),
-    "paper scene, 400 triangles a shape": ("triangle", lambda: paper_scene(400)[:2]),
-    "six spheres, 100 polygons each": ("triangle", lambda: six_spheres(100)[:2]),
-    "six spheres, 400 polygons each": ("triangle", lambda: six_spheres(400)[:2]),
-    "30 spheres": ("sphere", lambda: _random_shapes("sphere", 30)),
-    "300 spheres": ("sphere", lambda: _random_shapes("sphere", 300)),
-    "20 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 20)),
-    "100 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 100)),
+# name -> (kind, builder, scale of the image sides: 0.5 where brute force is slow)
+SCENES = {
+    "paper scene, 50 triangles a shape": ("triangle", lambda: paper_scene(50)[:2], 1.0),
+    "six spheres, 100 polygons each": ("triangle", lambda: six_spheres(100)[:2], 1.0),
+    "six spheres, 400 polygons each": ("triangle", lambda: six_spheres(400)[:2], 0.5),
+    "paper scene, 400 triangles a shape": ("triangle", lambda: paper_scene(400)[:2], 0.5),
+    "30 spheres": ("sphere", lambda: _random_shapes("sphere", 30), 1.0),
+    "100 spheres": ("sphere", lambda: _random_shapes("sphere", 100), 1.0),
+    "300 spheres": ("sphere", lambda: _random_shapes("sphere", 300), 1.0),
+    "1000 spheres": ("sphere", lambda: _random_shapes("sphere", 1000), 1.0),
+    "20 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 20), 1.0),
+    "50 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 50), 1.0),
+    "100 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 100), 1.0),
+    "200 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 200), 0.5),
 }
-QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 400 polygons each", "30 spheres",
-                     "300 spheres", "20 superellipsoids", "100 superellipsoids"],
-             sizes=[(24, 18), (40, 30)], max_depth=5, repeats=3, min_time=0.1, check_rays=300)
-FULL = dict(scenes=list(SCENES), sizes=[(32, 24), (64, 48), (96, 72)], max_depth=5, repeats=5,
+QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 100 polygons each",
+                     "six spheres, 400 polygons each", "30 spheres", "100 spheres", "300 spheres",
+                     "20 superellipsoids", "50 superellipsoids", "100 superellipsoids"],
+             sizes=[(48, 36), (96, 72)], max_depth=5, repeats=5, min_time=0.04, check_rays=300)
+FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_depth=5, repeats=5,
             min_time=MIN_SAMPLE_S, check_rays=1000)
+
+
+def scene_sizes(cfg, name):
+    """The image sizes of a scene: cfg["sizes"] scaled by the scene's factor."""
+    scale = SCENES[name][2]
+    return [(max(1, round(w * scale)), max(1, round(h * scale))) for w, h in cfg["sizes"]]
 
 
 def scene_task(cfg, name):
     """Every accelerator at every size on one scene: counters, the check against brute force,
     and interleaved timed renders. One row per (accelerator, size)."""
-    kind, make = SCENES[name]
+    kind, make, _ = SCENES[name]
     scene, camera = make()
-    O, D, _ = whitted_rays(scene, camera, *cfg["sizes"][-1])
+    sizes = scene_sizes(cfg, name)
+    O, D, _ = whitted_rays(scene, camera, *sizes[-1])
     check = BruteCheck(scene, *(a[subset(len(O), cfg["check_rays"], seed=1)] for a in (O, D)))
     fns, first, meta = {}, {}, {}
     for accel in ACCELS:
         p = with_plane(accel, {}, camera)
         scene.build(accel, **p)
         agree = check.label(accel, **p)
-        for w, h in cfg["sizes"]:
+        for w, h in sizes:
             key = f"{accel} {w}x{h}"
             stats = {}
             c0 = time.process_time()
             tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel, stats=stats,
                       threads=TIMING_THREADS, progress=False, **p)
-            first[key] = time.process_time() - c0
+            first[key] = 0.8 * (time.process_time() - c0)   # slack: a warm call is faster than this cold one
             rc = ray_columns(stats)
             meta[key] = dict(scene=name, kind=kind, primitives=primitive_count(scene), accel=accel,
                              plane=p.get("plane", ""), size=f"{w}x{h}", rays=rc["rays"],
@@ -95,60 +116,91 @@ def scene_task(cfg, name):
                                                                accel=a, threads=TIMING_THREADS, progress=False, **p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=name, min_time=cfg["min_time"],
                                 first=first)
-    return [dict(meta[k], render_s=times[k], sample_s=times[k] * times.loops[k], host=host()) for k in fns]
+    rows = []
+    for k in fns:
+        s = np.asarray(times.samples[k])
+        brute = f"brute {k.split()[1]}"
+        rows.append(dict(meta[k], render_s=times[k], render_min_s=float(s.min()), render_max_s=float(s.max()),
+                         sample_s=float(s.min()) * times.loops[k], rounds=len(s),
+                         speedup=round_ratios(times, brute, k), host=host()))
+    return rows
 
 
 def features(r, accel: str) -> np.ndarray:
-    """rays, tests of each kind, nodes (brute force visits none: no c)."""
-    x = [r["rays"]] + [r["tests"] if r["kind"] == k else 0 for k in KINDS]
+    """1 (a render), rays, tests of each kind, nodes (brute force visits none: no c)."""
+    x = [1.0, r["rays"]] + [r["tests"] if r["kind"] == k else 0 for k in KINDS]
     return np.array(x + ([] if accel == "brute" else [r["nodes"]]), float)
 
 
+COEFFICIENTS = ["d_us_per_render", "a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS] + ["c_ns_per_node"]
+UNITS = [1e6, 1e9, 1e9, 1e9, 1e9, 1e9]          # seconds -> the unit of each coefficient's name
+
+
+def held_out_scenes(rows) -> set:
+    """Of each kind, the scenes held out of the fit: sorted by primitive count, the 2nd, 4th, ...
+    but never the last (each lies between two fitted scenes of its kind)."""
+    out = set()
+    for kind in KINDS:
+        scenes = sorted({(r["primitives"], r["scene"]) for r in rows if r["kind"] == kind})
+        out |= {s for i, (_, s) in enumerate(scenes) if i % 2 == 1 and i < len(scenes) - 1}
+    return out
+
+
 def fit(rows):
-    """Per accelerator: the coefficients fitted on the rows not held out (NNLS on relative
-    errors), and every row's prediction. Rows are held out by a fixed rule: every third of an
-    accelerator's rows in (scene, size) order, the second of every three."""
+    """Per accelerator: the coefficients fitted on the rows of the scenes not held out (NNLS on
+    relative errors of render_min_s), and every row's prediction and error."""
     from scipy.optimize import nnls
+    held_scenes = held_out_scenes(rows)
     models = {}
     for accel in ACCELS:
         rs = [r for r in rows if r["accel"] == accel]
-        for i, r in enumerate(rs):
-            r["held_out"] = "yes" if i % 3 == 1 else ""
+        for r in rs:
+            r["held_out"] = "yes" if r["scene"] in held_scenes else ""
         train = [r for r in rs if not r["held_out"]]
         X = np.array([features(r, accel) for r in train])
-        t = np.array([r["render_s"] for r in train])
+        t = np.array([r["render_min_s"] for r in train])
         keep = np.any(X > 0, axis=0)              # a kind no training scene has: no coefficient
         beta = np.zeros(X.shape[1])
         beta[keep] = nnls(X[:, keep] / t[:, None], np.ones(len(t)))[0]
         for r in rs:
             r["predicted_s"] = float(features(r, accel) @ beta)
-            r["error"] = r["predicted_s"] / r["render_s"] - 1
+            r["error"] = r["predicted_s"] / r["render_min_s"] - 1
         held = [abs(r["error"]) for r in rs if r["held_out"]]
-        names = ["a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS] + ([] if accel == "brute"
-                                                                             else ["c_ns_per_node"])
-        models[accel] = dict(accel=accel, **{n: 1e9 * b for n, b in zip(names, beta)},
+        models[accel] = dict(accel=accel, **{n: u * b for n, u, b in zip(COEFFICIENTS, UNITS, beta)},
                              fit_rows=len(train), fit_error_mean=float(np.mean([abs(r["error"]) for r in train])),
                              held_out_rows=len(held), held_out_error_mean=float(np.mean(held)) if held else np.nan,
                              held_out_error_max=float(np.max(held)) if held else np.nan)
     return models
 
 
+def _pixels(size: str) -> int:
+    w, h = size.split("x")
+    return int(w) * int(h)
+
+
 def breakdown(rows, models):
-    """Per render at the largest size: the model's split of its time into rays (ray set-up and
-    shading), intersection tests and nodes (traversal), as fractions of the predicted time."""
+    """Per render at each scene's largest size: the model's split of its time into the fixed
+    cost of a render, rays (ray set-up and shading), intersection tests and nodes (traversal),
+    as fractions of the predicted time."""
     out = []
-    big = max(rows, key=lambda r: int(r["size"].split("x")[0]))["size"]
+    big = {}
     for r in rows:
-        if r["size"] != big:
+        big[r["scene"]] = max(big.get(r["scene"], r["size"]), r["size"], key=_pixels)
+    for r in rows:
+        if r["size"] != big[r["scene"]]:
             continue
         m = models[r["accel"]]
-        parts = dict(rays=m["a_ns_per_ray"] * r["rays"],
+        parts = dict(fixed=m["d_us_per_render"] * 1e3, rays=m["a_ns_per_ray"] * r["rays"],
                      tests=m[f"b_ns_per_{r['kind']}_test"] * r["tests"],
                      nodes=m.get("c_ns_per_node", 0.0) * r["nodes"])
         total = sum(parts.values()) or 1.0
-        out.append(dict(scene=r["scene"], accel=r["accel"], size=r["size"], render_s=r["render_s"],
+        out.append(dict(scene=r["scene"], accel=r["accel"], size=r["size"], render_min_s=r["render_min_s"],
                         predicted_s=r["predicted_s"], **{f"{k}_share": v / total for k, v in parts.items()}))
     return out
+
+
+BREAKDOWN = (("fixed", "0.6", "fixed cost of a render"), ("rays", "C0", "rays: set-up and shading"),
+             ("tests", "C3", "intersection tests"), ("nodes", "C2", "traversal: nodes"))
 
 
 def plot_breakdown(parts, path):
@@ -156,31 +208,32 @@ def plot_breakdown(parts, path):
     fig, ax = plt.subplots(figsize=(10, 0.8 + 0.22 * len(parts)))
     y = np.arange(len(parts))
     left = np.zeros(len(parts))
-    for k, color, label in (("rays", "C0", "rays: set-up and shading"), ("tests", "C3", "intersection tests"),
-                            ("nodes", "C2", "traversal: nodes")):
+    for k, color, label in BREAKDOWN:
         share = np.array([p[f"{k}_share"] for p in parts])
         ax.barh(y, share, left=left, color=color, label=label)
         left += share
     ax.set_yticks(y)
-    ax.set_yticklabels([f"{p['scene']}, {p['accel']}" for p in parts], fontsize=7)
+    ax.set_yticklabels([f"{p['scene']} {p['size']}, {p['accel']}" for p in parts], fontsize=7)
     ax.set_ylim(len(parts) - 0.5, -0.5)
     ax.set_xlim(0, 1)
-    ax.set_xlabel(f"share of the modelled render time ({parts[0]['size'] if parts else ''})")
-    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, frameon=False)
+    ax.set_xlabel("share of the modelled render time (each scene's largest size)")
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False)
     ax.set_title("Where the time goes, by the cost model", fontsize=10, pad=20)
     save_figure(fig, path)
 
 
 def speedups(rows):
-    """Per scene and size, every accelerator's speedup over brute force in time and in tests."""
+    """Per scene and size, every accelerator's speedup over brute force in time (the median of
+    the rounds' ratios, and their lowest and highest) and in tests."""
     out = []
-    brute = {(r["scene"], r["size"]): r for r in rows if r["accel"] == "brute"}
     for r in rows:
         if r["accel"] == "brute":
             continue
-        b = brute[(r["scene"], r["size"])]
+        sp = r["speedup"]
         out.append(dict(scene=r["scene"], kind=r["kind"], size=r["size"], accel=r["accel"], plane=r["plane"],
-                        speedup_time=b["render_s"] / r["render_s"], speedup_tests=b["tests"] / max(r["tests"], 1),
+                        speedup_time=sp["median"], speedup_time_lo=sp["lo"], speedup_time_hi=sp["hi"],
+                        speedup_tests=next(b["tests"] for b in rows if b["accel"] == "brute" and
+                                           b["scene"] == r["scene"] and b["size"] == r["size"]) / max(r["tests"], 1),
                         tests_per_ray=r["tests"] / r["rays"], nodes_per_ray=r["nodes"] / r["rays"]))
     return out
 
@@ -191,25 +244,48 @@ def plot(rows, path):
     for i, accel in enumerate(ACCELS):
         for held, marker in (("", "o"), ("yes", "^")):
             pts = [r for r in rows if r["accel"] == accel and r["held_out"] == held]
-            ax.scatter([r["render_s"] for r in pts], [r["predicted_s"] for r in pts], marker=marker, s=24,
+            ax.scatter([r["render_min_s"] for r in pts], [r["predicted_s"] for r in pts], marker=marker, s=24,
                        color=f"C{i}", label=f"{accel}{', held out' if held else ''}",
                        facecolors="none" if held else None)
-    lo = min(min(r["render_s"], r["predicted_s"]) for r in rows if r["predicted_s"] > 0)
-    hi = max(max(r["render_s"], r["predicted_s"]) for r in rows)
+    lo = min(min(r["render_min_s"], r["predicted_s"]) for r in rows if r["predicted_s"] > 0)
+    hi = max(max(r["render_min_s"], r["predicted_s"]) for r in rows)
     xs = np.array([lo, hi])
     ax.plot(xs, xs, "k-", lw=0.8)
     ax.fill_between(xs, xs * (1 - TARGET), xs * (1 + TARGET), color="0.85", label=f"+-{TARGET:.0%}")
     log_axes(ax)
-    ax.set_xlabel("measured render time (CPU s, one thread)")
+    ax.set_xlabel("measured render time (CPU s, one thread, quietest round)")
     ax.set_ylabel("predicted by the cost model (s)")
-    ax.set_title("Cost model: fitted rows (filled) and held-out rows (open)", fontsize=10)
+    ax.set_title("Cost model: fitted scenes (filled) and held-out scenes (open)", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     save_figure(fig, path)
 
 
+def headline_text(models, rows) -> str:
+    """The held-out error of every accelerator against the target, the accelerators that miss it
+    and the worst held-out scene of each, and brute force's cost of one test per kind."""
+    missed = [m for m in models.values() if not m["held_out_error_mean"] <= TARGET]
+    why = []
+    for m in missed:
+        worst = max((r for r in rows if r["accel"] == m["accel"] and r["held_out"]), key=lambda r: abs(r["error"]))
+        why.append(f"{m['accel']} (worst: {worst['scene']} {worst['size']}, {worst['error']:+.0%}, its rounds "
+                   f"{worst['render_max_s'] / worst['render_min_s'] - 1:.0%} apart; fitted rows "
+                   f"{m['fit_error_mean']:.0%} off)")
+    b = models["brute"]
+    return ("held-out prediction error (whole scenes held out of the fit), mean over each accelerator's held-out "
+            "renders: " + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
+            + f" (target {TARGET:.0%}: " + ("met by every accelerator" if not missed else
+                                            "not met by " + ", ".join(why)) + "); "
+            f"one test costs {b['b_ns_per_triangle_test']:.0f} ns (triangle), {b['b_ns_per_sphere_test']:.0f} ns "
+            f"(sphere), {b['b_ns_per_superellipsoid_test']:.0f} ns (superellipsoid), a render "
+            f"{b['d_us_per_render']:.0f} us fixed{short_sample_caveat(r['sample_s'] for r in rows)}")
+
+
 def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, QUICK, FULL, overrides)
+    unknown = [s for s in cfg["scenes"] if s not in SCENES]
+    if unknown:
+        raise ValueError(f"scenes: unknown scene(s) {', '.join(map(repr, unknown))}; valid: {', '.join(SCENES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = [r for part in run_tasks(ex, [(scene_task, (cfg, s)) for s in cfg["scenes"]], desc=NAME) for r in part]
@@ -218,51 +294,49 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     plot(rows, out_dir / f"{NAME}.png")
     parts = breakdown(rows, models)
     plot_breakdown(parts, out_dir / f"{NAME}_breakdown.png")
-    worst = max(models.values(), key=lambda m: m["held_out_error_mean"])
-    b = models["brute"]
-    caveat = short_sample_caveat(r["sample_s"] for r in rows)
-    headline = (f"held-out prediction error, mean over each accelerator's held-out renders: "
-                + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
-                + f" (target {TARGET:.0%}: "
-                + ("met" if worst["held_out_error_mean"] <= TARGET else f"not met by {worst['accel']}") + "); "
-                f"one test costs {b['b_ns_per_triangle_test']:.0f} ns (triangle), {b['b_ns_per_sphere_test']:.0f} ns "
-                f"(sphere), {b['b_ns_per_superellipsoid_test']:.0f} ns (superellipsoid){caveat}")
+    held = sorted(held_out_scenes(rows))
     text = f"""
-Model, per accelerator: time = a * rays + b_triangle * triangle tests + b_sphere * sphere tests
-+ b_superellipsoid * superellipsoid tests + c * nodes visited (brute force: no c), the counts
-being the render's own counters (rays of every kind, `prims_tested`, `nodes_visited`). Each
-scene has primitives of one kind only. Fitted by non-negative least squares on the relative
-error, on the rows without `held_out`; one row in three of an accelerator (in scene, size
-order, the second of every three) is held out and predicted. `a` also carries the shading of a
-ray, `c` the traversal of a node.
+Model, per accelerator: time = d + a * rays + b_triangle * triangle tests + b_sphere * sphere
+tests + b_superellipsoid * superellipsoid tests + c * nodes visited (brute force: no c), the
+counts being the render's own counters (rays of every kind, `prims_tested`, `nodes_visited`),
+d the fixed cost of one render (argument checks, the image's allocation, a worker thread
+started for every band of 16 rows). `a` also carries the shading of a ray, `c` the traversal of
+a node. Each scene has primitives of one kind only. Fitted by non-negative least squares on
+the relative error, on the scenes not held out. Held out, with all their sizes: of each kind,
+the scenes whose primitive count lies between two fitted ones ({'; '.join(held) or 'none'}).
+The model is fitted on, and its error measured against, `render_min_s`: the quietest of the
+interleaved rounds. On this shared machine another job's load slows a round, in CPU time too
+(the cores and caches are shared), and never speeds one up; the median (`render_s`) and the
+slowest round (`render_max_s`) are beside it.
 
-Scenes: {', '.join(cfg['scenes'])}; sizes {', '.join(f'{w}x{h}' for w, h in cfg['sizes'])}; Whitted to depth
-{cfg['max_depth']}; the quadrant scheme on the plane facing the camera. {TIMING_NOTE} Medians of
-{cfg['repeats']} interleaved rounds (`sample_s` the timed sample, at least {cfg['min_time']} s when the
-calibration held). Every accelerator's hits were checked against brute force on {cfg['check_rays']}
-rays of the larger render (`hit_disagreements`).
+Scenes: {', '.join(cfg['scenes'])}; sizes {', '.join(f'{w}x{h}' for w, h in cfg['sizes'])} (halved for the scenes where
+brute force is slow); Whitted to depth {cfg['max_depth']}; the quadrant scheme on the plane facing the camera.
+{TIMING_NOTE} {cfg['repeats']} interleaved rounds (`sample_s` the quietest timed sample, at least
+{cfg['min_time']} s when the calibration held). Every accelerator's hits were checked against brute
+force on {cfg['check_rays']} rays of the largest render (`hit_disagreements`).
 
 The speedups table gives, for every scene, size and accelerator, the speedup over brute force in
-time on this machine and in primitive tests (`speedup_tests`): on a machine where intersection
-tests dominate, as the paper's did, the speedup is the test ratio.
+time on this machine (the median of the rounds' ratios, with the lowest and highest round) and
+in primitive tests (`speedup_tests`): on a machine where intersection tests dominate, as the
+paper's did, the speedup is the test ratio.
 
-The breakdown table splits every render at the largest size into the model's three terms:
-rays (ray set-up and shading), intersection tests and nodes (traversal), as shares of the
-predicted time.
+The breakdown table splits every render at its scene's largest size into the model's four
+terms: the fixed cost, rays (ray set-up and shading), intersection tests and nodes (traversal),
+as shares of the predicted time.
 
 ![model](cost_model.png)
 ![breakdown](cost_model_breakdown.png)
 """
-    mcols = ["accel", "a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS] + [
-        "c_ns_per_node", "fit_rows", "fit_error_mean", "held_out_rows", "held_out_error_mean", "held_out_error_max"]
-    rcols = ["scene", "kind", "primitives", "accel", "plane", "size", "rays", "tests", "nodes", "render_s",
-             "sample_s", "predicted_s", "error", "held_out", "hit_disagreements"]
+    mcols = ["accel"] + COEFFICIENTS + ["fit_rows", "fit_error_mean", "held_out_rows", "held_out_error_mean",
+                                        "held_out_error_max"]
+    rcols = ["scene", "kind", "primitives", "accel", "plane", "size", "rays", "tests", "nodes", "render_min_s",
+             "render_s", "render_max_s", "sample_s", "predicted_s", "error", "held_out", "hit_disagreements"]
     scols = ["scene", "kind", "size", "accel", "plane", "tests_per_ray", "nodes_per_ray", "speedup_time",
-             "speedup_tests"]
+             "speedup_time_lo", "speedup_time_hi", "speedup_tests"]
+    bcols = ["scene", "accel", "size", "render_min_s", "predicted_s"] + [f"{k}_share" for k, _, _ in BREAKDOWN]
     write_results(NAME, "A cost model of the renders: time from rays, tests and nodes", dict(quick=quick, **cfg),
-                  [("Models (coefficients in ns)", list(models.values()), mcols),
+                  [("Models (coefficients in us and ns)", list(models.values()), mcols),
                    ("Speedups over brute force in time and in tests", sp, scols),
-                   ("Time breakdown by the model (largest size)", parts,
-                    ["scene", "accel", "size", "render_s", "predicted_s", "rays_share", "tests_share", "nodes_share"]),
-                   ("Renders (fit and held out)", rows, rcols)],
-                  text=text, out_dir=out_dir, headline=headline)
+                   ("Time breakdown by the model (largest size)", parts, bcols),
+                   ("Renders (fit and held out)", [{k: r[k] for k in rcols} for r in rows], rcols)],
+                  text=text, out_dir=out_dir, headline=headline_text(models, rows))

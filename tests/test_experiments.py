@@ -203,47 +203,84 @@ def test_graph1(tmp_path):
     assert (tmp_path / "graph1.png").stat().st_size > 1000
 
 
+COST_SCENES = ["paper scene, 50 triangles a shape", "30 spheres", "100 spheres", "300 spheres", "20 superellipsoids"]
+
+
 def test_cost_model(tmp_path):
-    cost_model.run(True, tmp_path, scenes=["paper scene, 50 triangles a shape", "30 spheres", "20 superellipsoids"],
-                   sizes=[(8, 6), (12, 9), (16, 12)], repeats=1, min_time=0.0, check_rays=50)
+    cost_model.run(True, tmp_path, scenes=COST_SCENES, sizes=[(8, 6), (12, 9), (16, 12)], repeats=2, min_time=0.0,
+                   check_rays=50)
     assert_header(tmp_path / "cost_model.md")
     rows = read_csv(tmp_path / "cost_model.csv")
     models = section(rows, "Models")
     assert [r["accel"] for r in models] == list(cost_model.ACCELS)
-    assert all(int(r["held_out_rows"]) == 3 and int(r["fit_rows"]) == 6 for r in models)
+    # Held out: the one sphere scene between two fitted ones, at all three sizes.
+    assert all(int(r["held_out_rows"]) == 3 and int(r["fit_rows"]) == 12 for r in models)
     renders = section(rows, "Renders")
-    assert len(renders) == 3 * 3 * len(cost_model.ACCELS)
+    assert len(renders) == len(COST_SCENES) * 3 * len(cost_model.ACCELS)
+    assert {r["scene"] for r in renders if r["held_out"] == "yes"} == {"100 spheres"}
     assert_positive(renders, "render_s", "cost_model")
     assert_checked(renders, "hit_disagreements", "cost_model")
+    for r in renders:
+        assert float(r["render_min_s"]) <= float(r["render_s"]) <= float(r["render_max_s"]), r
     sp = section(rows, "Speedups")
     assert {r["accel"] for r in sp} == set(cost_model.ACCELS) - {"brute"}
     assert_positive(sp, "speedup_tests", "cost_model")
+    for r in sp:
+        assert float(r["speedup_time_lo"]) <= float(r["speedup_time"]) <= float(r["speedup_time_hi"]), r
     parts = section(rows, "Time breakdown")
-    assert len(parts) == 3 * len(cost_model.ACCELS) and {r["size"] for r in parts} == {"16x12"}
+    assert len(parts) == len(COST_SCENES) * len(cost_model.ACCELS) and {r["size"] for r in parts} == {"16x12"}
     for r in parts:
-        assert sum(float(r[f"{k}_share"]) for k in ("rays", "tests", "nodes")) == pytest.approx(1, abs=1e-3), r
+        assert sum(float(r[f"{k}_share"]) for k in ("fixed", "rays", "tests", "nodes")) == pytest.approx(1, abs=3e-3), r
     assert (tmp_path / "cost_model.png").stat().st_size > 1000
     assert (tmp_path / "cost_model_breakdown.png").stat().st_size > 1000
 
 
-def test_cost_model_fit_recovers_known_costs():
-    # Renders whose times follow the model exactly: the fit finds the costs and predicts the
-    # held-out rows without error.
-    rng = np.random.default_rng(3)
+def test_cost_model_scales_the_slow_scenes_and_rejects_unknown_ones(tmp_path):
+    assert cost_model.scene_sizes(dict(sizes=[(48, 36), (96, 72)]), "six spheres, 400 polygons each") == [(24, 18),
+                                                                                                         (48, 36)]
+    with pytest.raises(ValueError, match="scenes: unknown scene.*'no such scene'"):
+        cost_model.run(True, tmp_path, scenes=["30 spheres", "no such scene"])
+
+
+def _synthetic_rows(rng, d=200e-6, quiet=1.0, loaded=1.6):
+    """Renders whose quietest round follows the model exactly (a fixed cost d, 500 ns a ray, 5 ns
+    a node, a cost per test of each kind) and whose median is slowed by load: four scenes of
+    each kind at three sizes."""
     rows = []
     for accel in cost_model.ACCELS:
-        for i in range(9):
-            kind = cost_model.KINDS[i // 3]          # three "sizes" of each kind, as the scenes are
-            r = dict(accel=accel, kind=kind, rays=int(rng.integers(1000, 9000)),
-                     tests=int(rng.integers(1000, 90000)), nodes=int(rng.integers(0, 50000)))
-            b = {"triangle": 20e-9, "sphere": 40e-9, "superellipsoid": 300e-9}[kind]
-            r["render_s"] = 500e-9 * r["rays"] + b * r["tests"] + (0 if accel == "brute" else 5e-9 * r["nodes"])
-            rows.append(r)
+        for kind, b in zip(cost_model.KINDS, (20e-9, 40e-9, 300e-9)):
+            for n in (10, 30, 100, 300):
+                for size in (1, 2, 3):
+                    r = dict(accel=accel, kind=kind, scene=f"{n} {kind}s", primitives=n, size=f"{size}",
+                             rays=int(rng.integers(1000, 9000)), tests=int(rng.integers(1000, 90000)),
+                             nodes=int(rng.integers(0, 50000)))
+                    t = d + 500e-9 * r["rays"] + b * r["tests"] + (0 if accel == "brute" else 5e-9 * r["nodes"])
+                    r.update(render_min_s=quiet * t, render_s=loaded * t, render_max_s=2 * loaded * t)
+                    rows.append(r)
+    return rows
+
+
+def test_cost_model_fit_recovers_known_costs():
+    # The fit reads the quietest round (render_min_s), not the loaded median, finds the costs
+    # and predicts the held-out scenes without error.
+    rows = _synthetic_rows(np.random.default_rng(3))
     models = cost_model.fit(rows)
+    # Of four scenes a kind, the 2nd is held out (the 4th is the last: never).
+    assert {r["scene"] for r in rows if r["held_out"]} == {f"30 {k}s" for k in cost_model.KINDS}
     for accel, m in models.items():
+        assert m["held_out_rows"] == 3 * 3 and m["fit_rows"] == 3 * 3 * 3, m
         assert m["b_ns_per_superellipsoid_test"] == pytest.approx(300, rel=1e-6), m
         assert m["a_ns_per_ray"] == pytest.approx(500, rel=1e-6), m
+        assert m["d_us_per_render"] == pytest.approx(200, rel=1e-6), m
         assert m["held_out_error_max"] < 1e-9, m
+
+
+def test_cost_model_held_out_scenes():
+    rows = [dict(kind=k, scene=f"{n} {k}", primitives=n) for k in cost_model.KINDS for n in (5, 50, 500, 5000, 50000)]
+    rows += [dict(kind="sphere", scene="only one", primitives=7)]
+    held = cost_model.held_out_scenes([r for r in rows if r["kind"] != "sphere"] +
+                                      [r for r in rows if r["scene"] in ("only one",)])
+    assert held == {"50 triangle", "5000 triangle", "50 superellipsoid", "5000 superellipsoid"}
 
 
 def test_primitives(results):
