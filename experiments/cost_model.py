@@ -219,7 +219,7 @@ def plot_breakdown(parts, path):
     ax.set_xlabel("share of the modelled render time (each scene's largest size)")
     ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False)
     ax.set_title("Where the time goes, by the cost model", fontsize=10, pad=20)
-    save_figure(fig, path)
+    save_figure(fig, path, dpi=100)       # at 110 dpi tight_layout cuts the longest labels
 
 
 def speedups(rows):
@@ -268,9 +268,11 @@ def headline_text(models, rows) -> str:
     why = []
     for m in missed:
         worst = max((r for r in rows if r["accel"] == m["accel"] and r["held_out"]), key=lambda r: abs(r["error"]))
+        spread = worst["render_max_s"] / worst["render_min_s"] - 1
+        cause = ("more than its rounds' spread: that scene's costs per test or node differ from the fitted "
+                 "scenes'" if abs(worst["error"]) > spread else "within its rounds' spread: noise")
         why.append(f"{m['accel']} (worst: {worst['scene']} {worst['size']}, {worst['error']:+.0%}, its rounds "
-                   f"{worst['render_max_s'] / worst['render_min_s'] - 1:.0%} apart; fitted rows "
-                   f"{m['fit_error_mean']:.0%} off)")
+                   f"{spread:.0%} apart, {cause}; fitted rows {m['fit_error_mean']:.0%} off)")
     b = models["brute"]
     return ("held-out prediction error (whole scenes held out of the fit), mean over each accelerator's held-out "
             "renders: " + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
