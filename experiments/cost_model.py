@@ -6,12 +6,14 @@ the speedups would be on a machine where intersection tests dominate (as in 1989
 Per accelerator: time = d + a * rays + sum over primitive kinds of b_kind * tests_kind
 + c * nodes, with rays, primitive tests and nodes visited the render's own counters (tr.render
 stats) and d the fixed cost of one render (argument checks, the image's allocation, a worker
-thread started for every band of 16 rows: about 0.2 ms, as much as a whole 48x36 render under
-a BVH). Each scene holds primitives of one kind (triangles, spheres or superellipsoids), so its
-tests are all of that kind. The coefficients are fitted by non-negative least squares on
-relative errors. Held out of the fit are whole scenes: of each kind, the scenes whose
-primitive count lies between two fitted ones (the 2nd, 4th, ... by primitive count, never the
-last), all their sizes; the target is a prediction error under 10 % on them.
+thread started for every band of 16 rows: 0.2-0.3 ms, half of a 48x36 render under a BVH of
+30 spheres). Each scene holds primitives of one kind (triangles, spheres or superellipsoids),
+so its tests are all of that kind. The coefficients are fitted by non-negative least squares
+on relative errors, brute force's first: an accelerator's cost per ray is at least brute
+force's (the camera ray and the shading are the same code). Held out of the fit are whole
+scenes: of each kind, the scenes whose primitive count lies between two fitted ones (the 2nd,
+4th, ... by primitive count, never the last), all their sizes; the target is a prediction
+error under 10 % on them.
 
 The time a row is fitted on is the quietest of its interleaved rounds (render_min_s): on this
 shared machine another job's load slows a round (by up to 1.8x, measured, in CPU time too: the
@@ -146,12 +148,23 @@ def held_out_scenes(rows) -> set:
     return out
 
 
+def _nnls_relative(X, t, low):
+    """Coefficients >= low minimising the relative errors of X @ beta against t (NNLS on the
+    excess over low); a column no row uses keeps its lower bound."""
+    from scipy.optimize import nnls
+    keep = np.any(X > 0, axis=0)
+    beta = np.array(low, float)
+    beta[keep] += nnls(X[:, keep] / t[:, None], (t - X @ beta) / t)[0]
+    return beta
+
+
 def fit(rows):
     """Per accelerator: the coefficients fitted on the rows of the scenes not held out (NNLS on
-    relative errors of render_min_s), and every row's prediction and error."""
-    from scipy.optimize import nnls
+    relative errors of render_min_s), and every row's prediction and error. Brute force is
+    fitted first: an accelerator's cost per ray is at least brute force's (the camera ray and
+    the shading are the same code; an accelerator adds its own set-up of a ray)."""
     held_scenes = held_out_scenes(rows)
-    models = {}
+    models, a_brute = {}, 0.0
     for accel in ACCELS:
         rs = [r for r in rows if r["accel"] == accel]
         for r in rs:
@@ -159,9 +172,11 @@ def fit(rows):
         train = [r for r in rs if not r["held_out"]]
         X = np.array([features(r, accel) for r in train])
         t = np.array([r["render_min_s"] for r in train])
-        keep = np.any(X > 0, axis=0)              # a kind no training scene has: no coefficient
-        beta = np.zeros(X.shape[1])
-        beta[keep] = nnls(X[:, keep] / t[:, None], np.ones(len(t)))[0]
+        low = np.zeros(X.shape[1])
+        low[1] = a_brute
+        beta = _nnls_relative(X, t, low)
+        if accel == "brute":
+            a_brute = beta[1]
         for r in rs:
             r["predicted_s"] = float(features(r, accel) @ beta)
             r["error"] = r["predicted_s"] / r["render_min_s"] - 1
@@ -304,7 +319,9 @@ counts being the render's own counters (rays of every kind, `prims_tested`, `nod
 d the fixed cost of one render (argument checks, the image's allocation, a worker thread
 started for every band of 16 rows). `a` also carries the shading of a ray, `c` the traversal of
 a node. Each scene has primitives of one kind only. Fitted by non-negative least squares on
-the relative error, on the scenes not held out. Held out, with all their sizes: of each kind,
+the relative error, on the scenes not held out; brute force first, and an accelerator's `a` is
+at least brute force's (the camera ray and the shading are the same code; an accelerator adds
+its own set-up of a ray). Held out, with all their sizes: of each kind,
 the scenes whose primitive count lies between two fitted ones ({'; '.join(held) or 'none'}).
 The model is fitted on, and its error measured against, `render_min_s`: the quietest of the
 interleaved rounds. On this shared machine another job's load slows a round, in CPU time too

@@ -215,6 +215,8 @@ def test_cost_model(tmp_path):
     assert [r["accel"] for r in models] == list(cost_model.ACCELS)
     # Held out: the one sphere scene between two fitted ones, at all three sizes.
     assert all(int(r["held_out_rows"]) == 3 and int(r["fit_rows"]) == 12 for r in models)
+    # The camera ray and the shading are the same code: no accelerator's ray is cheaper.
+    assert all(float(r["a_ns_per_ray"]) >= float(models[0]["a_ns_per_ray"]) * (1 - 1e-3) for r in models), models
     renders = section(rows, "Renders")
     assert len(renders) == len(COST_SCENES) * 3 * len(cost_model.ACCELS)
     assert {r["scene"] for r in renders if r["held_out"] == "yes"} == {"100 spheres"}
@@ -243,9 +245,9 @@ def test_cost_model_scales_the_slow_scenes_and_rejects_unknown_ones(tmp_path):
 
 
 def _synthetic_rows(rng, d=200e-6, quiet=1.0, loaded=1.6):
-    """Renders whose quietest round follows the model exactly (a fixed cost d, 500 ns a ray, 5 ns
-    a node, a cost per test of each kind) and whose median is slowed by load: four scenes of
-    each kind at three sizes."""
+    """Renders whose quietest round follows the model exactly (a fixed cost d, 500 ns a ray under
+    brute force and 700 ns under the others, 5 ns a node, a cost per test of each kind) and whose
+    median is slowed by load: four scenes of each kind at three sizes."""
     rows = []
     for accel in cost_model.ACCELS:
         for kind, b in zip(cost_model.KINDS, (20e-9, 40e-9, 300e-9)):
@@ -254,7 +256,8 @@ def _synthetic_rows(rng, d=200e-6, quiet=1.0, loaded=1.6):
                     r = dict(accel=accel, kind=kind, scene=f"{n} {kind}s", primitives=n, size=f"{size}",
                              rays=int(rng.integers(1000, 9000)), tests=int(rng.integers(1000, 90000)),
                              nodes=int(rng.integers(0, 50000)))
-                    t = d + 500e-9 * r["rays"] + b * r["tests"] + (0 if accel == "brute" else 5e-9 * r["nodes"])
+                    t = d + b * r["tests"] + (500e-9 * r["rays"] if accel == "brute" else
+                                              700e-9 * r["rays"] + 5e-9 * r["nodes"])
                     r.update(render_min_s=quiet * t, render_s=loaded * t, render_max_s=2 * loaded * t)
                     rows.append(r)
     return rows
@@ -270,9 +273,19 @@ def test_cost_model_fit_recovers_known_costs():
     for accel, m in models.items():
         assert m["held_out_rows"] == 3 * 3 and m["fit_rows"] == 3 * 3 * 3, m
         assert m["b_ns_per_superellipsoid_test"] == pytest.approx(300, rel=1e-6), m
-        assert m["a_ns_per_ray"] == pytest.approx(500, rel=1e-6), m
+        assert m["a_ns_per_ray"] == pytest.approx(500 if accel == "brute" else 700, rel=1e-6), m
         assert m["d_us_per_render"] == pytest.approx(200, rel=1e-6), m
         assert m["held_out_error_max"] < 1e-9, m
+
+
+def test_cost_model_lower_bounds_hold():
+    # Times that want a cost per ray of 0.2 get brute force's 0.5 as the floor; a column no row
+    # uses keeps its bound; without a bound the exact costs come back.
+    X = np.array([[1, 1, 0], [1, 2, 0], [1, 3, 0]], float)
+    t = X @ np.array([1.0, 0.2, 0.0])
+    assert cost_model._nnls_relative(X, t, [0, 0, 0]) == pytest.approx([1.0, 0.2, 0.0])
+    beta = cost_model._nnls_relative(X, t, [0, 0.5, 0.25])
+    assert beta[1] == 0.5 and beta[2] == 0.25 and beta[0] >= 0
 
 
 def test_cost_model_held_out_scenes():
