@@ -80,7 +80,7 @@ QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 100 poly
                      "20 superellipsoids", "50 superellipsoids", "100 superellipsoids"],
              sizes=[(48, 36), (96, 72)], max_depth=5, repeats=5, min_time=0.04, check_rays=300)
 FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_depth=5, repeats=5,
-            min_time=MIN_SAMPLE_S, check_rays=1000)
+            min_time=1.1 * MIN_SAMPLE_S, check_rays=1000)     # 1.1: a quiet round's sample stays over 0.2 s
 
 
 def scene_sizes(cfg, name):
@@ -312,6 +312,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     parts = breakdown(rows, models)
     plot_breakdown(parts, out_dir / f"{NAME}_breakdown.png")
     held = sorted(held_out_scenes(rows))
+    zeros = [f"{a} {n}" for a, m in models.items() for n in COEFFICIENTS[1:]
+             if n in m and m[n] == 0 and any(r["accel"] == a and features(r, a)[COEFFICIENTS.index(n)] > 0
+                                             for r in rows if not r["held_out"])]
     text = f"""
 Model, per accelerator: time = d + a * rays + b_triangle * triangle tests + b_sphere * sphere
 tests + b_superellipsoid * superellipsoid tests + c * nodes visited (brute force: no c), the
@@ -341,7 +344,10 @@ paper's did, the speedup is the test ratio.
 
 The breakdown table splits every render at its scene's largest size into the model's four
 terms: the fixed cost, rays (ray set-up and shading), intersection tests and nodes (traversal),
-as shares of the predicted time.
+as shares of the predicted time. Coefficients the fit set to 0 although their counter is not:
+{', '.join(zeros) or 'none'}. Such a counter grows in step with another in the fitted scenes
+(tests with nodes visited), so the fit cannot tell their costs apart and gives the other the
+whole; in the breakdown, read the two shares as one.
 
 ![model](cost_model.png)
 ![breakdown](cost_model_breakdown.png)
@@ -357,5 +363,6 @@ as shares of the predicted time.
                   [("Models (coefficients in us and ns)", list(models.values()), mcols),
                    ("Speedups over brute force in time and in tests", sp, scols),
                    ("Time breakdown by the model (largest size)", parts, bcols),
-                   ("Renders (fit and held out)", [{k: r[k] for k in rcols} for r in rows], rcols)],
+                   ("Renders (fit and held out)", [{k: v for k, v in r.items() if k != "speedup"} for r in rows],
+                    rcols)],
                   text=text, out_dir=out_dir, headline=headline_text(models, rows))
