@@ -290,7 +290,7 @@ def headline_text(models, rows) -> str:
                    f"{spread:.0%} apart, {cause}; fitted rows {m['fit_error_mean']:.0%} off)")
     b = models["brute"]
     return ("held-out prediction error (whole scenes held out of the fit), mean over each accelerator's held-out "
-            "renders: " + ", ".join(f"{a} {m['held_out_error_mean']:.0%}" for a, m in models.items())
+            "renders: " + ", ".join(f"{a} {m['held_out_error_mean']:.1%}" for a, m in models.items())
             + f" (target {TARGET:.0%}: " + ("met by every accelerator" if not missed else
                                             "not met by " + ", ".join(why)) + "); "
             f"one test costs {b['b_ns_per_triangle_test']:.0f} ns (triangle), {b['b_ns_per_sphere_test']:.0f} ns "
@@ -362,7 +362,7 @@ whole; in the breakdown, read the two shares as one.
     write_results(NAME, "A cost model of the renders: time from rays, tests and nodes", dict(quick=quick, **cfg),
                   [("Models (coefficients in us and ns)", list(models.values()), mcols),
                    ("Speedups over brute force in time and in tests", sp, scols),
-                   ("Time breakdown by the model (largest size)", parts, bcols),
+                   ("Time breakdown by the model (each scene's largest size)", parts, bcols),
                    ("Renders (fit and held out)", [{k: v for k, v in r.items() if k != "speedup"} for r in rows],
                     rcols)],
                   text=text, out_dir=out_dir, headline=headline_text(models, rows))
