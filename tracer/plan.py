@@ -48,15 +48,21 @@ LADDER = (100, 400, 1600, 6400, 25600)          # triangles per tessellated shap
 MIN_WEIGHTS = (1e-4, 1e-3, 1e-2, 0.05)
 SPP_LEVELS = (9, 4, 1)                           # when the scene leaves spp free (reference 16)
 FREE_SPP_REFERENCE = 16
-PROBE_RAYS = 30_000       # rays per shape-cost probe (about a millisecond per timing or more)
-PROBE_ROUNDS = 5          # interleaved rounds of a probe; medians
+PROBE_RAYS = (2_000, 30_000)   # rays per shape-cost probe: enough for PROBE_S, within these
+PROBE_S = 0.01            # seconds the analytic shape's timing should last
+PROBE_ROUNDS = 3          # rounds of a probe; medians (the analytic shape is timed once per shape)
+PROXY_FRACTION = 1 / 16   # the proxy's share of the full size's pixels ...
+PROXY_PIXELS = (1200, 4800)   # ... kept within these bounds (about 40x30 to 80x60)
+PROXY_REPEATS = 2         # a proxy's time: the best of this many renders
+FULL_REPEAT_S = 1.0       # a full-size render shorter than this is timed twice (best of 2)
 MESH_MARGIN = 0.1         # a mesh replaces an analytic shape only when >10 % cheaper to trace
 # The accelerators' main parameters tried on the chosen state (others: their defaults).
 ACCEL_GRID = {"bvh": [{"leaf_size": n} for n in (2, 4, 8)],
               "grid": [{"resolution": r} for r in (0, 32, 64)],
               "octree": [{"max_objects": n} for n in (4, 8, 16)],
               "quadrant": [{}], "brute": [{}]}
-SLOW_ACCEL_PRIMS = 2000                          # brute and quadrant only below this count
+SLOW_ACCEL_PRIMS = 64                            # brute and quadrant only below this count
+COMPETITIVE = 1.25        # an accelerator within this factor of the best is timed again
 
 
 # ---- CIEDE2000 (numpy; tests/test_plan.py checks it against colour-science) ------------------
@@ -159,6 +165,12 @@ def describe(cfg: dict, reference: dict | None = None) -> str:
     return " ".join(parts) or "reference"
 
 
+def config_key(cfg: dict) -> tuple:
+    """A hashable form of a configuration."""
+    return (tuple(sorted(cfg["shapes"].items())), cfg["precision"], cfg["max_depth"],
+            cfg["min_weight"], cfg["spp"], cfg["accel"], tuple(sorted(cfg["accel_params"].items())))
+
+
 # ---- the plan ----------------------------------------------------------------------------
 @dataclass
 class Plan:
@@ -227,12 +239,14 @@ class _Search:
         self.scene, self.camera, self.metric, self.threads = scene, camera, metric, threads
         self.deadline = deadline
         self.full = (int(width), int(height))
-        k = max(1, round(math.sqrt(width * height / 4800.0)))       # about 80x60 pixels
-        self.proxy = (max(8, round(width / k)), max(8, round(height / k)))
+        self.proxy = proxy_size(width, height)
         self.counts = {"full": 0, "proxy": 0, "probes": 0}
         self.scenes, self.builds = {}, {}
-        self.repeats = 3
         self.reference = {}          # size -> (image, geom ids)
+        self.measured = {}           # (size, config_key) -> (repeats, measure's result)
+        self.analytic_s = {}         # geom id -> probe samples of the analytic shape (s per ray)
+        self.probe_rays = {}         # geom id -> rays per probe
+        self.mesh_s = {}             # (geom id, N) -> median probe seconds per ray of the mesh
 
     def scene_for(self, cfg) -> Scene:
         key = tuple(sorted(cfg["shapes"].items()))
@@ -242,7 +256,8 @@ class _Search:
 
     def run(self, cfg, size, repeats=None):
         """(image, stats, build seconds, render seconds: the best of `repeats` renders; default
-        2 at the full size, 3 at the proxy's)."""
+        PROXY_REPEATS at the proxy size; at the full size 2 when the first render is shorter
+        than FULL_REPEAT_S, else 1)."""
         scene = self.scene_for(cfg)
         key = (tuple(sorted(cfg["shapes"].items())), cfg["accel"],
                tuple(sorted(cfg["accel_params"].items())), cfg["precision"])
@@ -251,14 +266,18 @@ class _Search:
                                            **cfg["accel_params"])["time"]
         build = self.builds[key]
         seconds = []
-        for _ in range(repeats or (2 if size == self.full else self.repeats)):
+        full = size == self.full
+        while len(seconds) < (repeats or (2 if full else PROXY_REPEATS)):
+            if full and not repeats and seconds and seconds[0] >= FULL_REPEAT_S:
+                break
             stats = {}
             image = render(scene, self.camera, *size, spp=cfg["spp"], max_depth=cfg["max_depth"],
                            accel=cfg["accel"], precision=cfg["precision"],
                            min_weight=cfg["min_weight"], accel_params=cfg["accel_params"],
                            threads=self.threads, progress=False, stats=stats)
             seconds.append(stats["time"])
-        self.counts["full" if size == self.full else "proxy"] += 1
+        self.counts["full" if full else "proxy"] += 1
+        self.last_build, self.last_seconds = build, min(seconds)
         return image, stats, build, min(seconds)
 
     def geom_ids(self, cfg, size):
@@ -282,46 +301,74 @@ class _Search:
         return image, stats, build + seconds
 
     def measure(self, cfg, size=None, repeats=None):
-        """(error, seconds) of cfg; at the proxy size the seconds are predicted for the full
-        size: build time + render time x the ratio of pixels."""
+        """(error, seconds, image) of cfg; at the proxy size the seconds are predicted for the
+        full size: build time + render time x the ratio of pixels. A proxy state already
+        rendered (as often, for as long) is not rendered again."""
         size = size or self.proxy
+        key = (size, config_key(cfg))
+        n = repeats or (PROXY_REPEATS if size == self.proxy else 0)
+        if size == self.proxy and key in self.measured and self.measured[key][0] >= n:
+            return self.measured[key][1]
         image, _, build, seconds = self.run(cfg, size, repeats)
         scale = (self.full[0] * self.full[1]) / (size[0] * size[1])
-        return self.error(cfg, image, size), build + seconds * scale, image
+        out = self.error(cfg, image, size), build + seconds * scale, image
+        self.measured[key] = (n, out)
+        return out
 
     def out_of_time(self) -> bool:
         return time.perf_counter() > self.deadline
 
-    def probe(self, gid, shape, rays) -> float:
-        """Predicted full-size seconds that geometry gid saves (< 0: costs) as the mesh `shape`
-        (N, smooth): the reference's primary rays that hit it (tiled to >= PROBE_RAYS), traced
-        against it alone, analytic and as the mesh, in PROBE_ROUNDS interleaved rounds (bvh,
-        medians), x `rays`, the render's rays per pixel. A mesh must beat the analytic shape by
-        more than MESH_MARGIN to count as saving anything: where an expression exists it is
-        kept unless the mesh is clearly cheaper (timings within that margin are noise here)."""
+    def probe(self, gid, n, rays) -> float:
+        """Predicted full-size seconds that geometry gid saves (< 0: costs) as a mesh of about n
+        triangles: the reference's primary rays that hit it (tiled to enough rays that the
+        analytic shape's timing lasts about PROBE_S), traced against it alone, analytic and as
+        the mesh (bvh), PROBE_ROUNDS times each, medians, x `rays`, the render's rays per pixel.
+        The analytic shape is timed once (its first probe, interleaved with that mesh); smooth
+        and flat normals share one probe (the same triangles: normals change the shading, not
+        the tests). A mesh must beat the analytic shape by more than MESH_MARGIN to count as
+        saving anything: where an expression exists it is kept unless the mesh is clearly
+        cheaper (timings within that margin are noise here)."""
         hit = self.ref_ids_full == gid
         if not hit.any():
             return 0.0
-        O, D = self.camera.rays(*self.full)
-        O, D = O.reshape(-1, 3)[hit], D.reshape(-1, 3)[hit]
-        reps = -(-PROBE_RAYS // len(O))
-        O, D = np.tile(O, (reps, 1)), np.tile(D, (reps, 1))
-        analytic = Scene()
-        analytic._add(self.scene.geometries[gid])
-        mesh = variant(analytic, {0: shape})
-        times = {}
-        for alone in (analytic, mesh):
-            alone.build("bvh")
-        for _ in range(PROBE_ROUNDS):
-            for name, alone in (("analytic", analytic), ("mesh", mesh)):
+        if (gid, n) not in self.mesh_s:
+            O, D = self.camera.rays(*self.full)
+            O, D = O.reshape(-1, 3)[hit], D.reshape(-1, 3)[hit]
+            analytic = Scene()
+            analytic._add(self.scene.geometries[gid])
+            mesh = variant(analytic, {0: (n, False)})
+            for alone in (analytic, mesh):
+                alone.build("bvh")
+            if gid not in self.analytic_s:     # size the probe: one pilot pass
                 t0 = time.perf_counter()
-                alone.intersect(O, D, accel="bvh", threads=self.threads)
-                times.setdefault(name, []).append(time.perf_counter() - t0)
-        self.counts["probes"] += 1
-        t_analytic, t_mesh = np.median(times["analytic"]), np.median(times["mesh"])
+                analytic.intersect(O, D, accel="bvh", threads=self.threads)
+                per_ray = (time.perf_counter() - t0) / len(O)
+                self.probe_rays[gid] = int(np.clip(PROBE_S / max(per_ray, 1e-9), *PROBE_RAYS))
+            reps = -(-self.probe_rays[gid] // len(O))
+            O, D = np.tile(O, (reps, 1)), np.tile(D, (reps, 1))
+            shapes = [("mesh", mesh)] + ([] if gid in self.analytic_s else [("analytic", analytic)])
+            samples = {"analytic": self.analytic_s.setdefault(gid, []), "mesh": []}
+            for _ in range(PROBE_ROUNDS):
+                for name, alone in shapes:
+                    t0 = time.perf_counter()
+                    alone.intersect(O, D, accel="bvh", threads=self.threads)
+                    samples[name].append((time.perf_counter() - t0) / len(O))
+            self.mesh_s[(gid, n)] = float(np.median(samples["mesh"]))
+            self.counts["probes"] += 1
+        t_analytic, t_mesh = float(np.median(self.analytic_s[gid])), self.mesh_s[(gid, n)]
         if t_mesh > (1 - MESH_MARGIN) * t_analytic:
             t_mesh = max(t_mesh, t_analytic)      # not clearly cheaper: saves nothing
-        return (t_analytic - t_mesh) / len(O) * int(hit.sum()) * rays
+        return (t_analytic - t_mesh) * int(hit.sum()) * rays
+
+
+def proxy_size(width: int, height: int) -> tuple[int, int]:
+    """The proxy: the full size divided by an integer k (the same camera, so a silhouette's
+    error covers the same share of the pixels), about PROXY_FRACTION of the pixels within
+    PROXY_PIXELS: one proxy render costs a small, roughly fixed share of the reference."""
+    pixels = width * height
+    target = min(max(pixels * PROXY_FRACTION, PROXY_PIXELS[0]), PROXY_PIXELS[1])
+    k = max(1, round(math.sqrt(pixels / target)))
+    return max(8, round(width / k)), max(8, round(height / k))
 
 
 def _check_args(scene, camera, width, height, max_error, metric, budget_s, margin, spp):
@@ -365,26 +412,27 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
     # 1. The reference, at both sizes.
     ref_full, _, t_ref = s.set_reference(ref, s.full)
     _, proxy_stats, _ = s.set_reference(ref, s.proxy)
+    t_proxy = s.last_build + s.last_seconds * (width * height) / (s.proxy[0] * s.proxy[1])
     say(f"reference: {describe(ref, None)}, {t_ref:.3g} s at {width}x{height}")
     rays = sum(proxy_stats.get(k, 0) for k in ("primary", "shadow", "reflected", "refracted"))
     rays_per_pixel = rays / (s.proxy[0] * s.proxy[1])   # all rays of a pixel's samples
     s.ref_ids_full = s.geom_ids(ref, s.full)
 
     # 2. Knobs: levels [(setting, cfg update, proxy error alone, predicted time alone)].
-    ref_err, ref_time, _ = s.measure(ref)
+    ref_err, ref_time = 0.0, t_proxy
     knobs = {}
 
     def probe_levels(name, settings, make):
-        levels = [(settings[0], make(settings[0]), ref_err, ref_time)]
-        for value in settings[1:]:
-            if s.out_of_time():
-                break
-            cfg = {**ref, **make(value)}
-            err, t, _ = s.measure(cfg)
-            levels.append((value, make(value), err, t))
-            if err > max_error:          # monotone: the next rungs are only worse
-                break
-        knobs[name] = levels
+        """settings[0] is the reference's; the error rises along the ladder (monotone), so
+        bisect for the last rung within max_error: about log2(len) proxy renders."""
+        measured = {0: (ref_err, ref_time)}
+        lo, hi = 0, len(settings)
+        while hi - lo > 1 and not s.out_of_time():
+            mid = (lo + hi) // 2
+            err, t, _ = s.measure({**ref, **make(settings[mid])})
+            measured[mid] = (err, t)
+            lo, hi = (mid, hi) if err <= max_error else (lo, mid)
+        knobs[name] = [(settings[i], make(settings[i]), *measured[i]) for i in sorted(measured)]
 
     if depth_ref > 0:
         probe_levels("max_depth", list(range(depth_ref, -1, -1)), lambda d: {"max_depth": d})
@@ -396,16 +444,21 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
         if s.out_of_time():
             break
         levels = [("analytic", {}, ref_err, ref_time)]
-        for smooth in (True, False):
-            for n in LADDER:
+        ladder = LADDER
+        for smooth in (True, False):            # flat only up to where smooth stopped
+            for k, n in enumerate(ladder):
                 if s.out_of_time():
+                    break
+                saved = s.probe(gid, n, rays_per_pixel)
+                if saved <= 0:                   # finer meshes cost more: none saves time
+                    ladder = ladder[:k]
                     break
                 shapes = {gid: (n, smooth)}
                 err, _, _ = s.measure({**ref, "shapes": shapes}, repeats=1)   # time: probed
-                saved = s.probe(gid, (n, smooth), rays_per_pixel)
                 levels.append((f"N={n} {'smooth' if smooth else 'flat'}", {"shapes": shapes},
                                err, ref_time - saved))
                 if err <= max_error / 4:         # finer meshes cost more and gain little
+                    ladder = ladder[:k + 1]
                     break
         knobs[f"shape {gid} ({scene.geometries[gid].kind})"] = levels
 
@@ -454,22 +507,30 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
     chosen = points[order[0]]
     cfg = chosen["cfg"]
     n_prims = sum(len(g.faces) if g.kind == "mesh" else 1 for g in s.scene_for(cfg).geometries)
-    best_t, best_cfg = None, cfg
+    best_t, best_cfg = chosen["time"], cfg
+
+    def time_accel(accel, params):
+        nonlocal best_t, best_cfg
+        defaults = accelerator_params(accel)
+        params = {k: v for k, v in params.items() if k in defaults and v != defaults[k]["default"]}
+        trial = {**cfg, "accel": accel, "accel_params": params}
+        if trial == cfg or s.out_of_time():
+            return
+        err, t, _ = s.measure(trial, repeats=1)      # the image: the same as cfg's
+        if t < COMPETITIVE * best_t:                  # close: the best of two
+            _, _, build, seconds = s.run(trial, s.proxy, 1)
+            t = min(t, build + seconds * (width * height) / (s.proxy[0] * s.proxy[1]))
+        points.append(dict(label=describe(trial, ref), error=err, time=t, state=None, cfg=trial))
+        if err <= margin * max_error and t < best_t:
+            best_t, best_cfg = t, trial
+
+    # Each accelerator at its defaults, then the main parameters of the fastest only.
     for accel in (accels or accelerators()):
-        if accel in ("brute", "quadrant") and n_prims > SLOW_ACCEL_PRIMS:
-            continue
-        for params in ACCEL_GRID.get(accel, [{}]):
-            if s.out_of_time():
-                break
-            defaults = accelerator_params(accel)
-            params = {k: v for k, v in params.items()
-                      if k in defaults and v != defaults[k]["default"]}
-            trial = {**cfg, "accel": accel, "accel_params": params}
-            err, t, _ = s.measure(trial)
-            points.append(dict(label=describe(trial, ref), error=err, time=t, state=None,
-                               cfg=trial))
-            if err <= margin * max_error and (best_t is None or t < best_t):
-                best_t, best_cfg = t, trial
+        if not (accel in ("brute", "quadrant") and n_prims > SLOW_ACCEL_PRIMS):
+            time_accel(accel, {})
+    fastest = best_cfg["accel"]
+    for params in ACCEL_GRID.get(fastest, [{}]):
+        time_accel(fastest, params)
     cfg = best_cfg
     mask = _pareto([p["error"] for p in points], [p["time"] for p in points])
     front = [dict(label=p["label"], error=p["error"], time=p["time"], on_front=bool(m))
