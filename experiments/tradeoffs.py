@@ -1,4 +1,5 @@
-"""What a user trades for speed, each as a table and a plot with the Pareto front marked:
+"""What a user trades for speed, each as a table and plots with the Pareto fronts marked, error
+against time and against a deterministic cost (rays traced, primitive tests per ray):
 float32 against float64; the octree's max_objects and max_depth; the paper's stop rule against
 the exact one; the tessellation level; samples per pixel; and the ray tree's depth with the
 renderer's adaptive depth control (min_weight).
@@ -18,7 +19,7 @@ import tracer as tr
 
 from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, analytic_scene, config,
                      configurations, host, image_error, interleaved_medians, log_axes, paper_scene,
-                     plot_pareto_series, primitive_count, progress, pyplot, round_ratios, run_tasks,
+                     plot_pareto_series, primitive_count, progress, pyplot, ray_columns, round_ratios, run_tasks,
                      save_figure, six_spheres, special, subset, whitted_rays, with_plane, write_results,
                      wrong_pixels)
 
@@ -51,6 +52,21 @@ def _render(scene, camera, size, **kw):
     return tr.render(scene, camera, size[0], size[1], threads=TIMING_THREADS, progress=False, **kw)
 
 
+COSTS = ("rays", "prims_tested_per_ray", "nodes_visited_per_ray", "cells_visited_per_ray")
+
+
+def _costs(stats) -> dict:
+    """The deterministic cost of a render (its stats): rays traced and the traversal counters
+    per ray (ray_columns)."""
+    return {k: v for k, v in ray_columns(stats).items() if k in COSTS}
+
+
+def _query_costs(hits) -> dict:
+    """The traversal counters per ray of a closest-hit query run with stats=True."""
+    return {f"{k}_per_ray": float(getattr(hits, k).mean()) if len(hits.t) else 0.0
+            for k in ("prims_tested", "nodes_visited", "cells_visited")}
+
+
 # ---- float32 against float64 ----------------------------------------------------------------
 def precision(cfg):
     """Query time and hit error of each accelerator in both precisions, against Embree (same
@@ -73,7 +89,7 @@ def precision(cfg):
         for prec in ("float32", "float64"):
             linear = special(accel, "linear")
             o, d = (O[sub], D[sub]) if linear else (O, D)
-            got = scene.intersect(o, d, accel=accel, precision=prec, **params)
+            got = scene.intersect(o, d, accel=accel, precision=prec, stats=True, **params)
             idx = sub if linear else slice(None)
             e = compare.hits(got, _take(ref_embree, idx), o, d, scene=scene)
             f = compare.hits(got, _take(ref64, idx), o, d, scene=scene)
@@ -91,7 +107,8 @@ def precision(cfg):
                              vs_float64_hit_miss=f["hit_miss"], vs_float64_prim=f["prim"],
                              vs_float64_ties=f["hit_miss_ties"] + f["prim_ties"],
                              vs_float64_t_rel_median=float(np.median(rel)) if len(rel) else 0.0,
-                             vs_float64_t_rel_max=float(rel.max()) if len(rel) else 0.0))
+                             vs_float64_t_rel_max=float(rel.max()) if len(rel) else 0.0,
+                             **_query_costs(got)))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="tradeoffs: precision",
                                 min_time=cfg["min_time"])
     for r in rows:
@@ -103,16 +120,19 @@ def precision(cfg):
             if r["accel"] == accel:
                 r["float64_over_float32_time"] = t64 / t32
     # Whole renders in both precisions: time and the image difference.
-    imgs, rfns = {}, {}
+    imgs, rfns, costs = {}, {}, {}
     for prec in ("float32", "float64"):
-        imgs[prec] = _render(base, camera, cfg["render_size"], precision=prec)
+        st = {}
+        imgs[prec] = _render(base, camera, cfg["render_size"], precision=prec, stats=st)
+        costs[prec] = _costs(st)
         rfns[prec] = (lambda p=prec: _render(base, camera, cfg["render_size"], precision=p))
     rt = interleaved_medians(rfns, repeats=cfg["repeats"], warmup=0, desc="tradeoffs: precision renders",
                              min_time=cfg["min_time"])
     err = image_error(imgs["float32"], imgs["float64"])
     render_rows = [dict(precision=p, render_s=rt[p], wrong_pixels_vs_float64=wrong_pixels(imgs[p], imgs["float64"]),
                         de2000_mean_vs_float64=err["de2000_mean"] if p == "float32" else 0.0,
-                        de2000_p99_vs_float64=err["de2000_p99"] if p == "float32" else 0.0)
+                        de2000_p99_vs_float64=err["de2000_p99"] if p == "float32" else 0.0,
+                        **costs[p])
                    for p in ("float32", "float64")]
     return _hosted(rows), _hosted(render_rows), label
 
@@ -136,27 +156,32 @@ def _take(h, idx):
 
 
 def plot_precision(rows, path):
+    """Error against time per query (top) and against primitive tests per ray (bottom, the
+    deterministic cost), both precisions, each panel with its Pareto front."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    for ax, key, ylabel, floor in (
-            (axes[0], "vs_embree_t_err_max", "largest hit-point error against Embree\n"
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.6))
+    for col, key, ylabel, floor in (
+            (0, "vs_embree_t_err_max", "largest hit-point error against Embree\n"
              "(across the surface, relative to the coordinates)", 1e-17),
-            (axes[1], "vs_float64_t_rel_max", "largest relative t error against float64 brute force\n"
+            (1, "vs_float64_t_rel_max", "largest relative t error against float64 brute force\n"
              "(rays hitting the same triangle; float64 rows: 0, drawn at 1e-16)", 1e-16)):
-        series = []
-        for i, prec in enumerate(("float32", "float64")):
-            pts = [r for r in rows if r["precision"] == prec]
-            series.append(([r["us_per_ray"] for r in pts], [max(r[key], floor) for r in pts],
-                           [r["accel"] for r in pts], f"C{i}", prec))
-        plot_pareto_series(ax, series)
-        log_axes(ax)
-        ax.set_xlabel("time per closest-hit query (us, one thread)")
-        ax.set_ylabel(ylabel, fontsize=8)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0].set_title("against Embree (float32 itself: it bounds the error from below)", fontsize=9)
-    axes[1].set_title("against the tracer's float64", fontsize=9)
-    fig.suptitle("float32 against float64 (ringed: Pareto front)", fontsize=10)
+        for ax, xkey, xlabel in ((axes[0][col], "us_per_ray", "time per closest-hit query (us, one thread)"),
+                                 (axes[1][col], "prims_tested_per_ray", "primitive tests per ray")):
+            series = []
+            for i, prec in enumerate(("float32", "float64")):
+                pts = [r for r in rows if r["precision"] == prec]
+                series.append(([r[xkey] for r in pts], [max(r[key], floor) for r in pts],
+                               [r["accel"] for r in pts], f"C{i}", prec))
+            plot_pareto_series(ax, series)
+            log_axes(ax)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=8)
+    axes[0][0].set_title("against Embree (float32 itself: it bounds the error from below)", fontsize=9)
+    axes[0][1].set_title("against the tracer's float64", fontsize=9)
+    fig.suptitle("float32 against float64: error against time (top) and against tests per ray "
+                 "(bottom); ringed: Pareto front", fontsize=10)
     save_figure(fig, path)
 
 
@@ -191,19 +216,24 @@ def octree_params(cfg):
 
 
 def plot_octree(rows, path):
+    """Query time against memory and build time, and the deterministic primitive tests per
+    ray against memory, each with its Pareto front."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.8))
     depths = sorted(set(r["max_depth"] for r in rows))
-    for ax, xkey, xlabel in ((axes[0], "memory_KB", "memory (KB)"), (axes[1], "build_s", "build time (s)")):
+    for ax, xkey, ykey, xlabel, ylabel in (
+            (axes[0], "memory_KB", "us_per_ray", "memory (KB)", "time per closest-hit query (us)"),
+            (axes[1], "build_s", "us_per_ray", "build time (s)", "time per closest-hit query (us)"),
+            (axes[2], "memory_KB", "prims_tested_per_ray", "memory (KB)", "primitive tests per ray")):
         series = []
         for i, d in enumerate(depths):
             pts = [r for r in rows if r["max_depth"] == d]
-            series.append(([r[xkey] for r in pts], [r["us_per_ray"] for r in pts],
+            series.append(([r[xkey] for r in pts], [r[ykey] for r in pts],
                            [r["max_objects"] for r in pts], f"C{i}", f"max_depth={d}"))
         plot_pareto_series(ax, series)
         log_axes(ax)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("time per closest-hit query (us)")
+        ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle("Octree: max_objects (labels) and max_depth (colours); ringed: Pareto front", fontsize=10)
@@ -228,13 +258,14 @@ def stop_rule_scene(cfg, sname):
     rows = []
     O, D, _ = whitted_rays(scene, camera, *cfg["ray_size"])
     check = BruteCheck(scene, O, D)
-    fns, imgs, tests = {}, {}, {}
+    fns, imgs, tests, per_ray = {}, {}, {}, {}
     for accel, p in configs:
         for rule in ("exact", "paper"):
             key = (accel, tuple(p.items()), rule)
             st = {}
             imgs[key] = _render(scene, camera, cfg["render_size"], accel=accel, stop_rule=rule, stats=st, **p)
             tests[key] = int(st["prims_tested"])
+            per_ray[key] = _costs(st)
             fns[key] = (lambda a=accel, p=p, rule=rule:
                         _render(scene, camera, cfg["render_size"], accel=a, stop_rule=rule, **p))
     times = interleaved_medians(fns, repeats=cfg["stop_repeats"], warmup=0, desc=sname,
@@ -252,6 +283,9 @@ def stop_rule_scene(cfg, sname):
                                        "not distinguishable" if lo <= 0 <= hi else
                                        "saves time" if lo > 0 else "costs time"),
                          tests_saved_pct=100 * (1 - tests[(accel, k, "paper")] / max(tests[(accel, k, "exact")], 1)),
+                         rays_traced=per_ray[(accel, k, "exact")]["rays"],
+                         exact_tests_per_ray=per_ray[(accel, k, "exact")]["prims_tested_per_ray"],
+                         paper_tests_per_ray=per_ray[(accel, k, "paper")]["prims_tested_per_ray"],
                          wrong_rays=check.count(accel, stop_rule="paper", **p), rays=len(O),
                          wrong_pixels=wrong_pixels(imgs[(accel, k, "paper")], imgs[(accel, k, "exact")]),
                          pixels=cfg["render_size"][0] * cfg["render_size"][1],
@@ -310,7 +344,8 @@ def tessellation(cfg):
     ta = interleaved_medians(fns_a, repeats=cfg["repeats"], warmup=1, desc="analytic", min_time=cfg["min_time"])
     for a, t in ta.items():
         rows.append(dict(triangles_per_shape="analytic", primitives=primitive_count(analytic), accel=a,
-                         render_s=t, de2000_mean=0.0, de2000_p99=0.0, rmse=0.0))
+                         render_s=t, **_render_costs(analytic, camera, size, spp=spp, accel=a),
+                         de2000_mean=0.0, de2000_p99=0.0, rmse=0.0))
     check = _check(analytic, camera)
     for r in rows:
         r["hit_disagreements"] = check.label(r["accel"])
@@ -322,9 +357,16 @@ def tessellation(cfg):
         t = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"{n}/shape", min_time=cfg["min_time"])
         for a in ("bvh", "octree"):
             rows.append(dict(triangles_per_shape=n, primitives=primitive_count(scene), accel=a, render_s=t[a],
+                             **_render_costs(scene, camera, size, spp=spp, accel=a),
                              de2000_mean=err["de2000_mean"], de2000_p99=err["de2000_p99"], rmse=err["rmse"],
                              hit_disagreements=check.label(a)))
     return _hosted(rows), label
+
+
+def _render_costs(scene, camera, size, **kw) -> dict:
+    st = {}
+    _render(scene, camera, size, stats=st, **kw)
+    return _costs(st)
 
 
 def spp_sweep(cfg):
@@ -336,8 +378,9 @@ def spp_sweep(cfg):
     rows = []
     check = _check(scene, camera).label("bvh")
     for s in cfg["spp"]:
-        err = image_error(_render(scene, camera, size, spp=s, accel="bvh"), ref)
-        rows.append(dict(spp=s, render_s=times[s], **err, hit_disagreements=check))
+        st = {}
+        err = image_error(_render(scene, camera, size, spp=s, accel="bvh", stats=st), ref)
+        rows.append(dict(spp=s, render_s=times[s], **_costs(st), **err, hit_disagreements=check))
     return _hosted(rows), label
 
 
@@ -358,8 +401,7 @@ def depth_sweep(cfg):
     for (d, w), t in times.items():
         st = {}
         img = _render(scene, camera, size, max_depth=d, min_weight=w, accel="bvh", stats=st)
-        rays = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
-        rows.append(dict(max_depth=d, min_weight=w, render_s=t, rays=rays, pruned=int(st.get("pruned", 0)),
+        rows.append(dict(max_depth=d, min_weight=w, render_s=t, **_costs(st), pruned=int(st.get("pruned", 0)),
                          **image_error(img, ref), hit_disagreements=check))
     return _hosted(rows)
 
@@ -399,24 +441,102 @@ def plot_images(sets, path):
     save_figure(fig, path)
 
 
-def _front(rows, x, y):
+def plot_images_cost(sets, path):
+    """The three panels of plot_images on deterministic cost axes: CIEDE2000 mean against
+    primitive tests per ray (tessellation) and against rays traced (spp, depth)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.8))
+    tess, spp, depth = sets
+    plot_pareto_series(axes[0], [
+        ([r["prims_tested_per_ray"] for r in pts], [r["de2000_mean"] for r in pts],
+         [r["triangles_per_shape"] for r in pts], f"C{i}", f"{a}, triangles per shape")
+        for i, a in enumerate(("bvh", "octree"))
+        for pts in [[r for r in tess if r["accel"] == a and r["triangles_per_shape"] != "analytic"]]])
+    for k, r in enumerate(r for r in tess if r["triangles_per_shape"] == "analytic"):
+        axes[0].axvline(r["prims_tested_per_ray"], color=f"C{k + 2}", ls=":", lw=1.2,
+                        label=f"analytic, {r['accel']} (error 0)")
+    axes[0].set_xlabel("primitive tests per ray (an analytic test costs more than a triangle's)")
+    axes[0].set_title("tessellation level (front: the meshes)", fontsize=9)
+    plot_pareto_series(axes[1], [([r["rays"] for r in spp], [r["de2000_mean"] for r in spp],
+                                  [r["spp"] for r in spp], "C0", "spp")])
+    axes[1].set_xlabel("rays traced")
+    axes[1].set_title("samples per pixel", fontsize=9)
+    weights = sorted(set(r["min_weight"] for r in depth))
+    plot_pareto_series(axes[2], [
+        ([r["rays"] for r in pts], [max(r["de2000_mean"], 1e-6) for r in pts],
+         [r["max_depth"] for r in pts], f"C{i}", f"min_weight={w:g}")
+        for i, w in enumerate(weights) for pts in [[r for r in depth if r["min_weight"] == w]]])
+    axes[2].set_xlabel("rays traced")
+    axes[2].set_title("max_depth (labels) and min_weight", fontsize=9)
+    for ax in axes:
+        log_axes(ax)
+        ax.set_ylabel("CIEDE2000 mean against the reference")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
+    fig.suptitle("Error against deterministic cost (the same renders as the time plot); ringed: "
+                 "Pareto front", fontsize=10)
+    save_figure(fig, path)
+
+
+def plot_stop_tests(rows, path):
+    """Per scene, wrong pixels against primitive tests per ray, every structure under both
+    rules (the exact rule's points at 0 wrong pixels), with the Pareto front."""
+    plt = pyplot()
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.4), squeeze=False)
+    for ax, sname in zip(axes[0], scenes):
+        pts = [r for r in rows if r["scene"] == sname]
+        names = {}                       # coinciding points share one label
+        for r in pts:
+            key = (r["paper_tests_per_ray"], r["wrong_pixels"])
+            name = f"{r['accel']}{' ' + str(r['max_objects']) if r['max_objects'] != '' else ''}"
+            names[key] = f"{names[key]}, {name}" if key in names else name
+        labels, seen = [], set()
+        for r in pts:
+            key = (r["paper_tests_per_ray"], r["wrong_pixels"])
+            labels.append("" if key in seen else names[key])
+            seen.add(key)
+        plot_pareto_series(ax, [
+            ([r["exact_tests_per_ray"] for r in pts], [0] * len(pts), None, "C0", "stop_rule='exact'"),
+            ([r["paper_tests_per_ray"] for r in pts], [r["wrong_pixels"] for r in pts], labels, "C3",
+             "stop_rule='paper'")])
+        log_axes(ax, y=False)
+        ax.set_yscale("symlog", linthresh=1)
+        ax.set_ylim(-0.3, 3 * max(r["wrong_pixels"] for r in pts) + 3)
+        ax.set_xlabel("primitive tests per ray")
+        ax.set_ylabel("pixels that differ from the exact rule's image")
+        ax.set_title(sname, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("The paper's stop rule: wrong pixels against the tests it saves (deterministic); "
+                 "ringed: Pareto front", fontsize=10)
+    save_figure(fig, path)
+
+
+def _fronts(rows, y, **axes):
+    """For each cost axis name=column, `pareto_<name>` = yes on the rows no other row beats on
+    both that cost and y (both minimised)."""
     from .common import pareto_mask
-    mask = pareto_mask([r[x] for r in rows], [r[y] for r in rows])
-    for r, m in zip(rows, mask):
-        r["pareto"] = "yes" if m else ""
+    for name, x in axes.items():
+        mask = pareto_mask([r[x] for r in rows], [r[y] for r in rows])
+        for r, m in zip(rows, mask):
+            r[f"pareto_{name}"] = "yes" if m else ""
 
 
 def _stop_front(rows):
-    """Per scene, the Pareto front of (time, wrong pixels) over every structure under both
-    rules: `pareto` names the rules whose point is on it."""
+    """Per scene, the Pareto fronts of (time, wrong pixels) and (tests per ray, wrong pixels)
+    over every structure under both rules: `pareto_time` and `pareto_tests` name the rules
+    whose point is on them."""
     from .common import pareto_mask
     for sname in dict.fromkeys(r["scene"] for r in rows):
         pts = [r for r in rows if r["scene"] == sname]
-        x = [r["exact_s"] for r in pts] + [r["paper_s"] for r in pts]
         y = [0] * len(pts) + [r["wrong_pixels"] for r in pts]
-        mask = pareto_mask(x, y)
-        for i, r in enumerate(pts):
-            r["pareto"] = " ".join(rule for rule, m in (("exact", mask[i]), ("paper", mask[len(pts) + i])) if m)
+        for name, exact, paper in (("time", "exact_s", "paper_s"),
+                                   ("tests", "exact_tests_per_ray", "paper_tests_per_ray")):
+            mask = pareto_mask([r[exact] for r in pts] + [r[paper] for r in pts], y)
+            for i, r in enumerate(pts):
+                r[f"pareto_{name}"] = " ".join(rule for rule, m in (("exact", mask[i]),
+                                                                   ("paper", mask[len(pts) + i])) if m)
 
 
 def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
@@ -436,20 +556,27 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     if skipped:
         notes.append(f"float32 against float64 skipped: {skipped}")
     if prec:
-        _front(prec, "us_per_ray", "vs_embree_t_err_max")
+        _fronts(prec, "vs_embree_t_err_max", time="us_per_ray", tests="prims_tested_per_ray")
+        _fronts(prec_render, "de2000_mean_vs_float64", time="render_s", tests="prims_tested_per_ray")
         plot_precision(prec, out_dir / f"{NAME}_precision.png")
         sections.append(("float32 against float64: queries", prec, list(prec[0])))
         sections.append(("float32 against float64: renders", prec_render, list(prec_render[0])))
-    _front(octs, "memory_KB", "us_per_ray")
+    _fronts(octs, "memory_KB", time="us_per_ray", tests="prims_tested_per_ray")
     plot_octree(octs, out_dir / f"{NAME}_octree.png")
     sections.append(("Octree max_objects and max_depth", octs, list(octs[0])))
     _stop_front(stops)
     plot_stop(stops, out_dir / f"{NAME}_stop_rule.png")
+    plot_stop_tests(stops, out_dir / f"{NAME}_stop_rule_tests.png")
     sections.append(("Stop rule: paper against exact", stops, list(stops[0])))
-    _front(tess, "render_s", "de2000_mean")
-    _front(spp, "render_s", "de2000_mean")
-    _front(depth, "render_s", "de2000_mean")
+    _fronts(tess, "de2000_mean", time="render_s")
+    meshes = [r for r in tess if r["triangles_per_shape"] != "analytic"]
+    _fronts(meshes, "de2000_mean", tests="prims_tested_per_ray")
+    for r in tess:
+        r.setdefault("pareto_tests", "")     # the analytic rows: another kind of test
+    _fronts(spp, "de2000_mean", time="render_s", rays="rays")
+    _fronts(depth, "de2000_mean", time="render_s", rays="rays")
     plot_images((tess, spp, depth), out_dir / f"{NAME}_images.png")
+    plot_images_cost((tess, spp, depth), out_dir / f"{NAME}_images_cost.png")
     sections += [("Tessellation level", tess, list(tess[0])), ("Samples per pixel", spp, list(spp[0])),
                  ("Depth of the ray tree and adaptive depth control (min_weight)", depth, list(depth[0]))]
 
@@ -476,8 +603,16 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                     f"{np.median([r['time_saved_pct'] for r in decided]):.0f}%)" if decided else
                     f"is not distinguishable from noise in any row (median {np.median(saved):.0f}%)"))
     text = f"""
-Every table marks its Pareto front (`pareto` = yes: no other row is both faster and better;
-the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds
+Every table gives each point's cost twice: its time, and a deterministic cost that does not
+depend on the machine's load: `rays` (rays traced by the render's stats) and the traversal
+counters per ray (`prims_tested_per_ray`, `nodes_visited_per_ray` for a BVH,
+`cells_visited_per_ray` for an octree or grid). Each table marks a Pareto front on each cost
+axis: `pareto_time` = yes where no other row is both faster and better, `pareto_tests` (or
+`pareto_rays`) the same with tests per ray (or rays) as the cost; the plots ring the same
+points, error against time beside error against the deterministic cost. A primitive test's
+cost depends on the primitive (an analytic superellipsoid's root finder against a
+triangle's edge tests): tests per ray compare like with like only among meshes.
+{TIMING_NOTE} Medians of {cfg['repeats']} interleaved rounds
 ({cfg['stop_repeats']} for the stop rule, whose differences are small).
 
 - **float32 against float64** ({plabel}; the scene's triangles rounded to float32 and the
@@ -500,18 +635,23 @@ the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} inter
 - **Stop rule**: the same structure rendered ({cfg['render_size'][0]}x{cfg['render_size'][1]}) with
   stop_rule="exact" and "paper"; `wrong_rays` = rays of the render's first two generations whose
   hit differs from brute force's under the paper's rule, `wrong_pixels` = pixels that differ
-  from the exact rule's image; `pareto` = the rules whose (time, wrong pixels) point is on the
-  scene's Pareto front. `tests_saved_pct` (deterministic) is the share of primitive tests the
+  from the exact rule's image; `pareto_time` (`pareto_tests`) = the rules whose (time, wrong
+  pixels) (tests per ray, wrong pixels) point is on the scene's Pareto front. `tests_saved_pct` (deterministic) is the share of primitive tests the
   paper's rule saves; `time_saved_pct` the time saved, median of the rounds, with its spread
   `time_saved_lo`..`time_saved_hi`; `time_verdict` says "not distinguishable" when the spread
   contains 0, "not measured long enough" when a sample lasted under 0.2 s. Savings of a few
   percent either way are this machine's noise: the
   octrees of 32 and 128 objects per leaf over the 8 analytic primitives are the same single
-  leaf, and both rules do the same work there. [plot](tradeoffs_stop_rule.png)
+  leaf, and both rules do the same work there. `exact_tests_per_ray` and `paper_tests_per_ray`:
+  primitive tests per ray of the render under each rule (deterministic), with `rays_traced` (the
+  same under both rules up to the rays whose hits change). [plot](tradeoffs_stop_rule.png),
+  [on tests per ray](tradeoffs_stop_rule_tests.png)
 - **Tessellation level** ({tlabel}): each shape as a mesh of about N triangles, rendered
   ({cfg['image_size'][0]}x{cfg['image_size'][1]}, {cfg['image_spp']} spp) against the tracer's analytic render
   with the same samples (Mitsuba has no superellipsoids; primitives.md compares the spheres
-  against Mitsuba). [plot](tradeoffs_images.png)
+  against Mitsuba); `pareto_tests` is the front of the meshes (an analytic shape's test is
+  another, costlier, kind). [plot](tradeoffs_images.png),
+  [on tests per ray and rays](tradeoffs_images_cost.png)
 - **Samples per pixel** ({slabel}): against a {cfg['spp_reference']}-spp render of the tracer.
 - **Depth and min_weight**: the six spheres (a mirror and a glass sphere), max_depth and the
   adaptive depth control min_weight (a specular branch whose throughput falls below it is not
@@ -524,7 +664,9 @@ the plots ring the same points). {TIMING_NOTE} Medians of {cfg['repeats']} inter
 ![precision](tradeoffs_precision.png)
 ![octree](tradeoffs_octree.png)
 ![stop rule](tradeoffs_stop_rule.png)
+![stop rule on tests per ray](tradeoffs_stop_rule_tests.png)
 ![images](tradeoffs_images.png)
+![images on tests per ray and rays](tradeoffs_images_cost.png)
 """
     params = dict(quick=quick, **cfg)
     write_results(NAME, "Trade-offs: what the user gives up for speed", params, sections,

@@ -336,7 +336,7 @@ def test_tradeoffs(results):
     assert_positive(octs, "us_per_ray", "tradeoffs octree")
     assert_positive(octs, "memory_KB", "tradeoffs octree")
     assert_checked(octs, "hit_disagreements", "tradeoffs octree")
-    assert any(r["pareto"] == "yes" for r in octs)
+    assert any(r["pareto_time"] == "yes" for r in octs) and any(r["pareto_tests"] == "yes" for r in octs)
     stops = section(rows, "Stop rule")
     assert_positive(stops, "exact_s", "tradeoffs stop rule")
     assert all(int(r["exact_wrong_rays"]) == 0 for r in stops), stops
@@ -348,13 +348,19 @@ def test_tradeoffs(results):
         part = section(rows, name)
         assert_positive(part, "render_s", f"tradeoffs {name}")
         assert_checked(part, "hit_disagreements", f"tradeoffs {name}")
-        assert any(r["pareto"] == "yes" for r in part)
+        cost = "pareto_tests" if name == "Tessellation level" else "pareto_rays"
+        assert any(r["pareto_time"] == "yes" for r in part) and any(r[cost] == "yes" for r in part)
+        assert_positive(part, "rays", f"tradeoffs {name}")
+        assert_positive(part, "prims_tested_per_ray", f"tradeoffs {name}")
     if any(r["section"].startswith("float32 against float64: queries") for r in rows):
         prec = section(rows, "float32 against float64: queries")
         assert {r["precision"] for r in prec} == {"float32", "float64"}
         assert_positive(prec, "us_per_ray", "tradeoffs precision")
         assert all(int(r["vs_float64_hit_miss"]) == 0 for r in prec if r["precision"] == "float64")
-    for png in ("tradeoffs_octree.png", "tradeoffs_stop_rule.png", "tradeoffs_images.png"):
+    assert_positive(stops, "exact_tests_per_ray", "tradeoffs stop rule")
+    assert all(r["pareto_tests"] in ("", "exact", "paper", "exact paper") for r in stops)
+    for png in ("tradeoffs_octree.png", "tradeoffs_stop_rule.png", "tradeoffs_images.png",
+                "tradeoffs_stop_rule_tests.png", "tradeoffs_images_cost.png"):
         assert (results / png).exists()
 
 
