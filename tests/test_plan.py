@@ -132,9 +132,28 @@ def test_unmeetable_within_budget_is_clear_and_fails(tmp_path):
     assert not p.met and p.measured_error is None
     assert "not met within the budget of 0 s" in p.message
     assert "best configuration found: reference" in p.message
+    assert "proxy de2000_mean 0, not verified" in p.message        # the best found, its error
     out = tracer_command("plan", path, "--budget-s", "0", "-o", tmp_path / "p.toml", cwd=tmp_path)
     assert out.returncode == 1
     assert "not met within the budget" in out.stderr and "Traceback" not in out.stderr
+    assert "best configuration found: reference, proxy de2000_mean 0" in out.stderr
+    assert "chosen: reference" in out.stdout                 # the table of the best found
+    load_scene(tmp_path / "p.toml")                           # and it is written
+
+
+def test_every_verified_candidate_missing_reports_the_best_with_its_verified_error(
+        tmp_path, monkeypatch):
+    # Every full-size check misses by 5: the plan is not met, and its message names the best
+    # configuration verified (the lowest error) with that verified error.
+    planner = importlib.import_module("tracer.plan")
+    error = planner._Search.error
+    monkeypatch.setattr(planner._Search, "error", lambda self, cfg, image, size: error(
+        self, cfg, image, size) + (5.0 if size == self.full and len(self.reference) == 2 else 0))
+    p = plan_file(write_scene(tmp_path, SUPER + SPHERE.format("chrome")), max_error=1.0)
+    assert not p.met and len(p.verified) >= 2
+    assert p.measured_error == min(v["error"] for v in p.verified) >= 5
+    assert f"verified de2000_mean {p.measured_error:.3g}" in p.message
+    assert "best configuration found: " + planner.describe(p.config, p.reference) in p.message
 
 
 def test_planned_file_renders_with_tracer_render_and_gives_the_reported_error(tmp_path):
@@ -247,3 +266,36 @@ def test_a_verified_miss_steps_back_along_the_walk(tmp_path, monkeypatch):
     assert len(p.verified) >= 2 and all(v["error"] > 1.0 for v in p.verified[:-1])
     assert p.met and p.measured_error == 0.0 and p.config["shapes"] == {}
     assert p.verified[-1]["label"] == "reference"
+
+
+def test_proxy_size_is_a_fixed_small_share_of_the_pixels_within_bounds():
+    from tracer.plan import proxy_size
+    assert proxy_size(320, 240) == (80, 60)            # 1/16 of the pixels
+    assert proxy_size(128, 96) == (43, 32)             # at least about 40x30
+    assert proxy_size(1280, 960) == (80, 60)           # at most about 80x60
+    assert proxy_size(40, 30) == (40, 30)              # small images are their own proxy
+
+
+def test_the_search_costs_few_proxy_renders_and_spheres_no_mesh_render(tmp_path, monkeypatch):
+    # Spheres: one cost probe each at the coarsest mesh, which saves nothing, so no mesh is
+    # rendered; the monotone ladders are bisected (depth 3..0, min_weight: 2 or 3 renders each).
+    planner = importlib.import_module("tracer.plan")
+    rendered, run = [], planner._Search.run
+    monkeypatch.setattr(planner._Search, "run",
+                        lambda self, cfg, *a, **k: rendered.append(cfg) or run(self, cfg, *a, **k))
+    spheres = SPHERE.format("red") + SPHERE.format("chrome").replace("0.8, 0.6", "-0.8, 0.6")
+    p = plan_file(write_scene(tmp_path, spheres), max_error=1.0)
+    assert p.config["shapes"] == {} and p.met
+    assert p.renders["probes"] <= 2
+    assert not any(cfg["shapes"] for cfg in rendered)          # no mesh rendered
+    assert p.renders["proxy"] <= 20, p.renders
+
+
+def test_experiment_size_grows_until_a_reference_lasts_min_reference_s():
+    from experiments import plan as experiment
+    from experiments.common import SCENES
+    scene, camera, st = load_scene(SCENES / "six_spheres.toml")
+    small = experiment.plan_size(scene, camera, st, st["spp"], dict(scale=0.1, min_reference_s=0))
+    assert small == (32, 24)
+    big = experiment.plan_size(scene, camera, st, st["spp"], dict(scale=0.1, min_reference_s=0.05))
+    assert big[0] > 32 and abs(big[0] / big[1] - 4 / 3) < 0.05

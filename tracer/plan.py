@@ -48,20 +48,27 @@ LADDER = (100, 400, 1600, 6400, 25600)          # triangles per tessellated shap
 MIN_WEIGHTS = (1e-4, 1e-3, 1e-2, 0.05)
 SPP_LEVELS = (9, 4, 1)                           # when the scene leaves spp free (reference 16)
 FREE_SPP_REFERENCE = 16
-PROBE_RAYS = (2_000, 30_000)   # rays per shape-cost probe: enough for PROBE_S, within these
+PROBE_RAYS = (2_000, 100_000)  # rays per shape-cost probe: enough for PROBE_S, within these
 PROBE_S = 0.01            # seconds the analytic shape's timing should last
-PROBE_ROUNDS = 3          # rounds of a probe; medians (the analytic shape is timed once per shape)
+PROBE_ROUNDS = 3          # rounds of a probe; the fastest (load only adds time; the analytic
+                          # shape is timed once per shape)
 PROXY_FRACTION = 1 / 16   # the proxy's share of the full size's pixels ...
 PROXY_PIXELS = (1200, 4800)   # ... kept within these bounds (about 40x30 to 80x60)
 PROXY_REPEATS = 2         # a proxy's time: the best of this many renders
 FULL_REPEAT_S = 1.0       # a full-size render shorter than this is timed twice (best of 2)
 MESH_MARGIN = 0.1         # a mesh replaces an analytic shape only when >10 % cheaper to trace
+# Analytic shapes whose test (a closed form: one quadratic) costs no more than a triangle's: a
+# mesh of one saves time only if its traversal does fewer tests or node visits per ray.
+CLOSED_FORM = ("sphere",)
 # The accelerators' main parameters tried on the chosen state (others: their defaults).
 ACCEL_GRID = {"bvh": [{"leaf_size": n} for n in (2, 4, 8)],
               "grid": [{"resolution": r} for r in (0, 32, 64)],
               "octree": [{"max_objects": n} for n in (4, 8, 16)],
               "quadrant": [{}], "brute": [{}]}
 SLOW_ACCEL_PRIMS = 64                            # brute and quadrant only below this count
+# Renders, builds and probes are timed in CPU seconds of the process: the work, which on a
+# shared machine the other jobs' load does not inflate (wall time does). The budget is wall time.
+CLOCK = time.process_time
 COMPETITIVE = 1.25        # an accelerator within this factor of the best is timed again
 
 
@@ -191,10 +198,15 @@ class Plan:
     message: str
     front: list = field(default_factory=list)     # proxy states: label, error, time, on_front
     revert: list = field(default_factory=list)    # each choice reverted: knob, error, time
-    renders: dict = field(default_factory=dict)   # full, proxy, probes; seconds
+    renders: dict = field(default_factory=dict)   # full, proxy, probes; seconds, cpu_seconds
     verified: list = field(default_factory=list)  # every full-size check: label, error, time
     image: np.ndarray | None = None               # the verified render
     reference_image: np.ndarray | None = None
+
+    @property
+    def search_cost(self) -> float:
+        """The search's CPU time in reference renders."""
+        return self.renders.get("cpu_seconds", 0.0) / self.reference_time
 
     @property
     def speedup(self) -> float | None:
@@ -211,14 +223,14 @@ class Plan:
         me = "not verified" if self.measured_error is None else f"{self.measured_error:.3g}"
         mt = "-" if self.measured_time is None else f"{self.measured_time:.3g} s"
         sp = f"{self.speedup:.2f}x" if self.speedup else "-"
+        r = self.renders
         lines += [f"  error: predicted {self.predicted_error:.3g}, measured {me}",
-                  f"  time:  predicted {self.predicted_time:.3g} s, measured {mt} "
+                  f"  time (CPU):  predicted {self.predicted_time:.3g} s, measured {mt} "
                   f"(reference {self.reference_time:.3g} s, speedup {sp})",
-                  f"  search: {self.renders.get('full', 0)} full renders, "
-                  f"{self.renders.get('proxy', 0)} proxy renders, {self.renders.get('probes', 0)} "
-                  f"shape probes, {self.renders.get('seconds', 0):.3g} s = "
-                  f"{self.renders.get('seconds', 0) / self.reference_time:.1f} reference renders",
-                  "", "  front (proxy; time predicted at the full size):",
+                  f"  search: {r.get('full', 0)} full renders, {r.get('proxy', 0)} proxy renders, "
+                  f"{r.get('probes', 0)} shape probes; {r.get('cpu_seconds', 0):.3g} CPU s = "
+                  f"{self.search_cost:.1f} reference renders ({r.get('seconds', 0):.3g} s wall)",
+                  "", "  front (proxy; CPU time predicted at the full size):",
                   f"    {'error':>9} {'time_s':>9}  configuration"]
         for p in self.front:
             if p["on_front"]:
@@ -262,20 +274,21 @@ class _Search:
         key = (tuple(sorted(cfg["shapes"].items())), cfg["accel"],
                tuple(sorted(cfg["accel_params"].items())), cfg["precision"])
         if key not in self.builds:       # the structure's build time counts in every estimate
-            self.builds[key] = scene.build(cfg["accel"], cfg["precision"],
-                                           **cfg["accel_params"])["time"]
+            t0 = CLOCK()
+            scene.build(cfg["accel"], cfg["precision"], **cfg["accel_params"])
+            self.builds[key] = CLOCK() - t0
         build = self.builds[key]
         seconds = []
         full = size == self.full
         while len(seconds) < (repeats or (2 if full else PROXY_REPEATS)):
             if full and not repeats and seconds and seconds[0] >= FULL_REPEAT_S:
                 break
-            stats = {}
+            stats, t0 = {}, CLOCK()
             image = render(scene, self.camera, *size, spp=cfg["spp"], max_depth=cfg["max_depth"],
                            accel=cfg["accel"], precision=cfg["precision"],
                            min_weight=cfg["min_weight"], accel_params=cfg["accel_params"],
                            threads=self.threads, progress=False, stats=stats)
-            seconds.append(stats["time"])
+            seconds.append(CLOCK() - t0)
         self.counts["full" if full else "proxy"] += 1
         self.last_build, self.last_seconds = build, min(seconds)
         return image, stats, build, min(seconds)
@@ -322,12 +335,16 @@ class _Search:
         """Predicted full-size seconds that geometry gid saves (< 0: costs) as a mesh of about n
         triangles: the reference's primary rays that hit it (tiled to enough rays that the
         analytic shape's timing lasts about PROBE_S), traced against it alone, analytic and as
-        the mesh (bvh), PROBE_ROUNDS times each, medians, x `rays`, the render's rays per pixel.
+        the mesh (bvh), PROBE_ROUNDS times each, the fastest (the machine's load only adds
+        time), x `rays`, the render's rays per pixel.
         The analytic shape is timed once (its first probe, interleaved with that mesh); smooth
         and flat normals share one probe (the same triangles: normals change the shading, not
         the tests). A mesh must beat the analytic shape by more than MESH_MARGIN to count as
         saving anything: where an expression exists it is kept unless the mesh is clearly
-        cheaper (timings within that margin are noise here)."""
+        cheaper (timings within that margin are noise here). A CLOSED_FORM shape (a sphere) is
+        decided by the counters alone when the mesh's traversal does at least as many primitive
+        tests and node visits per ray: then the mesh cannot be cheaper, and timing could only
+        add noise."""
         hit = self.ref_ids_full == gid
         if not hit.any():
             return 0.0
@@ -339,10 +356,14 @@ class _Search:
             mesh = variant(analytic, {0: (n, False)})
             for alone in (analytic, mesh):
                 alone.build("bvh")
+            if self.scene.geometries[gid].kind in CLOSED_FORM and _no_fewer_steps(mesh, analytic, O, D):
+                self.counts["probes"] += 1
+                self.mesh_s[(gid, n)] = None       # decided by the counters: saves nothing
+                return 0.0
             if gid not in self.analytic_s:     # size the probe: one pilot pass
-                t0 = time.perf_counter()
+                t0 = CLOCK()
                 analytic.intersect(O, D, accel="bvh", threads=self.threads)
-                per_ray = (time.perf_counter() - t0) / len(O)
+                per_ray = (CLOCK() - t0) / len(O)
                 self.probe_rays[gid] = int(np.clip(PROBE_S / max(per_ray, 1e-9), *PROBE_RAYS))
             reps = -(-self.probe_rays[gid] // len(O))
             O, D = np.tile(O, (reps, 1)), np.tile(D, (reps, 1))
@@ -350,15 +371,26 @@ class _Search:
             samples = {"analytic": self.analytic_s.setdefault(gid, []), "mesh": []}
             for _ in range(PROBE_ROUNDS):
                 for name, alone in shapes:
-                    t0 = time.perf_counter()
+                    t0 = CLOCK()
                     alone.intersect(O, D, accel="bvh", threads=self.threads)
-                    samples[name].append((time.perf_counter() - t0) / len(O))
-            self.mesh_s[(gid, n)] = float(np.median(samples["mesh"]))
+                    samples[name].append((CLOCK() - t0) / len(O))
+            self.mesh_s[(gid, n)] = min(samples["mesh"])
             self.counts["probes"] += 1
-        t_analytic, t_mesh = float(np.median(self.analytic_s[gid])), self.mesh_s[(gid, n)]
+        if self.mesh_s[(gid, n)] is None:
+            return 0.0
+        t_analytic, t_mesh = min(self.analytic_s[gid]), self.mesh_s[(gid, n)]
         if t_mesh > (1 - MESH_MARGIN) * t_analytic:
             t_mesh = max(t_mesh, t_analytic)      # not clearly cheaper: saves nothing
         return (t_analytic - t_mesh) * int(hit.sum()) * rays
+
+
+def _no_fewer_steps(mesh: Scene, analytic: Scene, O, D) -> bool:
+    """Whether the mesh's BVH does at least as many primitive tests and node visits per ray as
+    the analytic shape's, on these rays (deterministic counters)."""
+    a = analytic.intersect(O, D, accel="bvh", stats=True)
+    m = mesh.intersect(O, D, accel="bvh", stats=True)
+    return (m.prims_tested.mean() >= a.prims_tested.mean()
+            and m.nodes_visited.mean() >= a.nodes_visited.mean())
 
 
 def proxy_size(width: int, height: int) -> tuple[int, int]:
@@ -403,7 +435,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
     accels: the accelerators to time (default: all). log: a function taking progress lines."""
     _check_args(scene, camera, width, height, max_error, metric, budget_s, margin, spp)
     say = log or (lambda line: None)
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), CLOCK()
     s = _Search(scene, camera, width, height, metric, threads, t_start + budget_s)
     depth_ref = int(max_depth) if is_specular(scene) else 0
     ref = dict(shapes={}, precision="float64", max_depth=depth_ref, min_weight=0.0,
@@ -547,7 +579,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
             break
         err, t, img = s.measure(cand, s.full)
         verified.append(dict(label=describe(cand, ref), error=err, time=t))
-        if measured_err is None or err <= max_error:
+        if measured_err is None or err <= max_error or err < measured_err:   # the best so far
             measured_err, measured_time, image, cfg = err, t, img, cand
         if err <= max_error:
             met = True
@@ -567,7 +599,7 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
         err, t, _ = s.measure(back)
         revert.append(dict(knob=knob, error=err, time=t))
 
-    seconds = time.perf_counter() - t_start
+    seconds, cpu_seconds = time.perf_counter() - t_start, CLOCK() - cpu_start
     unit = "%" if metric == "hit_rate" else ""
     if met:
         message = (f"verified: {metric} {measured_err:.3g}{unit} <= {max_error:g}{unit} "
@@ -583,7 +615,8 @@ def plan(scene: Scene, camera: Camera, width: int, height: int, max_error: float
                 proxy_size=s.proxy, reference=ref, config=cfg, choices=choices,
                 predicted_error=pred_err, predicted_time=pred_time, measured_error=measured_err,
                 measured_time=measured_time, reference_time=t_ref, met=met, message=message,
-                front=front, revert=revert, renders={**s.counts, "seconds": seconds},
+                front=front, revert=revert,
+                renders={**s.counts, "seconds": seconds, "cpu_seconds": cpu_seconds},
                 verified=verified, image=image, reference_image=ref_full)
 
 
