@@ -650,7 +650,9 @@ triangle's edge tests): tests per ray compare like with like only among meshes.
   ({cfg['image_size'][0]}x{cfg['image_size'][1]}, {cfg['image_spp']} spp) against the tracer's analytic render
   with the same samples (Mitsuba has no superellipsoids; primitives.md compares the spheres
   against Mitsuba); `pareto_tests` is the front of the meshes (an analytic shape's test is
-  another, costlier, kind). [plot](tradeoffs_images.png),
+  another, costlier, kind). Under the BVH the tests per ray hardly change with N: what a
+  finer mesh costs is memory traffic and build, which the counters do not see and the time
+  does. [plot](tradeoffs_images.png),
   [on tests per ray and rays](tradeoffs_images_cost.png)
 - **Samples per pixel** ({slabel}): against a {cfg['spp_reference']}-spp render of the tracer.
 - **Depth and min_weight**: the six spheres (a mirror and a glass sphere), max_depth and the
