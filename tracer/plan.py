@@ -9,17 +9,19 @@
 The search (docs/plan.md):
 1. The reference: every shape analytic, float64, the scene's max_depth with min_weight = 0 (the
    whole ray tree; depth 0 when no surface is a mirror or glass), at the full size and at a
-   proxy size (about 1/16 of the pixels).
-2. Knobs, each probed alone against the reference on the proxy, walking its monotone ladder
-   (error falls with N and depth) only as far as it can help: max_depth, min_weight, precision,
-   per analytic shape a tessellation of N triangles (N on a geometric ladder, flat or smooth
-   normals), spp when the scene leaves it free. A shape's cost is probed apart: its primary
-   rays against it alone, analytic and as each mesh, scaled by the rays per pixel the render's
-   counters give.
+   proxy size (about 1/16 of the pixels, within 40x30..80x60).
+2. Knobs, each probed alone against the reference on the proxy, using their monotone ladders
+   (error rises as depth, min_weight, spp and precision are cut and falls with N): max_depth,
+   min_weight, precision and spp (when the scene leaves it free) bisected for the last rung
+   within the target; per analytic shape a tessellation of N triangles (N on a geometric
+   ladder, flat or smooth normals), walked from coarse up, skipped when the coarsest mesh saves
+   no time. A shape's cost is probed apart: its primary rays against it alone, analytic and as
+   each mesh, scaled by the rays per pixel the render's counters give.
 3. A greedy walk: take the knob move with the best time saved per error added while the sum of
    the errors stays within margin x max_error, rendering each new state on the proxy (a move
    the proxy shows over the margin is undone). The states rendered are the time/error front.
-4. The accelerator (and its main parameters) is timed on the chosen state: it changes no pixel.
+4. The accelerator (then the fastest one's main parameters) is timed on the chosen state: it
+   changes no pixel. Times are CPU seconds of the process (CLOCK).
 5. Verification at the full size against the reference; on a miss the walk steps back.
 Errors: CIEDE2000 of the clipped display colours (mean or 99th percentile), or hit_rate: the
 percentage of pixel centres whose first hit is another geometry than the reference's.
@@ -256,6 +258,7 @@ class _Search:
         self.scenes, self.builds = {}, {}
         self.reference = {}          # size -> (image, geom ids)
         self.measured = {}           # (size, config_key) -> (repeats, measure's result)
+        self.camera_rays = {}        # size -> primary rays
         self.analytic_s = {}         # geom id -> probe samples of the analytic shape (s per ray)
         self.probe_rays = {}         # geom id -> rays per probe
         self.mesh_s = {}             # (geom id, N) -> median probe seconds per ray of the mesh
@@ -293,11 +296,17 @@ class _Search:
         self.last_build, self.last_seconds = build, min(seconds)
         return image, stats, build, min(seconds)
 
+    def rays(self, size):
+        """The camera's primary rays (pixel centres) at a size, (N, 3) each, computed once."""
+        if size not in self.camera_rays:
+            O, D = self.camera.rays(*size)
+            self.camera_rays[size] = O.reshape(-1, 3), D.reshape(-1, 3)
+        return self.camera_rays[size]
+
     def geom_ids(self, cfg, size):
-        O, D = self.camera.rays(*size)
-        hits = self.scene_for(cfg).intersect(O.reshape(-1, 3), D.reshape(-1, 3), accel=cfg["accel"],
-                                             precision=cfg["precision"], threads=self.threads,
-                                             **cfg["accel_params"])
+        O, D = self.rays(size)
+        hits = self.scene_for(cfg).intersect(O, D, accel=cfg["accel"], precision=cfg["precision"],
+                                             threads=self.threads, **cfg["accel_params"])
         return hits.geom_id
 
     def error(self, cfg, image, size) -> float:
@@ -349,8 +358,8 @@ class _Search:
         if not hit.any():
             return 0.0
         if (gid, n) not in self.mesh_s:
-            O, D = self.camera.rays(*self.full)
-            O, D = O.reshape(-1, 3)[hit], D.reshape(-1, 3)[hit]
+            O, D = self.rays(self.full)
+            O, D = O[hit], D[hit]
             analytic = Scene()
             analytic._add(self.scene.geometries[gid])
             mesh = variant(analytic, {0: (n, False)})
@@ -733,7 +742,7 @@ def plot_front(p: Plan, path) -> bool:
         ax.scatter([p.measured_time], [p.measured_error], marker="*", s=120, color="C1",
                    label="verified choice")
     ax.set_xscale("log")
-    ax.set_xlabel("time at the full size, s (predicted; log scale)")
+    ax.set_xlabel("CPU time at the full size, s (predicted; log scale)")
     ax.set_ylabel(p.metric)
     ax.legend(fontsize=8)
     fig.tight_layout()
