@@ -81,7 +81,8 @@ def run(quick: bool = False, out_dir: Path = RESULTS, **overrides) -> Path:
                 analytic=sum(g.kind != "mesh" for g in scene.geometries) - len(p.config["shapes"])))
     misses = sum(r["met"] != "yes" for r in rows)
     mixed = [r for r in rows if r["tessellated"] and r["analytic"]]
-    ratios = [r["verified_over_predicted"] for r in rows if r["verified_over_predicted"] is not None]
+    ratios = [r["verified_over_predicted"] for r in rows
+              if r["verified_over_predicted"] is not None]
     costs = sorted(r["planner_cost"] for r in rows)
     secs = sorted(r["planner_cpu_s"] for r in rows)
     refs = sorted(r["reference_s"] for r in rows)

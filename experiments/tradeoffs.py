@@ -636,8 +636,8 @@ triangle's edge tests): tests per ray compare like with like only among meshes.
   stop_rule="exact" and "paper"; `wrong_rays` = rays of the render's first two generations whose
   hit differs from brute force's under the paper's rule, `wrong_pixels` = pixels that differ
   from the exact rule's image; `pareto_time` (`pareto_tests`) = the rules whose (time, wrong
-  pixels) (tests per ray, wrong pixels) point is on the scene's Pareto front. `tests_saved_pct` (deterministic) is the share of primitive tests the
-  paper's rule saves; `time_saved_pct` the time saved, median of the rounds, with its spread
+  pixels) ((tests per ray, wrong pixels)) point is on the scene's Pareto front.
+  `tests_saved_pct` (deterministic) is the share of primitive tests the paper's rule saves; `time_saved_pct` the time saved, median of the rounds, with its spread
   `time_saved_lo`..`time_saved_hi`; `time_verdict` says "not distinguishable" when the spread
   contains 0, "not measured long enough" when a sample lasted under 0.2 s. Savings of a few
   percent either way are this machine's noise: the

@@ -261,7 +261,8 @@ class _Search:
         self.camera_rays = {}        # size -> primary rays
         self.analytic_s = {}         # geom id -> probe samples of the analytic shape (s per ray)
         self.probe_rays = {}         # geom id -> rays per probe
-        self.mesh_s = {}             # (geom id, N) -> median probe seconds per ray of the mesh
+        self.mesh_s = {}             # (geom id, N) -> the mesh's probe seconds per ray (None:
+                                     # decided by the counters)
 
     def scene_for(self, cfg) -> Scene:
         key = tuple(sorted(cfg["shapes"].items()))
@@ -365,7 +366,8 @@ class _Search:
             mesh = variant(analytic, {0: (n, False)})
             for alone in (analytic, mesh):
                 alone.build("bvh")
-            if self.scene.geometries[gid].kind in CLOSED_FORM and _no_fewer_steps(mesh, analytic, O, D):
+            closed_form = self.scene.geometries[gid].kind in CLOSED_FORM
+            if closed_form and _no_fewer_steps(mesh, analytic, O, D):
                 self.counts["probes"] += 1
                 self.mesh_s[(gid, n)] = None       # decided by the counters: saves nothing
                 return 0.0
