@@ -276,19 +276,26 @@ def test_proxy_size_is_a_fixed_small_share_of_the_pixels_within_bounds():
     assert proxy_size(40, 30) == (40, 30)              # small images are their own proxy
 
 
-def test_the_search_costs_few_proxy_renders_and_spheres_no_mesh_render(tmp_path, monkeypatch):
-    # Spheres: one cost probe each at the coarsest mesh, which saves nothing, so no mesh is
-    # rendered; the monotone ladders are bisected (depth 3..0, min_weight: 2 or 3 renders each).
+def test_the_search_bisects_the_ladders_and_renders_no_sphere_mesh(tmp_path, monkeypatch):
+    # Spheres: one cost probe each at the coarsest mesh, decided by the counters (it saves
+    # nothing), so no mesh is rendered. The monotone ladders are bisected: max_depth 3..0 (4
+    # rungs) costs at most 2 proxy renders, min_weight (5 rungs) at most 3.
     planner = importlib.import_module("tracer.plan")
     rendered, run = [], planner._Search.run
-    monkeypatch.setattr(planner._Search, "run",
-                        lambda self, cfg, *a, **k: rendered.append(cfg) or run(self, cfg, *a, **k))
+    monkeypatch.setattr(planner._Search, "run", lambda self, cfg, size, *a, **k: (
+        rendered.append((cfg, size)) or run(self, cfg, size, *a, **k)))
     spheres = SPHERE.format("red") + SPHERE.format("chrome").replace("0.8, 0.6", "-0.8, 0.6")
     p = plan_file(write_scene(tmp_path, spheres), max_error=1.0)
     assert p.config["shapes"] == {} and p.met
-    assert p.renders["probes"] <= 2
-    assert not any(cfg["shapes"] for cfg in rendered)          # no mesh rendered
-    assert p.renders["proxy"] <= 20, p.renders
+    assert p.renders["probes"] == 2
+    assert not any(cfg["shapes"] for cfg, _ in rendered)           # no mesh rendered
+    ref = p.reference
+
+    def alone(key):          # distinct proxy states that differ from the reference in key only
+        return {cfg[key] for cfg, size in rendered if size == p.proxy_size and cfg[key] != ref[key]
+                and all(cfg[k] == ref[k] for k in ref if k != key)}
+
+    assert 1 <= len(alone("max_depth")) <= 2 and 1 <= len(alone("min_weight")) <= 3
 
 
 def test_experiment_size_grows_until_a_reference_lasts_min_reference_s():
