@@ -1,8 +1,9 @@
 """The scene: geometry, materials and lights, and the queries of DESIGN.md section 3.
 
-A Scene keeps its geometry in float64 numpy arrays. The first query in a precision converts
-them into a C scene of that precision; the first query with an accelerator, its parameters and
-a precision builds that structure. Both are cached until the scene changes.
+A Scene keeps its geometry in float64 numpy arrays (meshes: one copy of what add_mesh was
+given, read-only). The first query in a precision makes a C scene of that precision, which
+reads the mesh arrays in place rather than copying them; the first query with an accelerator,
+its parameters and a precision builds that structure. Both are cached until the scene changes.
 """
 from __future__ import annotations
 
@@ -108,6 +109,14 @@ def _faces(faces, nvertices: int) -> np.ndarray:
     return F.astype(np.int32)
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only view of `a` (which is made read-only too). The C scenes read mesh arrays in
+    place (tr_scene.c), so these must never change; a view of a read-only array cannot be made
+    writeable again."""
+    a.flags.writeable = False
+    return a.view()
+
+
 def _vec3(value, name):
     a = real_array(value, name)
     if a.shape != (3,):
@@ -180,6 +189,11 @@ class Scene:
     def __setstate__(self, state):
         self.__dict__.update(state)
         self._lock = threading.RLock()
+        for g in self._geoms:        # unpickled arrays come back writeable
+            for name in ("vertices", "faces", "normals"):
+                a = getattr(g, name)
+                if a is not None and a.flags.writeable:
+                    setattr(g, name, _frozen(a))
 
     # ---- construction -------------------------------------------------------------------
     def _add(self, geom: Geometry) -> int:
@@ -263,8 +277,9 @@ class Scene:
                 raise ValueError("normals must be finite")
         elif smooth:
             N = vertex_normals(V, F)
-        return self._add(Geometry("mesh", as_material(material), vertices=V, faces=F,
-                                  normals=N, smooth=bool(smooth)))
+        return self._add(Geometry("mesh", as_material(material), vertices=_frozen(V),
+                                  faces=_frozen(F), normals=None if N is None else _frozen(N),
+                                  smooth=bool(smooth)))
 
     def add_point_light(self, position, intensity=(1.0, 1.0, 1.0)):
         """Isotropic point light; intensity is RGB radiant intensity in W/sr."""

@@ -6,6 +6,8 @@ typedef struct {
     const TR_SUF(tr_accel_table) *t;   /* the plugin's table of this precision */
     void *state;                       /* the plugin's state */
     TR_SUF(tr_scene_view) view;        /* handed to every call; view.core is the scene */
+    tr_box *bounds;                    /* view.bounds: the plugin's own copy (the scene keeps
+                                          its boxes only during builds) */
 } plugin_state;
 
 static int plugin_prim_intersect(const TR_SUF(tr_scene_view) *v, int32_t i, const tr_ray *r, tr_hit *h) {
@@ -27,15 +29,18 @@ static tr_status plugin_build(const tr_scene *s, const tr_params *p, void **stat
 #else
     P->t = &pl->f64;
 #endif
+    P->bounds = malloc((s->nprims ? s->nprims : 1) * sizeof *P->bounds);
+    if (!P->bounds) { free(P); return TR_ERR_NOMEM; }
+    memcpy(P->bounds, s->bounds, s->nprims * sizeof *P->bounds);
     P->view.nprims = s->nprims;
-    P->view.bounds = s->bounds;
+    P->view.bounds = P->bounds;
     P->view.world = s->world;
     P->view.intersect = plugin_prim_intersect;
     P->view.core = s;
     tr_status rc = P->t->build(&P->view, p, &P->state, st, err);
     if (rc != TR_OK) {
         if (!err[0]) snprintf(err, TR_ERRLEN, "accelerator '%s' failed to build (status %d)", p->info->name, rc);
-        free(P);
+        free(P->bounds); free(P);
         return rc;
     }
     *state = P;
@@ -45,20 +50,24 @@ static tr_status plugin_build(const tr_scene *s, const tr_params *p, void **stat
 static void plugin_intersect(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                              tr_hit *hits, tr_counters *c) {
     const plugin_state *P = state;
-    P->t->intersect(P->state, &P->view, rays, n, hits, c);
+    TR_SUF(tr_scene_view) view = P->view;
+    view.core = s;                     /* the build saw a copy of the scene (tr_accel_build) */
+    P->t->intersect(P->state, &view, rays, n, hits, c);
 }
 
 static void plugin_occluded(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                             uint8_t *blocked, tr_counters *c) {
     const plugin_state *P = state;
-    P->t->occluded(P->state, &P->view, rays, n, blocked, c);
+    TR_SUF(tr_scene_view) view = P->view;
+    view.core = s;
+    P->t->occluded(P->state, &view, rays, n, blocked, c);
 }
 
 static void plugin_free(void *state) {
     plugin_state *P = state;
     if (!P) return;
     P->t->free(P->state);
-    free(P);
+    free(P->bounds); free(P);
 }
 
 static const tr_param_def plugin_params[] = { TR_PARAM_END };

@@ -16,7 +16,9 @@
 
 #include "tr_core.h"
 
-typedef struct { int bits; void *scene; } scene_obj;
+/* A C scene and the buffers of the arrays it reads in place (its meshes' vertices, faces and
+ * normals, which it does not copy: tr_scene.c), held until the capsule dies. */
+typedef struct { int bits; void *scene; Py_buffer *views; int nviews; } scene_obj;
 typedef struct { int bits; void *accel; PyObject *scene_capsule; } accel_obj;
 
 static PyObject *raise_status(tr_status rc, const char *err) {
@@ -81,6 +83,8 @@ static void scene_destructor(PyObject *cap) {
     scene_obj *s = PyCapsule_GetPointer(cap, "tracer.scene");
     if (!s) return;
     if (s->bits == 32) tr_scene_free_f32(s->scene); else tr_scene_free_f64(s->scene);
+    for (int i = 0; i < s->nviews; i++) PyBuffer_Release(&s->views[i]);
+    PyMem_Free(s->views);
     PyMem_Free(s);
 }
 
@@ -200,11 +204,13 @@ static PyObject *py_scene_new(PyObject *self, PyObject *args) {
         if (bits == 32) tr_scene_free_f32(scene); else tr_scene_free_f64(scene);
         PyErr_NoMemory(); goto done;
     }
-    so->bits = bits; so->scene = scene;
+    so->bits = bits; so->scene = scene; so->views = views; so->nviews = nviews;
     result = PyCapsule_New(so, "tracer.scene", scene_destructor);
     if (!result) {
         if (bits == 32) tr_scene_free_f32(scene); else tr_scene_free_f64(scene);
         PyMem_Free(so);
+    } else {
+        views = NULL; nviews = 0;        /* the capsule holds them now */
     }
 done:
     for (int i = 0; i < nviews; i++) PyBuffer_Release(&views[i]);

@@ -49,24 +49,56 @@ typedef TR_SUF(tr_hit) tr_hit;     /* the cheap hit record; shading data is buil
 /* Per-ray counters: tr_counters (tracer/accel.h); an accelerator names its extra ones in
  * tr_accel_info.counters (the octree: max_siblings). */
 
+/* One geometry. A mesh's arrays are the Python scene's own (float64 vertices and normals,
+ * int32 faces; read-only there, and kept alive by the scene capsule, binding.c): the C scene
+ * of either precision holds no copy of them, and a triangle's vertices are rounded to `real`
+ * where they are read (scene_triangle). */
 typedef struct {
     int kind, smooth;
     int32_t prim0, nprims;     /* its primitives are prim0 .. prim0 + nprims - 1 */
     int32_t nverts;
-    int32_t *faces;            /* meshes: (nprims, 3) copy */
-    real *vnormals;            /* smooth meshes: (nverts, 3) */
+    const double *verts;       /* meshes: (nverts, 3) */
+    const int32_t *faces;      /* meshes: (nprims, 3) */
+    const double *vnormals;    /* smooth meshes: (nverts, 3), or NULL */
+    uint8_t *flat;             /* meshes: bit f set if triangle f is degenerate in `real`, or NULL */
+    const real *data;          /* analytic shapes: their reals (sphere: c, r) */
 } tr_geom;
 
 typedef struct tr_scene {
     int32_t nprims, ngeoms;
-    uint8_t *kind;             /* per primitive: TR_GEOM_* */
-    int32_t *geom;             /* per primitive: geometry id */
-    int64_t *off;              /* per primitive: offset into data (nprims + 1 entries) */
-    real *data;                /* triangles: v0 v1 v2 (9 reals); spheres: c, r (4) */
-    tr_box *bounds;            /* per primitive */
+    int32_t *geom;             /* per primitive: geometry id; NULL (found by search) if the
+                                  scene has at most SCENE_GEOM_SEARCH geometries */
+    real *data;                /* the analytic shapes' reals, one run per geometry */
+    /* Per primitive, during builds only (tr_query.c's tr_accel_build makes them and frees them
+     * after; NULL in queries): the boxes the accelerators are built from. */
+    const tr_box *bounds;
     tr_box world;
     tr_geom *geoms;
 } tr_scene;
+
+/* The id of the geometry primitive i belongs to: the last one whose prim0 <= i (geometries
+ * of no primitives share their successor's prim0, and lose the search to it). */
+#define SCENE_GEOM_SEARCH 8
+static inline int32_t scene_geom_of(const tr_scene *s, int32_t i) {
+    if (s->geom) return s->geom[i];
+    int32_t lo = 0, hi = s->ngeoms - 1;
+    while (lo < hi) {
+        const int32_t mid = (lo + hi + 1) / 2;
+        if (s->geoms[mid].prim0 <= i) lo = mid; else hi = mid - 1;
+    }
+    return lo;
+}
+
+/* Vertices of triangle f of mesh g, rounded to `real`, into v[9] (v0, v1, v2). A triangle that
+ * is degenerate in `real` reads as three copies of its first vertex (tr_scene.c). */
+static inline void scene_triangle(const tr_geom *g, int32_t f, real v[9]) {
+    const int32_t *F = g->faces + 3 * (int64_t)f;
+    const int flat = g->flat && (g->flat[f >> 3] >> (f & 7) & 1);
+    for (int c = 0; c < 3; c++) {
+        const double *p = g->verts + 3 * (int64_t)F[flat ? 0 : c];
+        for (int k = 0; k < 3; k++) v[3 * c + k] = (real)p[k];
+    }
+}
 
 /* The per-precision accelerator table. `info` must stay the first member. */
 typedef struct {

@@ -22,8 +22,23 @@ TR_HOT int prim_intersect_data(int kind, const real *p, int32_t i, const tr_ray 
     }
 }
 
+/* Primitive i's kind, and the reals its test reads: a triangle's vertices gathered into
+ * buf (9 reals), an analytic shape's own. */
+static inline const real *prim_data(const tr_scene *s, int32_t i, int *kind, real buf[9]) {
+    const tr_geom *g = &s->geoms[scene_geom_of(s, i)];
+    *kind = g->kind;
+    if (g->kind != TR_GEOM_MESH) return g->data;
+    scene_triangle(g, i - g->prim0, buf);
+    return buf;
+}
+
+static inline int prim_kind(const tr_scene *s, int32_t i) { return s->geoms[scene_geom_of(s, i)].kind; }
+
 TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit *h) {
-    return prim_intersect_data(s->kind[i], s->data + s->off[i], i, r, h);
+    real buf[9];
+    int kind;
+    const real *p = prim_data(s, i, &kind, buf);
+    return prim_intersect_data(kind, p, i, r, h);
 }
 
 /* Packed leaves, for accelerators that keep each leaf's primitives side by side in memory (one
@@ -38,14 +53,14 @@ typedef struct { int32_t prim, kind; } prim_header;
 #define LEAF_TRIANGLES (-1)
 
 static size_t prim_record_size(const tr_scene *s, int32_t i) {
-    return sizeof(prim_header) + (size_t)(s->off[i + 1] - s->off[i]) * sizeof(real);
+    return sizeof(prim_header) + (size_t)prim_kind_nreals(prim_kind(s, i)) * sizeof(real);
 }
 
 static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count, int width) {
     size_t bytes = 0;
     int ntri = 0;
     for (int i = 0; i < count; i++) {
-        if (s->kind[idx[i]] == TR_GEOM_MESH) ntri++;
+        if (prim_kind(s, idx[i]) == TR_GEOM_MESH) ntri++;
         else bytes += prim_record_size(s, idx[i]);
     }
     return bytes + (size_t)(ntri + width - 1) / width * (sizeof(prim_header) + triangle_group_size(width));
@@ -53,11 +68,12 @@ static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count, i
 
 static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, int width, unsigned char *out) {
     const real *tri[TRIANGLE_GROUP_MAX];
+    real buf[TRIANGLE_GROUP_MAX][9];
     int32_t prim[TRIANGLE_GROUP_MAX];
-    int n = 0;
+    int n = 0, kind;
     for (int i = 0; i <= count; i++) {
-        if (i < count && s->kind[idx[i]] == TR_GEOM_MESH) {
-            tri[n] = s->data + s->off[idx[i]];
+        if (i < count && prim_kind(s, idx[i]) == TR_GEOM_MESH) {
+            tri[n] = prim_data(s, idx[i], &kind, buf[n]);
             prim[n++] = idx[i];
         }
         if (n == width || (i == count && n > 0)) {
@@ -69,18 +85,20 @@ static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, int
         }
     }
     for (int i = 0; i < count; i++) {
-        if (s->kind[idx[i]] == TR_GEOM_MESH) continue;
-        const prim_header h = { idx[i], s->kind[idx[i]] };
+        if (prim_kind(s, idx[i]) == TR_GEOM_MESH) continue;
+        const prim_header h = { idx[i], prim_kind(s, idx[i]) };
         const size_t size = prim_record_size(s, idx[i]);
         memcpy(out, &h, sizeof h);
-        memcpy(out + sizeof h, s->data + s->off[idx[i]], size - sizeof h);
+        memcpy(out + sizeof h, s->geoms[scene_geom_of(s, idx[i])].data, size - sizeof h);
         out += size;
     }
 }
 
 static void prim_bounds(const tr_scene *s, int32_t i, tr_box *b) {
-    const real *p = s->data + s->off[i];
-    switch (s->kind[i]) {
+    real buf[9];
+    int kind;
+    const real *p = prim_data(s, i, &kind, buf);
+    switch (kind) {
     case TR_GEOM_MESH: triangle_bounds(p, b); break;
     case TR_GEOM_SPHERE: sphere_bounds(p, b); break;
     case TR_GEOM_SUPERELLIPSOID: superellipsoid_bounds(p, b); break;
@@ -99,11 +117,10 @@ typedef struct {
 
 /* The API's ng: triangles exactly cross(v1 - v0, v2 - v0) (Embree), analytic shapes the
  * outward unit normal. */
-static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h, real ng[3]) {
-    const real *p = s->data + s->off[h->prim];
-    if (s->kind[h->prim] == TR_GEOM_MESH) { triangle_normal(p, ng); return; }
+static void prim_api_normal(int kind, const real *p, const tr_ray *r, const tr_hit *h, real ng[3]) {
+    if (kind == TR_GEOM_MESH) { triangle_normal(p, ng); return; }
     real P[3], err[3];
-    switch (s->kind[h->prim]) {
+    switch (kind) {
     case TR_GEOM_SUPERELLIPSOID: superellipsoid_point(p, r, h, P, err, ng); return;
     case TR_GEOM_CONOID: case TR_GEOM_CYLINDROID: ruled_point(p, r, h, P, err, ng); return;
     }
@@ -112,18 +129,21 @@ static void prim_api_normal(const tr_scene *s, const tr_ray *r, const tr_hit *h,
 
 static void prim_surface(const tr_scene *s, const tr_ray *r, const tr_hit *h, tr_surface *sf) {
     const int32_t i = h->prim;
-    const real *p = s->data + s->off[i];
-    switch (s->kind[i]) {
+    real buf[9];
+    int kind;
+    const real *p = prim_data(s, i, &kind, buf);
+    switch (kind) {
     case TR_GEOM_MESH: {
         triangle_point(p, h, sf->P, sf->err);
         triangle_unit_normal(p, sf->ng);
-        const tr_geom *g = &s->geoms[s->geom[i]];
+        const tr_geom *g = &s->geoms[scene_geom_of(s, i)];
         if (g->smooth && g->vnormals) {
             const int32_t *f = g->faces + 3 * (int64_t)(i - g->prim0);
             const real b0 = 1 - h->u - h->v;
-            for (int k = 0; k < 3; k++)
-                sf->ns[k] = b0 * g->vnormals[3 * f[0] + k] + h->u * g->vnormals[3 * f[1] + k]
-                          + h->v * g->vnormals[3 * f[2] + k];
+            const double *n0 = g->vnormals + 3 * (int64_t)f[0], *n1 = g->vnormals + 3 * (int64_t)f[1],
+                         *n2 = g->vnormals + 3 * (int64_t)f[2];
+            for (int k = 0; k < 3; k++)     /* the normals rounded to real first */
+                sf->ns[k] = b0 * (real)n0[k] + h->u * (real)n1[k] + h->v * (real)n2[k];
             normalize3(sf->ns);
             if (dot3(sf->ns, sf->ns) == 0) memcpy(sf->ns, sf->ng, sizeof sf->ng);
         } else {

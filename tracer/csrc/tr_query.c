@@ -84,9 +84,11 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
             if (out->extra) memcpy(out->extra + TR_MAX_EXTRA_COUNTERS * k, cnt[j].extra, sizeof cnt[j].extra);
             if (hits[j].prim < 0) continue;
-            const int32_t p = hits[j].prim, g = q->s->geom[p];
-            real t = hits[j].t;
-            if (q->s->kind[p] == TR_GEOM_MESH) t = triangle_refine_t(q->s->data + q->s->off[p], &rays[j], t);
+            const int32_t p = hits[j].prim, g = scene_geom_of(q->s, p);
+            real t = hits[j].t, buf[9];
+            int kind;
+            const real *data = prim_data(q->s, p, &kind, buf);
+            if (kind == TR_GEOM_MESH) t = triangle_refine_t(data, &rays[j], t);
             /* Clamp away the rounding of the division (and of the refinement): the kernel kept
              * t in the interval. */
             out->t[k] = query_clamp((double)t / len[j], in->tnear[k], in->tfar[k]);
@@ -94,7 +96,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
             out->prim_id[k] = q->s->geoms[g].kind == TR_GEOM_MESH ? p - q->s->geoms[g].prim0 : 0;
             out->u[k] = hits[j].u; out->v[k] = hits[j].v;
             real ng[3];
-            prim_api_normal(q->s, &rays[j], &hits[j], ng);
+            prim_api_normal(kind, data, &rays[j], &hits[j], ng);
             for (int c = 0; c < 3; c++) out->ng[3 * k + c] = ng[c];
         }
     }
@@ -128,14 +130,24 @@ static const tr_accel *accel_table(int index) {
     return e->kind == TR_ACCEL_PLUGIN ? &TR_SUF(tr_accel_plugin) : e->impl[TR_PRECISION == 64];
 }
 
+/* A build sees the scene with its primitives' boxes, made for it and freed after (the scene
+ * does not keep them: tr_kernel.h). */
 tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
                                  tr_build_stats *st, char *err) {
     *out = NULL;
     accel_handle *h = calloc(1, sizeof *h);
     if (!h) return TR_ERR_NOMEM;
     h->acc = accel_table(index);
-    tr_status rc = h->acc->build(scene, p, &h->state, st, err);
+    tr_scene s = *(const tr_scene *)scene;        /* the scene with its boxes, for the build */
+    tr_box *bounds = scene_new_bounds(&s);
+    if (!bounds) { free(h); return TR_ERR_NOMEM; }
+    s.bounds = bounds;
+    tr_status rc = h->acc->build(&s, p, &h->state, st, err);
+    scene_free_bounds(&s, bounds);
     if (rc != TR_OK) { free(h); return rc; }
+    /* The boxes live through the whole build: part of its peak. */
+    for (int i = 0; i < st->n; i++)
+        if (strcmp(st->name[i], "build_memory") == 0) st->value[i] += (double)s.nprims * sizeof *bounds;
     *out = h;
     return TR_OK;
 }
@@ -146,7 +158,12 @@ tr_status TR_SUF(tr_tree_build)(const void *scene, const tr_tree_desc *t, void *
     accel_handle *h = calloc(1, sizeof *h);
     if (!h) return TR_ERR_NOMEM;
     h->acc = &TR_SUF(tr_accel_tree);
-    tr_status rc = tree_build(scene, t, &h->state, st, err);
+    tr_scene s = *(const tr_scene *)scene;
+    tr_box *bounds = scene_new_bounds(&s);
+    if (!bounds) { free(h); return TR_ERR_NOMEM; }
+    s.bounds = bounds;
+    tr_status rc = tree_build(&s, t, &h->state, st, err);
+    scene_free_bounds(&s, bounds);
     if (rc != TR_OK) { free(h); return rc; }
     *out = h;
     return TR_OK;

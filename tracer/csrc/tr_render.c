@@ -90,7 +90,7 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
 
     tr_surface sf;
     prim_surface(c->s, &r, &h, &sf);
-    const double *mat = c->rd->materials + 5 * c->s->geom[h.prim];
+    const double *mat = c->rd->materials + 5 * scene_geom_of(c->s, h.prim);
     const int code = (int)mat[0];
     real wo[3] = { -d[0], -d[1], -d[2] };
 

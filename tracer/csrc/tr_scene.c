@@ -1,12 +1,22 @@
-/* tr_scene.c -- the C scene of one precision, converted once from the float64 description. */
+#if defined(__GLIBC__)
+#include <malloc.h>           /* malloc_trim */
+#endif
+
+/* tr_scene.c -- the C scene of one precision, made once from the float64 description.
+ *
+ * Meshes are not copied: the scene points at the description's vertex, face and normal arrays
+ * (the Python scene's, read-only and kept alive by the capsule) and rounds a triangle's
+ * vertices to `real` where it is read (scene_triangle, tr_kernel.h). What it owns per
+ * triangle is one bit (is the triangle degenerate in `real`), and in scenes of more than
+ * SCENE_GEOM_SEARCH geometries its geometry id (4 bytes). Analytic shapes keep their reals in
+ * `data`. */
 
 void TR_SUF(tr_scene_free)(void *ptr) {
     tr_scene *s = ptr;
     if (!s) return;
-    if (s->geoms) {
-        for (int g = 0; g < s->ngeoms; g++) { free(s->geoms[g].faces); free(s->geoms[g].vnormals); }
-    }
-    free(s->geoms); free(s->kind); free(s->geom); free(s->off); free(s->data); free(s->bounds);
+    if (s->geoms)
+        for (int g = 0; g < s->ngeoms; g++) free(s->geoms[g].flat);
+    free(s->geoms); free(s->geom); free(s->data);
     free(s);
 }
 
@@ -14,8 +24,18 @@ static int64_t geom_nprims(const tr_geom_desc *g) {
     return g->kind == TR_GEOM_MESH ? g->nfaces : 1;
 }
 
-static int64_t geom_nreals(const tr_geom_desc *g) {
-    return geom_nprims(g) * prim_kind_nreals(g->kind);
+/* Marks the mesh's triangles whose edges are exactly parallel in `real` (triangle_degenerate):
+ * they read as a point, which the watertight test never reports (issue 11.19). The bit array
+ * is made only if some triangle needs it. */
+static tr_status mesh_mark_flat(tr_geom *G) {
+    for (int32_t f = 0; f < G->nprims; f++) {
+        real v[9];
+        scene_triangle(G, f, v);
+        if (!triangle_degenerate(v)) continue;
+        if (!G->flat && !(G->flat = calloc(((size_t)G->nprims + 7) / 8, 1))) return TR_ERR_NOMEM;
+        G->flat[f >> 3] |= (uint8_t)(1 << (f & 7));
+    }
+    return TR_OK;
 }
 
 tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err) {
@@ -28,7 +48,7 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
             return TR_ERR_VALUE;
         }
         nprims += geom_nprims(gd);
-        nreals += geom_nreals(gd);
+        if (gd->kind != TR_GEOM_MESH) nreals += prim_kind_nreals(gd->kind);
     }
     if (nprims > INT32_MAX - 1) {
         snprintf(err, TR_ERRLEN, "too many primitives (%lld)", (long long)nprims);
@@ -38,13 +58,11 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
     if (!s) return TR_ERR_NOMEM;
     s->nprims = (int32_t)nprims;
     s->ngeoms = desc->ngeoms;
-    s->geoms = calloc(desc->ngeoms ? desc->ngeoms : 1, sizeof *s->geoms);
-    s->kind = malloc(nprims ? nprims : 1);
-    s->geom = malloc((nprims ? nprims : 1) * sizeof *s->geom);
-    s->off = malloc((nprims + 1) * sizeof *s->off);   /* off[nprims]: end of data */
+    s->geoms = calloc(desc->ngeoms > 0 ? (size_t)desc->ngeoms : 1, sizeof *s->geoms);
+    if (desc->ngeoms > SCENE_GEOM_SEARCH && !(s->geom = malloc((nprims ? nprims : 1) * sizeof *s->geom)))
+        goto nomem;
     s->data = malloc((nreals ? nreals : 1) * sizeof *s->data);
-    s->bounds = malloc((nprims ? nprims : 1) * sizeof *s->bounds);
-    if (!s->geoms || !s->kind || !s->geom || !s->off || !s->data || !s->bounds) goto nomem;
+    if (!s->geoms || !s->data) goto nomem;
 
     int64_t prim = 0, off = 0;
     for (int g = 0; g < desc->ngeoms; g++) {
@@ -54,49 +72,49 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
         G->smooth = gd->smooth;
         G->prim0 = (int32_t)prim;
         G->nprims = (int32_t)geom_nprims(gd);
+        for (int32_t i = 0; i < G->nprims; i++, prim++)
+            if (s->geom) s->geom[prim] = g;
         if (gd->kind == TR_GEOM_MESH) {
             G->nverts = (int32_t)gd->nverts;
-            G->faces = malloc((gd->nfaces ? gd->nfaces : 1) * 3 * sizeof *G->faces);
-            if (!G->faces) goto nomem;
-            memcpy(G->faces, gd->faces, gd->nfaces * 3 * sizeof *G->faces);
-            if (gd->smooth && gd->vnormals) {
-                G->vnormals = malloc((gd->nverts ? gd->nverts : 1) * 3 * sizeof *G->vnormals);
-                if (!G->vnormals) goto nomem;
-                for (int64_t k = 0; k < 3 * gd->nverts; k++) G->vnormals[k] = (real)gd->vnormals[k];
-            }
-            for (int64_t f = 0; f < gd->nfaces; f++, prim++) {
-                s->kind[prim] = TR_GEOM_MESH;
-                s->geom[prim] = g;
-                s->off[prim] = off;
-                for (int c = 0; c < 3; c++) {
-                    const double *v = gd->verts + 3 * (int64_t)gd->faces[3 * f + c];
-                    for (int k = 0; k < 3; k++) s->data[off++] = (real)v[k];
-                }
-                real *tri = s->data + off - 9;
-                if (triangle_degenerate(tri)) {       /* zero area: a point, never hit */
-                    memcpy(tri + 3, tri, 3 * sizeof *tri);
-                    memcpy(tri + 6, tri, 3 * sizeof *tri);
-                }
-            }
+            G->verts = gd->verts;
+            G->faces = gd->faces;
+            G->vnormals = gd->smooth ? gd->vnormals : NULL;
+            if (mesh_mark_flat(G) != TR_OK) goto nomem;
         } else {
-            s->kind[prim] = (uint8_t)gd->kind;
-            s->geom[prim] = g;
-            s->off[prim] = off;
-            for (int64_t k = 0; k < geom_nreals(gd); k++) s->data[off++] = (real)gd->params[k];
-            prim++;
+            real *p = s->data + off;
+            for (int64_t k = 0; k < prim_kind_nreals(gd->kind); k++) s->data[off++] = (real)gd->params[k];
+            G->data = p;
         }
     }
-    s->off[nprims] = off;
     box_empty(&s->world);
     for (int32_t i = 0; i < s->nprims; i++) {
-        prim_bounds(s, i, &s->bounds[i]);
-        box_grow(&s->world, &s->bounds[i]);
+        tr_box b;
+        prim_bounds(s, i, &b);
+        box_grow(&s->world, &b);
     }
     *out = s;
     return TR_OK;
 nomem:
     TR_SUF(tr_scene_free)(s);
     return TR_ERR_NOMEM;
+}
+
+/* Each primitive's box, for a build: (nprims) boxes that scene_free_bounds frees, or NULL. */
+static tr_box *scene_new_bounds(const tr_scene *s) {
+    tr_box *b = malloc((s->nprims ? s->nprims : 1) * sizeof *b);
+    if (b)
+        for (int32_t i = 0; i < s->nprims; i++) prim_bounds(s, i, &b[i]);
+    return b;
+}
+
+/* Frees them, and hands the freed pages back to the system: glibc serves a block below its
+ * (adaptive, up to 32 MiB) mmap threshold from the heap, where, freed under the structure
+ * just built, it would stay resident. */
+static void scene_free_bounds(const tr_scene *s, tr_box *b) {
+    free(b);
+#if defined(__GLIBC__)
+    if ((size_t)s->nprims * sizeof *b >= ((size_t)1 << 20)) malloc_trim(0);
+#endif
 }
 
 void TR_SUF(tr_scene_bounds)(const void *ptr, double lo[3], double hi[3]) {
@@ -112,9 +130,12 @@ int64_t TR_SUF(tr_scene_nprims)(const void *ptr) { return ((const tr_scene *)ptr
 /* Each primitive's lo and hi as the accelerators see them, in double: out is (nprims, 2, 3). */
 void TR_SUF(tr_scene_prim_bounds)(const void *ptr, double *out) {
     const tr_scene *s = ptr;
-    for (int32_t i = 0; i < s->nprims; i++)
+    for (int32_t i = 0; i < s->nprims; i++) {
+        tr_box b;
+        prim_bounds(s, i, &b);
         for (int k = 0; k < 3; k++) {
-            out[6 * (int64_t)i + k] = s->bounds[i].lo[k];
-            out[6 * (int64_t)i + 3 + k] = s->bounds[i].hi[k];
+            out[6 * (int64_t)i + k] = b.lo[k];
+            out[6 * (int64_t)i + 3 + k] = b.hi[k];
         }
+    }
 }
