@@ -57,6 +57,30 @@ typedef struct {
     uint8_t *blocked;
 } query_ctx;
 
+/* The t and ng of a triangle hit are computed again from its vertices, which in a large mesh
+ * are far from anything the traversal touched: a cache miss per hit, to the face and then to
+ * its vertices. Their loads are started here for the whole batch, faces first, so that the
+ * misses of different rays overlap instead of coming one after another. */
+static void prefetch_hit_triangles(const tr_scene *s, const tr_hit *hits, int n) {
+#if defined(__GNUC__)
+    for (int j = 0; j < n; j++) {
+        if (hits[j].prim < 0) continue;
+        const tr_geom *g = &s->geoms[scene_geom_of(s, hits[j].prim)];
+        if (g->kind == TR_GEOM_MESH) __builtin_prefetch(g->faces + 3 * (int64_t)(hits[j].prim - g->prim0));
+    }
+    for (int j = 0; j < n; j++) {
+        if (hits[j].prim < 0) continue;
+        const tr_geom *g = &s->geoms[scene_geom_of(s, hits[j].prim)];
+        if (g->kind != TR_GEOM_MESH) continue;
+        const int32_t *f = g->faces + 3 * (int64_t)(hits[j].prim - g->prim0);
+        for (int c = 0; c < 3; c++) {          /* a vertex's 24 bytes may span two lines */
+            const double *v = g->verts + 3 * (int64_t)f[c];
+            __builtin_prefetch(v); __builtin_prefetch(v + 2);
+        }
+    }
+#endif
+}
+
 static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
     query_ctx *q = vctx;
     const tr_rays_in *in = q->in;
@@ -79,6 +103,7 @@ static void intersect_range(void *vctx, int64_t begin, int64_t end, int tid) {
         }
         if (n == 0) continue;
         q->acc->intersect(q->state, q->s, rays, n, hits, cnt);
+        prefetch_hit_triangles(q->s, hits, n);
         for (int j = 0; j < n; j++) {
             const int64_t k = id[j];
             if (out->nodes) { out->nodes[k] = cnt[j].nodes; out->cells[k] = cnt[j].cells; out->prims[k] = cnt[j].prims; }
