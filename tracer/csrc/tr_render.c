@@ -76,6 +76,11 @@ static double fresnel_dielectric(double cos_i, double eta, double *cos_t, double
 
 static double max3(double a, double b, double c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
 
+static void shade(const render_ctx *c, tr_render_stats *st, const tr_ray *r, tr_hit h,
+                  const real d[3], int depth, double weight, double L[3]);
+
+/* Radiance along the ray from o in the unit direction d (a secondary ray: the camera rays of a
+ * batch go through render_batch). */
 static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], const real d[3],
                   int depth, double weight, double L[3]) {
     L[0] = L[1] = L[2] = 0;
@@ -87,9 +92,15 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
     c->acc->intersect(c->state, c->s, &r, 1, &h, &cnt);
     add_counters(st, &cnt);
     if (h.prim < 0) return;
+    shade(c, st, &r, h, d, depth, weight, L);
+}
 
+/* Radiance from the hit h of the ray r (direction d): direct light, then the specular
+ * branches. L arrives zeroed. */
+static void shade(const render_ctx *c, tr_render_stats *st, const tr_ray *r, tr_hit h,
+                  const real d[3], int depth, double weight, double L[3]) {
     tr_surface sf;
-    prim_surface(c->s, &r, &h, &sf);
+    prim_surface(c->s, r, &h, &sf);
     const double *mat = c->rd->materials + 5 * scene_geom_of(c->s, h.prim);
     const int code = (int)mat[0];
     real wo[3] = { -d[0], -d[1], -d[2] };
@@ -169,17 +180,71 @@ static void trace(const render_ctx *c, tr_render_stats *st, const real o[3], con
     }
 }
 
+/* Camera rays go to the accelerator in batches of up to RENDER_BATCH, in the order of the
+ * pixels and their samples, and the loads of their hit triangles are started together
+ * (tr_query.c) before they are shaded one after another: one call and overlapping cache
+ * misses instead of one of each per ray. Each sample's radiance, and the order in which a
+ * pixel sums them, are those of tracing the rays one by one. */
+#define RENDER_BATCH 64
+
+typedef struct {
+    int n;
+    int64_t pixel[RENDER_BATCH];
+    real dir[RENDER_BATCH][3];
+    int64_t cur;               /* the pixel being summed, -1 before the first */
+    double sum[3];
+} render_batch;
+
+static void render_pixel_done(const render_ctx *c, render_batch *B) {
+    if (B->cur < 0) return;
+    const tr_render_desc *rd = c->rd;
+    const int k = rd->spp_side;
+    const int i = (int)(B->cur % rd->width), j = rd->row0 + (int)(B->cur / rd->width);
+    float *px = c->image + 3 * ((int64_t)j * rd->width + i);
+    for (int q = 0; q < 3; q++) px[q] = (float)(B->sum[q] / (k * k));
+    B->sum[0] = B->sum[1] = B->sum[2] = 0;
+}
+
+static void render_flush(const render_ctx *c, tr_render_stats *st, render_batch *B) {
+    const tr_render_desc *rd = c->rd;
+    const real o[3] = { (real)rd->origin[0], (real)rd->origin[1], (real)rd->origin[2] };
+    tr_ray rays[RENDER_BATCH]; tr_hit hits[RENDER_BATCH]; tr_counters cnt[RENDER_BATCH];
+    int slot[RENDER_BATCH], n = 0;
+    const int stop = c->cancel && atomic_load_explicit(c->cancel, memory_order_relaxed);
+    for (int b = 0; b < B->n; b++) {
+        slot[b] = -1;
+        if (stop || !ray_make(&rays[n], o, B->dir[b], INFINITY)) continue;
+        hits[n] = (tr_hit){ rays[n].tfar, 0, 0, -1 };
+        cnt[n] = (tr_counters){ 0 };
+        slot[b] = n++;
+    }
+    if (n) {
+        c->acc->intersect(c->state, c->s, rays, n, hits, cnt);
+        prefetch_hit_triangles(c->s, hits, n);
+    }
+    for (int b = 0; b < B->n; b++) {
+        if (B->pixel[b] != B->cur) { render_pixel_done(c, B); B->cur = B->pixel[b]; }
+        double L[3] = { 0, 0, 0 };
+        const int m = slot[b];
+        if (m >= 0) {
+            add_counters(st, &cnt[m]);
+            if (hits[m].prim >= 0) shade(c, st, &rays[m], hits[m], B->dir[b], 0, 1.0, L);
+        }
+        for (int q = 0; q < 3; q++) B->sum[q] += L[q];
+    }
+    B->n = 0;
+}
+
 static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
     const render_ctx *c = vctx;
     const tr_render_desc *rd = c->rd;
     tr_render_stats *st = &c->stats[tid];
     const int k = rd->spp_side;
     const double aspect = (double)rd->width / rd->height, th = rd->tan_half_fov;
-    real o[3] = { (real)rd->origin[0], (real)rd->origin[1], (real)rd->origin[2] };
+    render_batch B = { .n = 0, .cur = -1 };
     for (int64_t p = begin; p < end; p++) {
         const int i = (int)(p % rd->width);
         const int j = rd->row0 + (int)(p / rd->width);
-        double sum[3] = { 0, 0, 0 };
         for (int b = 0; b < k; b++) {
             const double py = j + (b + 0.5) / k;
             const double y = (1.0 - 2.0 * py / rd->height) * th;
@@ -189,16 +254,16 @@ static void render_range(void *vctx, int64_t begin, int64_t end, int tid) {
                 double dd[3];
                 for (int q = 0; q < 3; q++) dd[q] = rd->forward[q] + x * rd->right[q] + y * rd->up[q];
                 const double len = sqrt(dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]);
-                real dir[3] = { (real)(dd[0] / len), (real)(dd[1] / len), (real)(dd[2] / len) };
-                double L[3];
+                real *dir = B.dir[B.n];
+                for (int q = 0; q < 3; q++) dir[q] = (real)(dd[q] / len);
+                B.pixel[B.n++] = p;
                 st->primary++;
-                trace(c, st, o, dir, 0, 1.0, L);
-                for (int q = 0; q < 3; q++) sum[q] += L[q];
+                if (B.n == RENDER_BATCH) render_flush(c, st, &B);
             }
         }
-        float *px = c->image + 3 * ((int64_t)j * rd->width + i);
-        for (int q = 0; q < 3; q++) px[q] = (float)(sum[q] / (k * k));
     }
+    render_flush(c, st, &B);
+    render_pixel_done(c, &B);
 }
 
 tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_render_desc *rd,
