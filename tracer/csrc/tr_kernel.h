@@ -16,6 +16,10 @@
 
 #include "tr_core.h"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #if TR_PRECISION == 32
 typedef float real;
 #define TR_SUF(name) name##_f32
@@ -96,7 +100,15 @@ static inline void scene_triangle(const tr_geom *g, int32_t f, real v[9]) {
     const int flat = g->flat && (g->flat[f >> 3] >> (f & 7) & 1);
     for (int c = 0; c < 3; c++) {
         const double *p = g->verts + 3 * (int64_t)F[flat ? 0 : c];
+#if TR_PRECISION == 32 && defined(__SSE2__)
+        /* Packed conversions: the scalar cvtsd2ss merges into its destination register, a
+         * false dependency that chained the nine conversions (brute force 1.6x slower). */
+        const __m128 a = _mm_cvtpd_ps(_mm_loadu_pd(p)), b = _mm_cvtpd_ps(_mm_load_sd(p + 2));
+        _mm_storel_pi((__m64 *)(v + 3 * c), a);
+        _mm_store_ss(v + 3 * c + 2, b);
+#else
         for (int k = 0; k < 3; k++) v[3 * c + k] = (real)p[k];
+#endif
     }
 }
 
