@@ -17,7 +17,7 @@ import numpy as np
 from . import _core, registry
 from . import shapes as _shapes
 from .materials import as_material
-from .validate import real_array, real_number, unit_rows
+from .validate import flag, real_array, real_number, unit_rows
 
 # Geometry kinds shared with the C core (tr_core.h, TR_GEOM_*).
 GEOM_KINDS = {"mesh": 0, "sphere": 1, "superellipsoid": 2, "conoid": 3, "cylindroid": 4}
@@ -212,6 +212,7 @@ class Scene:
         of about N triangles (tracer.shapes; the paper's sphere is N = 400), with flat or
         (smooth=True) analytic vertex normals."""
         c = _vec3(center, "center")
+        smooth = flag("smooth", smooth)
         r = real_number("radius", radius)
         if not np.isfinite(r) or r <= 0:
             raise ValueError(f"radius must be a positive finite number, got {radius!r}")
@@ -251,6 +252,7 @@ class Scene:
         return self._add_shape("cylindroid", shape, material, tessellate, smooth, "patch")
 
     def _add_shape(self, kind, shape, material, tessellate, smooth, closure) -> int:
+        smooth = flag("smooth", smooth)
         n = _shapes.tessellation_count(tessellate, closure)
         if n is None:
             return self._add(Geometry(kind, as_material(material), params=shape.params(),
@@ -264,6 +266,7 @@ class Scene:
     def add_mesh(self, vertices, faces, material=None, smooth=False, normals=None) -> int:
         """Triangle mesh: vertices (V, 3) float, faces (F, 3) int (counter-clockwise = front).
         smooth=True interpolates vertex normals (given, or area-weighted from the faces)."""
+        smooth = flag("smooth", smooth)
         V = _array(vertices, "vertices")        # copies: later changes to the caller's
         if not np.all(np.isfinite(V)):          # arrays do not reach the scene
             raise ValueError("vertices must be finite (found NaN or inf)")
@@ -279,7 +282,7 @@ class Scene:
             N = vertex_normals(V, F)
         return self._add(Geometry("mesh", as_material(material), vertices=_frozen(V),
                                   faces=_frozen(F), normals=None if N is None else _frozen(N),
-                                  smooth=bool(smooth)))
+                                  smooth=smooth))
 
     def add_point_light(self, position, intensity=(1.0, 1.0, 1.0)):
         """Isotropic point light; intensity is RGB radiant intensity in W/sr."""

@@ -53,6 +53,13 @@ def real_number(name: str, value) -> float:
     return float(value)
 
 
+def flag(name: str, value) -> bool:
+    """`value` as a bool: True or False (numpy's too); not 1, "no" or None."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def real_array(value, name: str, copy: bool = True) -> np.ndarray:
     """A C-contiguous float64 array of `value`'s real numbers (integers or floats).
     Booleans, complex numbers, strings and objects are rejected: numpy would convert them
