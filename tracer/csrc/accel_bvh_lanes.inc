@@ -66,10 +66,9 @@ TR_HOT int VL_FN(tri_group_intersect)(const VL_FN(tri_group) *g, int n, const tr
     /* Lanes whose det or T left the range where products keep their bits (issue 11.7; also
      * det = 0: a ray in the triangle's plane, or a degenerate triangle) need the scalar test's
      * scaled path: then all lanes go through the scalar test, in order. */
-    const vl big = vl_set1(REAL_MAX), nbig = vl_set1(-REAL_MAX);
-    const vl tiny = vl_set1(TRIANGLE_TINY), ntiny = vl_set1(-TRIANGLE_TINY);
-    const int in_range = vl_le(T, big) & vl_le(nbig, T) & vl_le(det, big) & vl_le(nbig, det)
-                       & (vl_le(tiny, T) | vl_le(T, ntiny)) & (vl_le(tiny, det) | vl_le(det, ntiny));
+    const vl big = vl_set1(REAL_MAX), tiny = vl_set1(TRIANGLE_TINY);
+    const vl aT = vl_abs(T), adet = vl_abs(det);
+    const int in_range = vl_le(aT, big) & vl_le(tiny, aT) & vl_le(adet, big) & vl_le(tiny, adet);
     if (m & ~in_range) return VL_FN(tri_group_scalar)(g, n, r, h);
     const vl inv = vl_div(vl_set1(1), det), t = vl_mul(T, inv), ht = vl_set1(h->t);
     m &= vl_le(vl_set1(r->tnear), t) & (vl_lt(t, ht) | (h->prim < 0 ? vl_eq(t, ht) : 0));
@@ -133,9 +132,7 @@ TR_HOT int VL_FN(bvh_wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(bvh_wide_r
         t1 = vl_min(tf, t1);
     }
     vl_store(tentry, t0);
-    int used = 0;
-    for (int i = 0; i < VL_W; i++) used |= (w->child[i] != 0) << i;
-    return vl_le(t0, t1) & used;
+    return vl_le(t0, t1) & vl_nonzero64(w->child);
 }
 
 /* Starts loading a child the ray will visit (now or from the stack), so that the loads of a

@@ -11,8 +11,10 @@
  * (the rest of the core stays baseline x86-64), so only code that runs after the CPUID check
  * uses them. Every operation rounds exactly as the scalar one (the build has -ffp-contract=off
  * and no FMA is used), so a lane computes bit for bit what the scalar code computes, on every
- * path. Comparisons return a mask of the lanes, lane i in bit i. loadf loads floats into the
- * lanes (exactly: every float is a double), for the BVH's float node boxes in float64.
+ * path. Comparisons return a mask of the lanes, lane i in bit i; abs clears the sign bits;
+ * nonzero64(p) is the mask of the lanes whose int64 p[lane] is not 0 (a wide node's children).
+ * loadf loads floats into the lanes (exactly: every float is a double), for the BVH's float
+ * node boxes in float64.
  *
  * max(a, b) and min(a, b) are a > b ? a : b and a < b ? a : b lane by lane: maxps and minps
  * (every width) return the second operand when either is NaN, so max(tn, t0) ignores a NaN
@@ -46,6 +48,8 @@ static inline p4 p4_min(p4 a, p4 b) { P4_LANES(a.x[i_] = a.x[i_] < b.x[i_] ? a.x
 static inline int p4_lt(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] < b.x[i_]) << i_); return m; }
 static inline int p4_le(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] <= b.x[i_]) << i_); return m; }
 static inline int p4_eq(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] == b.x[i_]) << i_); return m; }
+static inline p4 p4_abs(p4 a) { P4_LANES(a.x[i_] = fabs(a.x[i_])); return a; }
+static inline int p4_nonzero64(const int64_t *p) { int m = 0; P4_LANES(m |= (p[i_] != 0) << i_); return m; }
 
 #if TR_HAVE_X86
 #include <immintrin.h>
@@ -66,6 +70,7 @@ static inline s4 s4_min(s4 a, s4 b) { return _mm_min_ps(a, b); }
 static inline int s4_lt(s4 a, s4 b) { return _mm_movemask_ps(_mm_cmplt_ps(a, b)); }
 static inline int s4_le(s4 a, s4 b) { return _mm_movemask_ps(_mm_cmple_ps(a, b)); }
 static inline int s4_eq(s4 a, s4 b) { return _mm_movemask_ps(_mm_cmpeq_ps(a, b)); }
+static inline s4 s4_abs(s4 a) { return _mm_andnot_ps(_mm_set1_ps(-0.0f), a); }
 #else
 typedef struct { __m128d lo, hi; } s4;
 #define S4_PD(op, a, b) ((s4){ op((a).lo, (b).lo), op((a).hi, (b).hi) })
@@ -86,7 +91,15 @@ static inline s4 s4_min(s4 a, s4 b) { return S4_PD(_mm_min_pd, a, b); }
 static inline int s4_lt(s4 a, s4 b) { return S4_PD_MASK(_mm_cmplt_pd, a, b); }
 static inline int s4_le(s4 a, s4 b) { return S4_PD_MASK(_mm_cmple_pd, a, b); }
 static inline int s4_eq(s4 a, s4 b) { return S4_PD_MASK(_mm_cmpeq_pd, a, b); }
+static inline s4 s4_abs(s4 a) { const __m128d m = _mm_set1_pd(-0.0); return (s4){ _mm_andnot_pd(m, a.lo), _mm_andnot_pd(m, a.hi) }; }
 #endif
+/* SSE2 has no 64-bit compare: each lane's halves are ORed together first. */
+static inline int s4_zero64_pair(const int64_t *p) {
+    __m128i v = _mm_loadu_si128((const __m128i *)p);
+    v = _mm_or_si128(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
+    return _mm_movemask_pd(_mm_castsi128_pd(_mm_cmpeq_epi32(v, _mm_setzero_si128())));
+}
+static inline int s4_nonzero64(const int64_t *p) { return ~(s4_zero64_pair(p) | s4_zero64_pair(p + 2) << 2) & 15; }
 
 /* ---- avx2: 8 lanes --------------------------------------------------------------------------- */
 #pragma GCC push_options
@@ -106,6 +119,7 @@ static inline a8 a8_min(a8 a, a8 b) { return _mm256_min_ps(a, b); }
 static inline int a8_lt(a8 a, a8 b) { return _mm256_movemask_ps(_mm256_cmp_ps(a, b, _CMP_LT_OQ)); }
 static inline int a8_le(a8 a, a8 b) { return _mm256_movemask_ps(_mm256_cmp_ps(a, b, _CMP_LE_OQ)); }
 static inline int a8_eq(a8 a, a8 b) { return _mm256_movemask_ps(_mm256_cmp_ps(a, b, _CMP_EQ_OQ)); }
+static inline a8 a8_abs(a8 a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a); }
 #else
 typedef struct { __m256d lo, hi; } a8;
 #define A8_PD(op, a, b) ((a8){ op((a).lo, (b).lo), op((a).hi, (b).hi) })
@@ -124,7 +138,14 @@ static inline a8 a8_min(a8 a, a8 b) { return A8_PD(_mm256_min_pd, a, b); }
 static inline int a8_lt(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_LT_OQ); }
 static inline int a8_le(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_LE_OQ); }
 static inline int a8_eq(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_EQ_OQ); }
+static inline a8 a8_abs(a8 a) { const __m256d m = _mm256_set1_pd(-0.0); return (a8){ _mm256_andnot_pd(m, a.lo), _mm256_andnot_pd(m, a.hi) }; }
 #endif
+static inline int a8_nonzero64(const int64_t *p) {
+    const __m256i z = _mm256_setzero_si256();
+    const int lo = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_loadu_si256((const __m256i *)p), z)));
+    const int hi = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_loadu_si256((const __m256i *)(p + 4)), z)));
+    return ~(lo | hi << 4) & 255;
+}
 #pragma GCC pop_options
 
 /* ---- avx512: 8 lanes, compares into mask registers -------------------------------------------- */
@@ -145,6 +166,7 @@ static inline x8 x8_min(x8 a, x8 b) { return _mm256_min_ps(a, b); }
 static inline int x8_lt(x8 a, x8 b) { return _mm256_cmp_ps_mask(a, b, _CMP_LT_OQ); }
 static inline int x8_le(x8 a, x8 b) { return _mm256_cmp_ps_mask(a, b, _CMP_LE_OQ); }
 static inline int x8_eq(x8 a, x8 b) { return _mm256_cmp_ps_mask(a, b, _CMP_EQ_OQ); }
+static inline x8 x8_abs(x8 a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a); }
 #else
 typedef __m512d x8;
 static inline x8 x8_load(const real *p) { return _mm512_loadu_pd(p); }
@@ -160,7 +182,14 @@ static inline x8 x8_min(x8 a, x8 b) { return _mm512_min_pd(a, b); }
 static inline int x8_lt(x8 a, x8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_LT_OQ); }
 static inline int x8_le(x8 a, x8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_LE_OQ); }
 static inline int x8_eq(x8 a, x8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_EQ_OQ); }
+static inline x8 x8_abs(x8 a) { return _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(a), _mm512_set1_epi64(INT64_MAX))); }
 #endif
+/* Two 256-bit tests, not one 512-bit: in float32 the kernel uses no zmm register otherwise
+ * (one would lower the clock on some CPUs). */
+static inline int x8_nonzero64(const int64_t *p) {
+    const __m256i lo = _mm256_loadu_si256((const __m256i *)p), hi = _mm256_loadu_si256((const __m256i *)(p + 4));
+    return _mm256_test_epi64_mask(lo, lo) | _mm256_test_epi64_mask(hi, hi) << 4;
+}
 #pragma GCC pop_options
 #endif   /* TR_HAVE_X86 */
 
