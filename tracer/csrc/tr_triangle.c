@@ -8,7 +8,8 @@
  * culling); u, v follow Embree: P = (1-u-v) v0 + u v1 + v v2.
  */
 
-/* Per-ray set-up of the permutation and shear (called once per ray). */
+/* Per-ray set-up of the permutation and shear (called once per ray, after ray_slab_setup:
+ * Sz = 1 / d[kz] is its inv[kz], the same division, so it is not done twice). */
 static inline void triangle_ray_setup(tr_ray *r) {
     real ax = fabs(r->d[0]), ay = fabs(r->d[1]), az = fabs(r->d[2]);
     int kz = (ax > ay) ? (ax > az ? 0 : 2) : (ay > az ? 1 : 2);
@@ -17,7 +18,7 @@ static inline void triangle_ray_setup(tr_ray *r) {
     r->kx = kx; r->ky = ky; r->kz = kz;
     r->Sx = r->d[kx] / r->d[kz];
     r->Sy = r->d[ky] / r->d[kz];
-    r->Sz = 1 / r->d[kz];
+    r->Sz = r->inv[kz];
 }
 
 static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, int32_t prim);
