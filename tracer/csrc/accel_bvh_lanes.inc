@@ -170,7 +170,8 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
-        tr_hit *h = &hits[j];
+        tr_hit hit_j = hits[j], *h = &hit_j;      /* locals until the ray is done: no stores to */
+        int64_t nodes_j = 0, cells_j = 0, prims_j = 0;   /* the caller's arrays in the loop */
         VL_FN(bvh_wide_ray) wr;
         VL_FN(wide_ray_init)(&wr, r);
         bvh_entry stack[BVH_STACK(VL_W)];
@@ -180,13 +181,13 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
             if (cur < 0) {                                /* a leaf */
                 int32_t count;
                 const unsigned char *rec = bvh_leaf_records(b, cur, &count);
-                c[j].cells++;
-                c[j].prims += count;
+                cells_j++;
+                prims_j += count;
                 int hit;
                 while (count > 0) count -= VL_FN(leaf_record)(&rec, r, h, &hit);
             } else {
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
-                c[j].nodes++;
+                nodes_j++;
                 real te[VL_W];
                 int mask = VL_FN(bvh_wide_hit)(w, &wr, h->t, te);
                 for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
@@ -211,6 +212,8 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
             if (sp == 0) break;
             cur = stack[--sp].ref;
         }
+        hits[j] = hit_j;
+        c[j].nodes += nodes_j; c[j].cells += cells_j; c[j].prims += prims_j;
     }
 }
 
@@ -222,6 +225,7 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
         tr_hit h = { r->tfar, 0, 0, -1 };
+        int64_t nodes_j = 0, cells_j = 0, prims_j = 0;
         VL_FN(bvh_wide_ray) wr;
         VL_FN(wide_ray_init)(&wr, r);
         bvh_entry stack[BVH_STACK(VL_W)];
@@ -231,14 +235,14 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
             if (cur < 0) {
                 int32_t count;
                 const unsigned char *rec = bvh_leaf_records(b, cur, &count);
-                c[j].cells++;
+                cells_j++;
                 int tested = 0, hit = 0;
                 while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, r, &h, &hit);
-                c[j].prims += tested;
+                prims_j += tested;
                 if (hit) break;
             } else {
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
-                c[j].nodes++;
+                nodes_j++;
                 real te[VL_W];
                 int mask = VL_FN(bvh_wide_hit)(w, &wr, r->tfar, te);
                 while (mask) { stack[sp++] = (bvh_entry){ w->child[lowest_lane(mask)], 0 }; mask &= mask - 1; }
@@ -247,5 +251,6 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
             cur = stack[--sp].ref;
         }
         blocked[j] = h.prim >= 0;
+        c[j].nodes += nodes_j; c[j].cells += cells_j; c[j].prims += prims_j;
     }
 }
