@@ -318,6 +318,19 @@ static inline const unsigned char *bvh_leaf_records(const bvh *b, int64_t ref, i
     return b->prims + (code >> 8);
 }
 
+/* Closest hit and any hit traverse BVH_INTERLEAVE rays in turn (accel_bvh_lanes.inc) when the
+ * wide nodes take at least BVH_INTERLEAVE_BYTES (beyond the L2 cache with their leaves) and the
+ * batch is incoherent: consecutive directions differ by more than 0.25 on average (L1 norm; camera
+ * rays of neighbouring pixels: ~0.01, random directions: ~1.3). */
+#define BVH_INTERLEAVE 4
+#define BVH_INTERLEAVE_BYTES (512 * 1024)
+static int bvh_rays_incoherent(const tr_ray *rays, int n) {
+    if (n < 2) return 0;
+    real sum = 0;
+    for (int j = 1; j < n; j++)
+        for (int k = 0; k < 3; k++) sum += fabs(rays[j].d[k] - rays[j - 1].d[k]);
+    return sum > (real)0.25 * (n - 1);
+}
 /* The queries, once per instruction set (tr_simd.h, tr_lanes.h). */
 #define TR_LANES TR_ISA_PORTABLE
 #include "tr_lanes.h"

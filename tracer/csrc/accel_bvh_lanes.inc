@@ -165,8 +165,9 @@ static inline int VL_FN(push_sorted)(bvh_entry *stack, int sp, const VL_FN(bvh_w
 /* Closest hit: descend into the nearest lane a wide node's ray hits; keep the others on the
  * stack sorted so the nearest pops first, and skip entries that start beyond the hit found so
  * far. A single hit lane is followed without touching the stack, two are ordered by one
- * comparison. */
-static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
+ * comparison. One ray after another; the same traversal, stepped, for interleaved rays below
+ * (kept apart: through the step state, one ray at a time measured 5-8 % slower). */
+static void VL_FN(bvh_intersect_one)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
@@ -217,10 +218,97 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
     }
 }
 
+/* The closest-hit traversal of one ray as a state stepped one node or leaf at a time. */
+typedef struct {
+    VL_FN(bvh_wide_ray) wr;
+    const tr_ray *r;
+    tr_hit h;
+    int64_t cur, nodes, cells, prims;
+    int j, sp;
+    bvh_entry stack[BVH_STACK(VL_W)];
+} VL_FN(bvh_trav);
+
+/* hits NULL: an any-hit query, from no hit up to tfar. */
+static inline void VL_FN(trav_start)(VL_FN(bvh_trav) *s, const tr_ray *rays, const tr_hit *hits, int j) {
+    s->r = &rays[j]; s->j = j;
+    s->h = hits ? hits[j] : (tr_hit){ rays[j].tfar, 0, 0, -1 };
+    s->cur = 0; s->sp = 0; s->nodes = s->cells = s->prims = 0;
+    VL_FN(wide_ray_init)(&s->wr, s->r);
+}
+
+/* One step: the node or leaf s->cur; 0 when the ray is done. */
+static inline int VL_FN(trav_step)(const bvh *b, VL_FN(bvh_trav) *s) {
+    const VL_FN(bvh_wnode) *nodes = b->nodes;
+    if (s->cur < 0) {
+        int32_t count;
+        const unsigned char *rec = bvh_leaf_records(b, s->cur, &count);
+        s->cells++;
+        s->prims += count;
+        int hit;
+        while (count > 0) count -= VL_FN(leaf_record)(&rec, s->r, &s->h, &hit);
+    } else {
+        const VL_FN(bvh_wnode) *w = &nodes[s->cur];
+        s->nodes++;
+        real te[VL_W];
+        const int mask = VL_FN(bvh_wide_hit)(w, &s->wr, s->h.t, te);
+        for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
+        if (mask) {
+            const int i0 = lowest_lane(mask);
+            const int rest = mask & (mask - 1);
+            if (!rest) { s->cur = w->child[i0]; return 1; }
+            if (!(rest & (rest - 1))) {
+                const int i1 = lowest_lane(rest);
+                const int near = te[i1] <= te[i0] ? i1 : i0, far = near == i0 ? i1 : i0;
+                s->stack[s->sp++] = (bvh_entry){ w->child[far], te[far] };
+                s->cur = w->child[near];
+                return 1;
+            }
+            s->sp = VL_FN(push_sorted)(s->stack, s->sp, w, mask, te);
+            s->cur = s->stack[--s->sp].ref;
+            return 1;
+        }
+    }
+    while (s->sp > 0 && s->stack[s->sp - 1].t > s->h.t) s->sp--;
+    if (s->sp == 0) return 0;
+    s->cur = s->stack[--s->sp].ref;
+    return 1;
+}
+
+static inline void VL_FN(trav_finish)(const VL_FN(bvh_trav) *s, tr_hit *hits, tr_counters *c) {
+    hits[s->j] = s->h;
+    c[s->j].nodes += s->nodes; c[s->j].cells += s->cells; c[s->j].prims += s->prims;
+}
+
+/* BVH_INTERLEAVE rays in turn, one step each: while one ray waits for the node or leaf it
+ * prefetched, the others compute, so a tree larger than the caches costs less memory latency
+ * per ray (random rays on 1M triangles: 1.2-1.6x). Each ray's traversal, and so its hit, is
+ * exactly that of one ray alone. Coherent rays, which find their nodes in cache and whose
+ * branches repeat from ray to ray, and small trees go one ray after another: interleaved, the
+ * branch history of the rays mixes (measured 0.7-0.9x there). */
+static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
+    if ((size_t)b->nnodes * b->node_bytes < BVH_INTERLEAVE_BYTES || !bvh_rays_incoherent(rays, n)) {
+        VL_FN(bvh_intersect_one)(b, rays, n, hits, c);
+        return;
+    }
+    VL_FN(bvh_trav) S[BVH_INTERLEAVE];
+    int live[BVH_INTERLEAVE];
+    int active = 0, next = 0;
+    for (; active < BVH_INTERLEAVE && next < n; active++) { live[active] = active; VL_FN(trav_start)(&S[active], rays, hits, next++); }
+    while (active > 0) {
+        for (int k = 0; k < active; k++) {
+            VL_FN(bvh_trav) *s = &S[live[k]];
+            if (VL_FN(trav_step)(b, s)) continue;
+            VL_FN(trav_finish)(s, hits, c);
+            if (next < n) VL_FN(trav_start)(s, rays, hits, next++);
+            else { live[k] = live[--active]; k--; }
+        }
+    }
+}
+
 /* Any hit: children in lane order (the last lane first), stopping at the first hit. Visiting
  * them nearest first, as closest hit does, was measured slower (issue 15: 0.7-0.9x on the 80k
  * sphere and a 200k soup, interleaved against Embree): the sort costs more than it saves. */
-static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
+static void VL_FN(bvh_occluded_one)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
@@ -252,5 +340,54 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
         }
         blocked[j] = h.prim >= 0;
         c[j].nodes += nodes_j; c[j].cells += cells_j; c[j].prims += prims_j;
+    }
+}
+
+/* The same any-hit traversal stepped, for rays in turn as in closest hit: a step ends by
+ * prefetching the node or leaf the ray visits next, which the other rays' steps give time to
+ * arrive. */
+static inline int VL_FN(occ_step)(const bvh *b, VL_FN(bvh_trav) *s) {
+    if (s->cur < 0) {
+        int32_t count;
+        const unsigned char *rec = bvh_leaf_records(b, s->cur, &count);
+        s->cells++;
+        int tested = 0, hit = 0;
+        while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, s->r, &s->h, &hit);
+        s->prims += tested;
+        if (hit) return 0;
+    } else {
+        const VL_FN(bvh_wnode) *w = &((const VL_FN(bvh_wnode) *)b->nodes)[s->cur];
+        s->nodes++;
+        real te[VL_W];
+        int mask = VL_FN(bvh_wide_hit)(w, &s->wr, s->r->tfar, te);
+        while (mask) { s->stack[s->sp++] = (bvh_entry){ w->child[lowest_lane(mask)], 0 }; mask &= mask - 1; }
+    }
+    if (s->sp == 0) return 0;
+    s->cur = s->stack[--s->sp].ref;
+    VL_FN(prefetch_ref)(b, s->cur);
+    return 1;
+}
+
+static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
+    if ((size_t)b->nnodes * b->node_bytes < BVH_INTERLEAVE_BYTES || !bvh_rays_incoherent(rays, n)) {
+        VL_FN(bvh_occluded_one)(b, rays, n, blocked, c);
+        return;
+    }
+    VL_FN(bvh_trav) S[BVH_INTERLEAVE];
+    int live[BVH_INTERLEAVE];
+    int active = 0, next = 0;
+    for (; active < BVH_INTERLEAVE && next < n; active++) {
+        live[active] = active;
+        VL_FN(trav_start)(&S[active], rays, NULL, next++);
+    }
+    while (active > 0) {
+        for (int k = 0; k < active; k++) {
+            VL_FN(bvh_trav) *s = &S[live[k]];
+            if (VL_FN(occ_step)(b, s)) continue;
+            blocked[s->j] = s->h.prim >= 0;
+            c[s->j].nodes += s->nodes; c[s->j].cells += s->cells; c[s->j].prims += s->prims;
+            if (next < n) VL_FN(trav_start)(s, rays, NULL, next++);
+            else { live[k] = live[--active]; k--; }
+        }
     }
 }

@@ -1,0 +1,46 @@
+"""The BVH's interleaved traversals (accel_bvh_lanes.inc, bvh_intersect and bvh_occluded): on a tree
+whose wide nodes take at least BVH_INTERLEAVE_BYTES (accel_bvh.c, 512 KiB) a batch of
+incoherent rays is traversed several rays in turn. Each ray's traversal must stay exactly the
+one it has alone: the same hit (t, u, v, ids bit for bit) and the same counters, and the same
+occlusion, as the ray traced by itself (a batch of one ray always goes the one-ray-after-another
+way)."""
+import numpy as np
+import pytest
+
+import tracer as tr
+from tracer import _core
+
+INTERLEAVE_BYTES = 512 * 1024
+
+
+def _soup(n, rng):
+    c = rng.uniform(-1, 1, (n, 1, 3))
+    V = (c + rng.normal(scale=0.5 * n ** (-1 / 3), size=(n, 3, 3))).reshape(-1, 3)
+    return V, np.arange(3 * n).reshape(n, 3)
+
+
+@pytest.mark.parametrize("isa", _core.isas())
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_interleaved_rays_hit_as_each_ray_alone(isa, precision, monkeypatch):
+    monkeypatch.setenv("TR_ISA", isa)
+    rng = np.random.default_rng(15)
+    scene = tr.Scene()
+    scene.add_mesh(*_soup(80_000, rng))
+    st = scene.build("bvh", precision=precision)
+    # the tree is large enough for the interleaved path (a wide node: 6 floats and a reference per lane)
+    assert st["inner_nodes"] * st["simd_lanes"] * (6 * 4 + 8) >= INTERLEAVE_BYTES
+    n = 600
+    O = rng.uniform(-1, 1, (n, 3))
+    D = rng.normal(size=(n, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    tfar = rng.uniform(0.01, 0.3, n)                      # short rays: occluded and free ones
+    batch = scene.intersect(O, D, precision=precision, stats=True, threads=1)
+    blocked = scene.occluded(O, D, tfar=tfar, precision=precision, threads=1)
+    assert 0.2 < np.mean(batch.prim_id >= 0) < 1          # hits and misses both occur
+    assert 0.1 < np.mean(blocked) < 0.9
+    for i in range(n):
+        assert blocked[i] == scene.occluded(O[i:i + 1], D[i:i + 1], tfar=tfar[i:i + 1], precision=precision, threads=1)[0]
+        one = scene.intersect(O[i:i + 1], D[i:i + 1], precision=precision, stats=True, threads=1)
+        for name in ("t", "u", "v", "prim_id", "geom_id", "nodes_visited", "cells_visited", "prims_tested"):
+            got, want = getattr(batch, name)[i], getattr(one, name)[0]
+            assert got == want or (np.isnan(got) and np.isnan(want)), (name, i, got, want)
