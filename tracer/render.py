@@ -74,7 +74,7 @@ def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, 
     if both:
         raise ValueError(f"accelerator parameter {both[0]!r} given twice (keyword and accel_params)")
     with scene._lock:       # one state of the scene, though another thread may add to it
-        core, cap = scene._prepared(accel, bits, {**(accel_params or {}), **more_accel_params})
+        core, cap = scene._prepared(accel, bits, {**(accel_params or {}), **more_accel_params}, nthreads)
         mats, lights = _scene_tables(scene)
     f, r, u = camera.frame()
     th = math.tan(math.radians(camera.fov) / 2.0)     # as Camera.rays computes it

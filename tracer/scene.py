@@ -325,7 +325,9 @@ class Scene:
                     self._cores[bits] = core
             return core
 
-    def _accel(self, accel: str, bits: int, params: dict):
+    def _accel(self, accel: str, bits: int, params: dict, nthreads: int = 1):
+        """The accelerator (built now if needed, on nthreads threads where the accelerator
+        can: the result does not depend on them, so they are not part of the key)."""
         with self._lock:
             key = (accel, tuple(sorted(params.items())), bits)
             entry = self._accels.get(key)
@@ -336,15 +338,15 @@ class Scene:
                     capsule, stats = registry.build_tree(core, accel, params,
                                                          self._prim_bounds(bits))
                 else:
-                    capsule, stats = _core.accel_build(core, accel, params)
+                    capsule, stats = _core.accel_build(core, accel, params, nthreads)
                 stats["time"] = time.perf_counter() - t0
                 entry = self._accels[key] = (capsule, stats)
             return entry[0]
 
-    def _prepared(self, accel: str, bits: int, params: dict):
+    def _prepared(self, accel: str, bits: int, params: dict, nthreads: int = 1):
         """(C scene, accelerator) of one state of the scene, for one query."""
         with self._lock:
-            return self._core(bits), self._accel(accel, bits, params)
+            return self._core(bits), self._accel(accel, bits, params, nthreads)
 
     def _prim_bounds(self, bits: int) -> np.ndarray:
         raw = _core.prim_bounds(self._core(bits))
@@ -362,14 +364,18 @@ class Scene:
         with np.errstate(invalid="ignore", over="ignore"):
             return 0.5 * b[:, 0] + 0.5 * b[:, 1]
 
-    def build(self, accel: str = "bvh", precision: str = "float64", **accel_params) -> dict:
+    def build(self, accel: str = "bvh", precision: str = "float64", threads=None,
+              **accel_params) -> dict:
         """Build (or rebuild) an accelerator now; returns its build statistics:
-        time (s), nodes, leaves, memory (bytes), max_depth, and accelerator-specific entries."""
+        time (s), nodes, leaves, memory (bytes), max_depth, and accelerator-specific entries.
+        threads: as for queries (None: all cores); the BVH builds on them, and its tree is the
+        same for any number; the other built-in accelerators build on one."""
         bits = _precision(precision)
+        nthreads = _threads(threads)
         key = (accel, tuple(sorted(accel_params.items())), bits)
         with self._lock:
             self._accels.pop(key, None)
-            self._accel(accel, bits, accel_params)
+            self._accel(accel, bits, accel_params, nthreads)
             return dict(self._accels[key][1])
 
     # ---- queries ------------------------------------------------------------------------
@@ -400,7 +406,7 @@ class Scene:
         bits = _precision(precision)
         O, D, tn, tf = self._rays(origins, directions, tnear, tfar)
         nthreads = _threads(threads)
-        core, cap = self._prepared(accel, bits, accel_params)
+        core, cap = self._prepared(accel, bits, accel_params, nthreads)
         n = len(O)
         t, u, v = np.empty(n), np.empty(n), np.empty(n)
         geom_id, prim_id = np.empty(n, np.int32), np.empty(n, np.int32)
@@ -418,9 +424,10 @@ class Scene:
         """True where some surface is hit with tnear <= t <= tfar (any hit)."""
         bits = _precision(precision)
         O, D, tn, tf = self._rays(origins, directions, tnear, tfar)
-        core, cap = self._prepared(accel, bits, accel_params)
+        nthreads = _threads(threads)
+        core, cap = self._prepared(accel, bits, accel_params, nthreads)
         blocked = np.empty(len(O), np.uint8)
-        _core.occluded(core, cap, O, D, tn, tf, blocked, _threads(threads))
+        _core.occluded(core, cap, O, D, tn, tf, blocked, nthreads)
         return blocked.view(bool)
 
     def spawn(self, origins, directions, new_directions, accel="bvh", precision="float64",
@@ -433,9 +440,10 @@ class Scene:
         W = _array(new_directions, "new_directions", copy=False)
         if W.shape != O.shape:
             raise ValueError(f"new_directions must have shape {O.shape}, got {W.shape}")
-        core, cap = self._prepared(accel, bits, accel_params)
+        nthreads = _threads(threads)
+        core, cap = self._prepared(accel, bits, accel_params, nthreads)
         out = np.empty_like(O)
-        _core.spawn(core, cap, O, D, tn, tf, W, out, _threads(threads))
+        _core.spawn(core, cap, O, D, tn, tf, W, out, nthreads)
         return out
 
     def __repr__(self):

@@ -38,10 +38,17 @@
  * measures D and refuses a tree that would not fit BVH_STACK (it cannot happen: D <= 72).
  */
 
+/* A box as floats: the build's boxes (float64 bounds rounded outward, exact in float32). */
+typedef struct { float lo[3], hi[3]; } bvh_fbox;
+
 typedef struct {
-    tr_box box;
+    bvh_fbox box;
     int32_t first, count;
 } bvh_node;
+
+/* The build's record of one primitive, 32 bytes: its box (rounded outward) and its index.
+ * The records are partitioned with the tree, so every pass over a node streams its own. */
+typedef struct { float lo[3]; int32_t prim; float hi[3]; int32_t pad; } bvh_ref;
 
 typedef struct {
     void *nodes;           /* wide nodes of `width` lanes (accel_bvh_lanes.inc); [0] is the root */
@@ -58,11 +65,13 @@ typedef struct {
 #define BVH_MAX_LEVELS 72  /* levels of wide nodes: at most the binary tree's depth + 1 */
 #define BVH_STACK(w) (((w) - 1) * BVH_MAX_LEVELS + 1)
 #define BVH_MAX_BINS 64
+#define BVH_CHUNK 8192     /* primitives per chunk of a parallel pass */
+#define BVH_TASK (1 << 16) /* nodes of fewer primitives are built as one task each */
 
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
 
-typedef struct { int32_t node, begin, end, depth; } bvh_job;
+typedef struct { int32_t node, begin, end, depth; bvh_fbox box, cb; } bvh_job;
 typedef struct { int64_t ref; real t; } bvh_entry;
 
 static void bvh_free(void *state) {
@@ -73,8 +82,6 @@ static void bvh_free(void *state) {
 
 /* Memory that starts on a cache line (64 bytes), so a float wide node spans exactly two. */
 static void *bvh_alloc_lines(size_t bytes) { return aligned_alloc(64, (bytes + 63) / 64 * 64); }
-
-static real bvh_centroid(const tr_box *b, int k) { return (real)0.5 * (b->lo[k] + b->hi[k]); }
 
 /* The binary tree while it is built. */
 typedef struct { bvh_node *nodes; int32_t n; } bin2;
@@ -95,6 +102,33 @@ static float bvh_box_hi(real x) {
     if (x < -FLT_MAX) return -FLT_MAX;
     float f = (float)x;
     return (real)f < x ? nextafterf(f, INFINITY) : f;
+}
+/* Minimum and maximum as rmin and rmax (a NaN in b is taken), so that minps and maxps
+ * compute them. */
+static inline float bvh_fmin(float a, float b) { return a < b ? a : b; }
+static inline float bvh_fmax(float a, float b) { return a > b ? a : b; }
+static inline void fbox_empty(bvh_fbox *b) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = FLT_MAX; b->hi[k] = -FLT_MAX; }
+}
+static inline void fbox_grow(bvh_fbox *b, const float lo[3], const float hi[3]) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = bvh_fmin(b->lo[k], lo[k]); b->hi[k] = bvh_fmax(b->hi[k], hi[k]); }
+}
+static inline void fbox_union(bvh_fbox *b, const bvh_fbox *o) { fbox_grow(b, o->lo, o->hi); }
+static inline double fbox_area(const bvh_fbox *b) {
+    const double e0 = (double)b->hi[0] - b->lo[0], e1 = (double)b->hi[1] - b->lo[1],
+                 e2 = (double)b->hi[2] - b->lo[2];
+    if (e0 < 0 || e1 < 0 || e2 < 0) return 0;
+    return 2 * (e0 * e1 + e1 * e2 + e2 * e0);
+}
+/* A record's centroid (halves first: no overflow) grows the centroid bounds. */
+static inline void ref_centroid(const bvh_ref *r, float c[3]) {
+    for (int k = 0; k < 3; k++) c[k] = 0.5f * r->lo[k] + 0.5f * r->hi[k];
+}
+static inline void ref_grow(bvh_fbox *box, bvh_fbox *cb, const bvh_ref *r) {
+    float c[3];
+    ref_centroid(r, c);
+    fbox_grow(box, r->lo, r->hi);
+    fbox_grow(cb, c, c);
 }
 static int64_t *wide_child(const bvh *b, int32_t wi) { return (int64_t *)(bvh_wide_box(b, wi) + 6 * b->width); }
 
@@ -117,10 +151,10 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
     else { kids[nk++] = root->first; kids[nk++] = root->first + 1; }
     while (nk < b->width) {                           /* open the largest inner child */
         int best = -1;
-        real best_area = -1;
+        double best_area = -1;
         for (int i = 0; i < nk; i++) {
             const bvh_node *k = &t->nodes[kids[i]];
-            if (k->count == 0 && box_area(&k->box) > best_area) { best = i; best_area = box_area(&k->box); }
+            if (k->count == 0 && fbox_area(&k->box) > best_area) { best = i; best_area = fbox_area(&k->box); }
         }
         if (best < 0) break;
         const int32_t first = t->nodes[kids[best]].first;
@@ -132,7 +166,7 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
     int64_t *child = wide_child(b, wi);
     for (int i = 0; i < nk; i++) {
         const bvh_node *k = &t->nodes[kids[i]];
-        for (int a = 0; a < 3; a++) { box[a * b->width + i] = bvh_box_lo(k->box.lo[a]); box[(3 + a) * b->width + i] = bvh_box_hi(k->box.hi[a]); }
+        for (int a = 0; a < 3; a++) { box[a * b->width + i] = k->box.lo[a]; box[(3 + a) * b->width + i] = k->box.hi[a]; }
         /* A leaf refers to its first primitive in idx order until the leaves are packed. */
         if (k->count > 0) child[i] = ~((int64_t)k->first << 8 | k->count);
         else child[i] = b->nnodes++;
@@ -141,10 +175,465 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
         if (t->nodes[kids[i]].count == 0) bvh_collapse(b, t, kids[i], (int32_t)child[i], level + 1);
 }
 
-static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
-                           tr_build_stats *st, char *err) {
-    const int leaf_size = (int)tr_param(p, "leaf_size");
-    const int nbins = (int)tr_param(p, "bins");
+/* ---- the build ------------------------------------------------------------------------------
+ * Records (bvh_ref) in a node's range are binned on all three axes in one pass; the split
+ * partitions them in a second pass, which also grows both children's boxes and centroid
+ * bounds. Nodes of at least BVH_TASK primitives (the top of the tree) are built one after
+ * another, each pass split into chunks of BVH_CHUNK records run on the threads, the chunks'
+ * bins added in chunk order and the partition done out of place (stable), so the result is
+ * the same for any thread count. Below them, each node of fewer primitives is a task: its
+ * subtree is built on one thread, in place, into nodes [top + 2 begin, top + 2 end) of the
+ * binary tree (a subtree of m primitives has at most 2 m - 1 nodes), so no task's result
+ * depends on which thread ran it or when. */
+
+/* Centroid binning of one node: bins per axis, the centroid bounds' low corner and scale. */
+typedef struct { float lo[3], scale[3]; int use[3]; int nbins; } bvh_binning;
+typedef struct { bvh_fbox box[3][BVH_MAX_BINS]; int32_t count[3][BVH_MAX_BINS]; } bvh_bins;
+/* A split: its axis (-1: none), the last bin of the left side, its left count and its cost. */
+typedef struct { int axis, bin; int32_t left; double cost; } bvh_split;
+
+static void binning_init(bvh_binning *g, const bvh_fbox *cb, int nbins) {
+    g->nbins = nbins;
+    for (int k = 0; k < 3; k++) {
+        const float ext = cb->hi[k] - cb->lo[k];
+        g->use[k] = ext > 0;
+        g->lo[k] = cb->lo[k];
+        g->scale[k] = g->use[k] ? nbins / ext : 0;
+    }
+}
+
+/* The bin of a record on axis k. Clamped before the conversion: a primitive whose bounds
+ * overflow (a sphere of radius 1e300 in float) has an infinite or NaN centroid, and NaN
+ * (0 * inf, when nbins / ext overflows for a tiny scene) goes to bin 0, never through an
+ * undefined int cast (tools/sanitize.sh). */
+static inline int bin_of(const bvh_binning *g, const bvh_ref *r, int k) {
+    const float x = (0.5f * r->lo[k] + 0.5f * r->hi[k] - g->lo[k]) * g->scale[k];
+    return x >= g->nbins ? g->nbins - 1 : (x > 0 ? (int)x : 0);
+}
+
+static void bins_clear(bvh_bins *B, int nbins) {
+    for (int k = 0; k < 3; k++)
+        for (int i = 0; i < nbins; i++) { fbox_empty(&B->box[k][i]); B->count[k][i] = 0; }
+}
+
+static void bins_add(bvh_bins *B, const bvh_binning *g, const bvh_ref *r, int32_t n) {
+    for (int32_t i = 0; i < n; i++)
+        for (int k = 0; k < 3; k++) {
+            if (!g->use[k]) continue;
+            const int bi = bin_of(g, &r[i], k);
+            B->count[k][bi]++;
+            fbox_grow(&B->box[k][bi], r[i].lo, r[i].hi);
+        }
+}
+
+static void bins_merge(bvh_bins *B, const bvh_bins *o, int nbins) {
+    for (int k = 0; k < 3; k++)
+        for (int i = 0; i < nbins; i++) { fbox_union(&B->box[k][i], &o->box[k][i]); B->count[k][i] += o->count[k][i]; }
+}
+
+/* The cheapest binned split over the three axes: sweep from the right for the right-hand
+ * areas, then from the left. */
+static bvh_split sah_split(const bvh_bins *B, const bvh_binning *g, int width) {
+    bvh_split best = { -1, 0, 0, DBL_MAX };
+    const int nbins = g->nbins;
+    for (int k = 0; k < 3; k++) {
+        if (!g->use[k]) continue;
+        double right_area[BVH_MAX_BINS];
+        int32_t right_count[BVH_MAX_BINS];
+        bvh_fbox acc;
+        fbox_empty(&acc);
+        int32_t accn = 0;
+        for (int i = nbins - 1; i > 0; i--) {
+            fbox_union(&acc, &B->box[k][i]); accn += B->count[k][i];
+            right_area[i] = fbox_area(&acc); right_count[i] = accn;
+        }
+        fbox_empty(&acc); accn = 0;
+        for (int i = 0; i < nbins - 1; i++) {
+            fbox_union(&acc, &B->box[k][i]); accn += B->count[k][i];
+            if (accn == 0 || right_count[i + 1] == 0) continue;
+            const double cost = (double)blocks(accn, width) * fbox_area(&acc)
+                              + (double)blocks(right_count[i + 1], width) * right_area[i + 1];
+            if (cost < best.cost) best = (bvh_split){ k, i, accn, cost };
+        }
+    }
+    return best;
+}
+
+/* 1 if a node of cnt primitives in `box` stays a leaf: at most leaf_size primitives and no
+ * split cheaper than testing them all (C_trav = C_isect = 1). */
+static int sah_leaf(const bvh_split *sp, const bvh_fbox *box, int32_t cnt, int leaf_size, int width) {
+    if (cnt <= 1) return 1;
+    if (cnt > leaf_size) return 0;
+    const double area = fbox_area(box);
+    const double split_cost = sp->axis >= 0 ? 1 + (area > 0 ? sp->cost / area : sp->cost) : DBL_MAX;
+    return split_cost >= blocks(cnt, width);
+}
+
+static void refs_bounds(const bvh_ref *r, int32_t n, bvh_fbox *box, bvh_fbox *cb) {
+    for (int32_t i = 0; i < n; i++) ref_grow(box, cb, &r[i]);
+}
+
+/* Reorders r[0, n) so that the records in bins <= sp->bin of the split's axis come first;
+ * returns their number, and grows box[side] and cb[side] of both sides. */
+static int32_t partition_refs(bvh_ref *r, int32_t n, const bvh_binning *g, const bvh_split *sp,
+                              bvh_fbox box[2], bvh_fbox cb[2]) {
+    int32_t i = 0, j = n - 1;
+    while (i <= j) {
+        const int side = bin_of(g, &r[i], sp->axis) > sp->bin;
+        ref_grow(&box[side], &cb[side], &r[i]);
+        if (!side) i++;
+        else { const bvh_ref t = r[i]; r[i] = r[j]; r[j] = t; j--; }
+    }
+    return i;
+}
+
+typedef struct {
+    bvh_ref *refs, *tmp;           /* tmp: the out-of-place partition of the top nodes */
+    bvh_node *nodes;               /* the binary tree (during the tasks) */
+    int leaf_size, nbins, width;
+    int32_t top;                   /* nodes of the top of the tree: a task's nodes start after */
+    bvh_job *tasks;
+    int32_t *task_nodes, *task_leaves, *task_depth;   /* per task: nodes made, leaves, depth */
+    /* the top node being split, in chunks: */
+    const tr_scene *s;
+    int32_t begin, end;
+    bvh_binning g;
+    bvh_split sp;
+    bvh_bins *chunk_bins, total;
+    int32_t *chunk_left, *chunk_right;    /* where each chunk's left and right records go */
+    bvh_fbox (*chunk_box)[2], (*chunk_cb)[2];
+} bvh_builder;
+
+static int32_t chunk_end(const bvh_builder *B, int64_t c) {
+    const int64_t e = B->begin + (c + 1) * BVH_CHUNK;
+    return e < B->end ? (int32_t)e : B->end;
+}
+
+/* The records of chunks [c0, c1) from the scene's bounds, and their bounds. */
+static void chunk_init(void *ctx, int64_t c0, int64_t c1, int tid) {
+    bvh_builder *B = ctx;
+    for (int64_t c = c0; c < c1; c++) {
+        fbox_empty(&B->chunk_box[c][0]); fbox_empty(&B->chunk_cb[c][0]);
+        for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
+            const tr_box *pb = &B->s->bounds[i];
+            bvh_ref *r = &B->refs[i];
+            for (int k = 0; k < 3; k++) { r->lo[k] = bvh_box_lo(pb->lo[k]); r->hi[k] = bvh_box_hi(pb->hi[k]); }
+            r->prim = i; r->pad = 0;
+            ref_grow(&B->chunk_box[c][0], &B->chunk_cb[c][0], r);
+        }
+    }
+}
+
+static void chunk_bin(void *ctx, int64_t c0, int64_t c1, int tid) {
+    bvh_builder *B = ctx;
+    for (int64_t c = c0; c < c1; c++) {
+        const int32_t b = B->begin + (int32_t)c * BVH_CHUNK;
+        bins_clear(&B->chunk_bins[c], B->nbins);
+        bins_add(&B->chunk_bins[c], &B->g, B->refs + b, chunk_end(B, c) - b);
+    }
+}
+
+/* Chunk c's records to tmp: its left ones from chunk_left[c] on, its right ones from
+ * chunk_right[c] on, in their order. */
+static void chunk_scatter(void *ctx, int64_t c0, int64_t c1, int tid) {
+    bvh_builder *B = ctx;
+    for (int64_t c = c0; c < c1; c++) {
+        int32_t at[2] = { B->chunk_left[c], B->chunk_right[c] };
+        for (int s = 0; s < 2; s++) { fbox_empty(&B->chunk_box[c][s]); fbox_empty(&B->chunk_cb[c][s]); }
+        for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
+            const bvh_ref *r = &B->refs[i];
+            const int side = bin_of(&B->g, r, B->sp.axis) > B->sp.bin;
+            ref_grow(&B->chunk_box[c][side], &B->chunk_cb[c][side], r);
+            B->tmp[at[side]++] = *r;
+        }
+    }
+}
+
+static void chunk_copy_back(void *ctx, int64_t c0, int64_t c1, int tid) {
+    bvh_builder *B = ctx;
+    const int32_t b = B->begin + (int32_t)c0 * BVH_CHUNK, e = chunk_end(B, c1 - 1);
+    memcpy(B->refs + b, B->tmp + b, (size_t)(e - b) * sizeof *B->refs);
+}
+
+/* Builds the subtree of job J on this thread; its nodes below J.node are taken from `next` on.
+ * Returns the nodes made; adds its leaves and its deepest level to *leaves and *depth. */
+static int32_t build_subtree(const bvh_builder *B, bvh_job root, int32_t next, int32_t *leaves,
+                             int32_t *depth) {
+    bvh_job jobs[2 * BVH_JOBS];
+    bvh_bins bins;
+    int njobs = 0;
+    const int32_t next0 = next;
+    jobs[njobs++] = root;
+    while (njobs > 0) {
+        const bvh_job J = jobs[--njobs];
+        bvh_node *node = &B->nodes[J.node];
+        const int32_t cnt = J.end - J.begin;
+        node->box = J.box;
+        if (J.depth > *depth) *depth = J.depth;
+        bvh_binning g;
+        binning_init(&g, &J.cb, B->nbins);
+        bvh_split sp = { -1, 0, 0, DBL_MAX };
+        if (cnt > 1) {
+            bins_clear(&bins, B->nbins);
+            bins_add(&bins, &g, B->refs + J.begin, cnt);
+            sp = sah_split(&bins, &g, B->width);
+        }
+        if (sah_leaf(&sp, &J.box, cnt, B->leaf_size, B->width)) {
+            node->first = J.begin; node->count = cnt; (*leaves)++;
+            continue;
+        }
+        bvh_fbox box[2], cb[2];
+        for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
+        int32_t mid = J.begin;
+        if (sp.axis >= 0 && J.depth < BVH_MAX_DEPTH)
+            mid = J.begin + partition_refs(B->refs + J.begin, cnt, &g, &sp, box, cb);
+        if (mid == J.begin || mid == J.end) {   /* no usable split: halve the range */
+            mid = J.begin + cnt / 2;
+            for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
+            refs_bounds(B->refs + J.begin, mid - J.begin, &box[0], &cb[0]);
+            refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
+        }
+        node->first = next; node->count = 0;
+        jobs[njobs++] = (bvh_job){ next + 1, mid, J.end, J.depth + 1, box[1], cb[1] };
+        jobs[njobs++] = (bvh_job){ next, J.begin, mid, J.depth + 1, box[0], cb[0] };
+        next += 2;
+    }
+    return next - next0;
+}
+
+static void run_tasks(void *ctx, int64_t t0, int64_t t1, int tid) {
+    bvh_builder *B = ctx;
+    for (int64_t t = t0; t < t1; t++) {
+        const bvh_job J = B->tasks[t];
+        B->task_leaves[t] = 0; B->task_depth[t] = 0;
+        B->task_nodes[t] = build_subtree(B, J, B->top + 2 * J.begin, &B->task_leaves[t], &B->task_depth[t]);
+    }
+}
+
+/* Largest task first (the threads finish together); ties by position. */
+static int task_order(const void *a, const void *b) {
+    const bvh_job *x = a, *y = b;
+    const int32_t nx = x->end - x->begin, ny = y->end - y->begin;
+    if (nx != ny) return nx > ny ? -1 : 1;
+    return (x->begin > y->begin) - (x->begin < y->begin);
+}
+
+/* Grows a malloc'd array to hold at least `need` items of `size` bytes. */
+static int grow_array(void **a, int64_t *cap, int64_t need, size_t size) {
+    if (need <= *cap) return 0;
+    int64_t c = *cap > 0 ? 2 * *cap : 64;
+    while (c < need) c *= 2;
+    void *p = realloc(*a, (size_t)c * size);
+    if (!p) return -1;
+    *a = p; *cap = c;
+    return 0;
+}
+
+/* The top of the tree (nodes of at least BVH_TASK primitives) with chunked parallel passes:
+ * fills top_nodes and the task list (jobs of smaller nodes). Returns -1 if out of memory. */
+static int build_top(bvh_builder *B, bvh_job root, int nthreads, bvh_node **top_nodes, int64_t *top_cap,
+                     int64_t *ntasks, int64_t *task_cap, int32_t *depth) {
+    bvh_job stack[2 * BVH_JOBS];
+    int nstack = 0;
+    B->top = 1;
+    if (root.end - root.begin < BVH_TASK) {
+        if (grow_array((void **)&B->tasks, task_cap, 1, sizeof *B->tasks)) return -1;
+        B->tasks[(*ntasks)++] = root;
+        return 0;
+    }
+    stack[nstack++] = root;
+    while (nstack > 0) {
+        const bvh_job J = stack[--nstack];
+        const int32_t cnt = J.end - J.begin;
+        const int64_t nchunks = (cnt + BVH_CHUNK - 1) / BVH_CHUNK;
+        if (J.depth > *depth) *depth = J.depth;
+        bvh_node *node = &(*top_nodes)[J.node];
+        node->box = J.box;
+        B->begin = J.begin; B->end = J.end;
+        binning_init(&B->g, &J.cb, B->nbins);
+        tr_parallel_for(nchunks, 1, nthreads, 0, chunk_bin, B, NULL);
+        bins_clear(&B->total, B->nbins);
+        for (int64_t c = 0; c < nchunks; c++) bins_merge(&B->total, &B->chunk_bins[c], B->nbins);
+        B->sp = sah_split(&B->total, &B->g, B->width);
+        bvh_fbox box[2], cb[2];
+        for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
+        int32_t mid = J.begin;
+        if (B->sp.axis >= 0 && J.depth < BVH_MAX_DEPTH) {
+            /* Each chunk's left count from its bins: where its records go. */
+            int32_t left = J.begin, right = J.begin + B->sp.left;
+            for (int64_t c = 0; c < nchunks; c++) {
+                int32_t nl = 0;
+                for (int i = 0; i <= B->sp.bin; i++) nl += B->chunk_bins[c].count[B->sp.axis][i];
+                B->chunk_left[c] = left; B->chunk_right[c] = right;
+                left += nl;
+                right += (chunk_end(B, c) - (J.begin + (int32_t)c * BVH_CHUNK)) - nl;
+            }
+            tr_parallel_for(nchunks, 1, nthreads, 0, chunk_scatter, B, NULL);
+            tr_parallel_for(nchunks, 4, nthreads, 0, chunk_copy_back, B, NULL);
+            for (int64_t c = 0; c < nchunks; c++)
+                for (int s = 0; s < 2; s++) { fbox_union(&box[s], &B->chunk_box[c][s]); fbox_union(&cb[s], &B->chunk_cb[c][s]); }
+            mid = J.begin + B->sp.left;
+        }
+        if (mid == J.begin || mid == J.end) {   /* no usable split: halve the range */
+            mid = J.begin + cnt / 2;
+            refs_bounds(B->refs + J.begin, mid - J.begin, &box[0], &cb[0]);
+            refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
+        }
+        const int32_t first = B->top;
+        B->top += 2;
+        if (grow_array((void **)top_nodes, top_cap, B->top, sizeof **top_nodes)) return -1;
+        node = &(*top_nodes)[J.node];
+        node->first = first; node->count = 0;
+        const bvh_job kid[2] = { { first, J.begin, mid, J.depth + 1, box[0], cb[0] },
+                                 { first + 1, mid, J.end, J.depth + 1, box[1], cb[1] } };
+        for (int s = 1; s >= 0; s--) {
+            if (kid[s].end - kid[s].begin >= BVH_TASK) { stack[nstack++] = kid[s]; continue; }
+            if (grow_array((void **)&B->tasks, task_cap, *ntasks + 1, sizeof *B->tasks)) return -1;
+            B->tasks[(*ntasks)++] = kid[s];
+        }
+    }
+    return 0;
+}
+
+/* A digest of the tree's bytes (the wide nodes, then the leaves), to show that the build gives
+ * the same tree for any thread count: 8-byte words mixed in order within blocks of
+ * BVH_DIGEST_BLOCK bytes, the blocks' hashes then mixed in order. */
+#define BVH_DIGEST_BLOCK (1 << 20)
+typedef struct { const unsigned char *p[2]; int64_t bytes[2], nblocks[2]; uint64_t *hash; } bvh_digest;
+
+static uint64_t digest_mix(uint64_t h, uint64_t w) {
+    h = (h ^ w) * 0x9e3779b97f4a7c15u;
+    return h ^ (h >> 29);
+}
+
+static void digest_range(void *ctx, int64_t k0, int64_t k1, int tid) {
+    const bvh_digest *D = ctx;
+    for (int64_t k = k0; k < k1; k++) {
+        const int a = k >= D->nblocks[0];
+        const int64_t at = (a ? k - D->nblocks[0] : k) * BVH_DIGEST_BLOCK;
+        const int64_t end = at + BVH_DIGEST_BLOCK < D->bytes[a] ? at + BVH_DIGEST_BLOCK : D->bytes[a];
+        uint64_t h = 0x84222325cbf29ce4u, w;
+        for (int64_t i = at; i + 8 <= end; i += 8) { memcpy(&w, D->p[a] + i, 8); h = digest_mix(h, w); }
+        D->hash[k] = h;
+    }
+}
+
+/* The digest as a double: its top 53 bits (exact). */
+static double bvh_tree_digest(const bvh *b, int64_t prim_bytes, int nthreads) {
+    bvh_digest D = { { b->nodes, b->prims }, { (int64_t)b->nnodes * (int64_t)b->node_bytes, prim_bytes } };
+    for (int a = 0; a < 2; a++) D.nblocks[a] = (D.bytes[a] + BVH_DIGEST_BLOCK - 1) / BVH_DIGEST_BLOCK;
+    const int64_t n = D.nblocks[0] + D.nblocks[1];
+    D.hash = malloc((n > 0 ? n : 1) * sizeof *D.hash);
+    if (!D.hash) return NAN;
+    tr_parallel_for(n, 1, nthreads, 0, digest_range, &D, NULL);
+    uint64_t h = 0;
+    for (int64_t k = 0; k < n; k++) h = digest_mix(h, D.hash[k]);
+    free(D.hash);
+    return (double)(h >> 11);
+}
+
+/* Packs the leaves of wide nodes [w0, w1), each from its byte offset node_at[w]. */
+typedef struct { bvh *b; const tr_scene *s; const int64_t *node_at; } bvh_packer;
+
+static void pack_range(void *ctx, int64_t w0, int64_t w1, int tid) {
+    const bvh_packer *P = ctx;
+    bvh *b = P->b;
+    for (int64_t w = w0; w < w1; w++) {
+        int64_t at = P->node_at[w];
+        int64_t *child = wide_child(b, (int32_t)w);
+        for (int lane = 0; lane < b->width; lane++) {
+            if (child[lane] >= 0) continue;
+            const int32_t *first = b->idx + (~child[lane] >> 8);
+            const int count = (int)(~child[lane] & 255);
+            prim_leaf_pack(P->s, first, count, b->width, b->prims + at);
+            child[lane] = ~(at << 8 | count);
+            at += (int64_t)prim_leaf_size(P->s, first, count, b->width);
+        }
+    }
+}
+
+static void builder_free(bvh_builder *B) {
+    free(B->refs); free(B->tmp); free(B->nodes); free(B->tasks); free(B->task_nodes);
+    free(B->task_leaves); free(B->task_depth); free(B->chunk_bins); free(B->chunk_left);
+    free(B->chunk_right); free(B->chunk_box); free(B->chunk_cb);
+}
+
+/* The binary tree of n > 0 primitives into t (idx into b->idx); its build's peak into *peak. */
+static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, bvh *b, bin2 *t,
+                              int32_t *leaves, int32_t *max_depth, double *peak, char *err) {
+    const int32_t n = s->nprims;
+    const int64_t nchunks = (n + (int64_t)BVH_CHUNK - 1) / BVH_CHUNK;
+    const int top = n >= BVH_TASK;            /* a top of the tree, split in chunks */
+    B->refs = malloc((size_t)n * sizeof *B->refs);
+    B->chunk_box = malloc(nchunks * sizeof *B->chunk_box);
+    B->chunk_cb = malloc(nchunks * sizeof *B->chunk_cb);
+    if (top) {
+        B->tmp = malloc((size_t)n * sizeof *B->tmp);
+        B->chunk_bins = malloc(nchunks * sizeof *B->chunk_bins);
+        B->chunk_left = malloc(nchunks * sizeof *B->chunk_left);
+        B->chunk_right = malloc(nchunks * sizeof *B->chunk_right);
+    }
+    if (!B->refs || !B->chunk_box || !B->chunk_cb
+        || (top && (!B->tmp || !B->chunk_bins || !B->chunk_left || !B->chunk_right))) return TR_ERR_NOMEM;
+    B->s = s; B->begin = 0; B->end = n;
+    tr_parallel_for(nchunks, 1, nthreads, 0, chunk_init, B, NULL);
+    bvh_job root = { 0, 0, n, 0 };
+    fbox_empty(&root.box); fbox_empty(&root.cb);
+    for (int64_t c = 0; c < nchunks; c++) { fbox_union(&root.box, &B->chunk_box[c][0]); fbox_union(&root.cb, &B->chunk_cb[c][0]); }
+
+    bvh_node *top_nodes = NULL;
+    int64_t top_cap = 0, ntasks = 0, task_cap = 0;
+    int32_t top_depth = 0;
+    if (grow_array((void **)&top_nodes, &top_cap, 1, sizeof *top_nodes)
+        || build_top(B, root, nthreads, &top_nodes, &top_cap, &ntasks, &task_cap, &top_depth)) {
+        free(top_nodes);
+        return TR_ERR_NOMEM;
+    }
+    const double ref_bytes = (double)n * sizeof *B->refs;
+    const double chunk_bytes = (double)nchunks * (2 * sizeof *B->chunk_box
+                               + (top ? sizeof *B->chunk_bins + 2 * sizeof *B->chunk_left : 0));
+    const double task_bytes = (double)task_cap * sizeof *B->tasks;
+    *peak = ref_bytes * (top ? 2 : 1) + chunk_bytes + (double)top_cap * sizeof *top_nodes + task_bytes;
+    free(B->tmp); B->tmp = NULL;
+    free(B->chunk_bins); B->chunk_bins = NULL;
+
+    /* The tasks, each into its own range of the node array. */
+    const int64_t cap = (int64_t)B->top + 2 * (int64_t)n;
+    if (cap > INT32_MAX) {
+        free(top_nodes);
+        snprintf(err, TR_ERRLEN, "bvh: %d primitives are more than a tree of int32 node indices holds", n);
+        return TR_ERR_VALUE;
+    }
+    B->nodes = malloc((size_t)cap * sizeof *B->nodes);
+    B->task_nodes = malloc(ntasks * sizeof *B->task_nodes);
+    B->task_leaves = malloc(ntasks * sizeof *B->task_leaves);
+    B->task_depth = malloc(ntasks * sizeof *B->task_depth);
+    if (!B->nodes || !B->task_nodes || !B->task_leaves || !B->task_depth) { free(top_nodes); return TR_ERR_NOMEM; }
+    memcpy(B->nodes, top_nodes, (size_t)B->top * sizeof *B->nodes);
+    free(top_nodes);
+    qsort(B->tasks, ntasks, sizeof *B->tasks, task_order);
+    tr_parallel_for(ntasks, 1, nthreads, 0, run_tasks, B, NULL);
+    int64_t nbinary = B->top;
+    *max_depth = top_depth;
+    for (int64_t i = 0; i < ntasks; i++) {
+        nbinary += B->task_nodes[i];
+        *leaves += B->task_leaves[i];
+        if (B->task_depth[i] > *max_depth) *max_depth = B->task_depth[i];
+    }
+    /* The records give idx, then go. */
+    b->idx = malloc((size_t)n * sizeof *b->idx);
+    if (!b->idx) return TR_ERR_NOMEM;
+    for (int32_t i = 0; i < n; i++) b->idx[i] = B->refs[i].prim;
+    const double tree_bytes = (double)nbinary * sizeof *B->nodes;
+    *peak = rmax(*peak, ref_bytes + tree_bytes + (double)n * sizeof *b->idx + chunk_bytes + task_bytes
+                        + 3.0 * ntasks * sizeof(int32_t));
+    t->nodes = B->nodes; B->nodes = NULL;
+    t->n = (int32_t)nbinary;
+    return TR_OK;
+}
+
+static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nthreads, void **state,
+                                   tr_build_stats *st, char *err) {
     const int32_t n = s->nprims;
     const int isa = tr_isa_select(err);
     if (isa < 0) return TR_ERR_VALUE;
@@ -154,103 +643,21 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     b->width = isa == TR_ISA_AVX2 || isa == TR_ISA_AVX512 ? 8 : 4;
     b->node_bytes = (size_t)b->width * (6 * sizeof(float) + sizeof(int64_t));
     const int width = b->width;
-    bin2 t = { malloc((n > 0 ? 2 * (int64_t)n - 1 : 1) * sizeof(bvh_node)), 1 };
-    b->idx = malloc((n > 0 ? n : 1) * sizeof *b->idx);
-    bvh_job *jobs = malloc(2 * BVH_JOBS * sizeof *jobs);
-    if (!t.nodes || !b->idx || !jobs) { free(jobs); free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
-    for (int32_t i = 0; i < n; i++) b->idx[i] = i;
-
+    bvh_builder B = { 0 };
+    B.leaf_size = (int)tr_param(p, "leaf_size");
+    B.nbins = (int)tr_param(p, "bins");
+    B.width = width;
+    bin2 t = { NULL, 0 };
     int32_t leaves = 0, max_depth = 0;
-    int njobs = 0;
-    if (n > 0) jobs[njobs++] = (bvh_job){ 0, 0, n, 0 };
-
-    while (njobs > 0) {
-        bvh_job J = jobs[--njobs];
-        bvh_node *node = &t.nodes[J.node];
-        const int32_t cnt = J.end - J.begin;
-        tr_box cb;                                  /* centroid bounds */
-        box_empty(&node->box); box_empty(&cb);
-        for (int32_t i = J.begin; i < J.end; i++) {
-            const tr_box *pb = &s->bounds[b->idx[i]];
-            box_grow(&node->box, pb);
-            real c[3] = { bvh_centroid(pb, 0), bvh_centroid(pb, 1), bvh_centroid(pb, 2) };
-            box_grow_point(&cb, c);
-        }
-        if (J.depth > max_depth) max_depth = J.depth;
-
-        /* Find the cheapest binned split over the three axes. */
-        int best_axis = -1, best_bin = 0;
-        real best_cost = REAL_MAX;
-        if (cnt > 1) {
-            for (int k = 0; k < 3; k++) {
-                const real ext = cb.hi[k] - cb.lo[k];
-                if (!(ext > 0)) continue;
-                int32_t count[BVH_MAX_BINS] = {0};
-                tr_box bin[BVH_MAX_BINS];
-                for (int i = 0; i < nbins; i++) box_empty(&bin[i]);
-                const real scale = nbins / ext;
-                for (int32_t i = J.begin; i < J.end; i++) {
-                    const tr_box *pb = &s->bounds[b->idx[i]];
-                    /* Clamped before the conversion: a primitive whose bounds overflow `real`
-                     * (a sphere of radius 1e300 in float) has an infinite or NaN centroid, and
-                     * converting those to int is undefined (tools/sanitize.sh). */
-                    const real x = (bvh_centroid(pb, k) - cb.lo[k]) * scale;
-                    const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
-                    count[bi]++;
-                    box_grow(&bin[bi], pb);
-                }
-                /* Sweep from the right for the right-hand areas, then from the left. */
-                real right_area[BVH_MAX_BINS];
-                int32_t right_count[BVH_MAX_BINS];
-                tr_box acc; box_empty(&acc);
-                int32_t accn = 0;
-                for (int i = nbins - 1; i > 0; i--) {
-                    box_grow(&acc, &bin[i]); accn += count[i];
-                    right_area[i] = box_area(&acc); right_count[i] = accn;
-                }
-                box_empty(&acc); accn = 0;
-                for (int i = 0; i < nbins - 1; i++) {
-                    box_grow(&acc, &bin[i]); accn += count[i];
-                    if (accn == 0 || right_count[i + 1] == 0) continue;
-                    const real cost = blocks(accn, width) * box_area(&acc)
-                                    + blocks(right_count[i + 1], width) * right_area[i + 1];
-                    if (cost < best_cost) { best_cost = cost; best_axis = k; best_bin = i; }
-                }
-            }
-        }
-        const real area = box_area(&node->box);
-        const real split_cost = best_axis >= 0 ? 1 + (area > 0 ? best_cost / area : best_cost) : REAL_MAX;
-        const int must_split = cnt > leaf_size;
-        if (cnt <= 1 || (!must_split && split_cost >= blocks(cnt, width))) {
-            node->first = J.begin; node->count = cnt; leaves++;
-            continue;
-        }
-        int32_t mid;
-        if (best_axis >= 0 && J.depth < BVH_MAX_DEPTH) {
-            const real ext = cb.hi[best_axis] - cb.lo[best_axis];
-            const real scale = nbins / ext;
-            int32_t i = J.begin, j = J.end - 1;
-            while (i <= j) {
-                const tr_box *pb = &s->bounds[b->idx[i]];
-                /* As in the binning above: NaN (0 * inf, when nbins / ext overflows for a
-                 * tiny float32 scene) goes to bin 0, never through an undefined int cast. */
-                const real x = (bvh_centroid(pb, best_axis) - cb.lo[best_axis]) * scale;
-                const int bi = x >= nbins ? nbins - 1 : (x > 0 ? (int)x : 0);
-                if (bi <= best_bin) i++;
-                else { int32_t t = b->idx[i]; b->idx[i] = b->idx[j]; b->idx[j] = t; j--; }
-            }
-            mid = i;
-            if (mid == J.begin || mid == J.end) mid = J.begin + cnt / 2;
-        } else {
-            mid = J.begin + cnt / 2;     /* no usable split: halve the index range */
-        }
-        const int32_t left = t.n;
-        t.n += 2;
-        node->first = left; node->count = 0;
-        jobs[njobs++] = (bvh_job){ left + 1, mid, J.end, J.depth + 1 };
-        jobs[njobs++] = (bvh_job){ left, J.begin, mid, J.depth + 1 };
+    double peak = 0;
+    if (n > 0) {
+        const tr_status rc = build_binary(s, &B, nthreads, b, &t, &leaves, &max_depth, &peak, err);
+        builder_free(&B);
+        if (rc != TR_OK) { free(t.nodes); bvh_free(b); return rc; }
+    } else if (!(b->idx = malloc(sizeof *b->idx))) {
+        bvh_free(b);
+        return TR_ERR_NOMEM;
     }
-    free(jobs);
     /* Collapse into wide nodes: at most one per binary inner node, plus a root. */
     b->nodes = bvh_alloc_lines((t.n > 1 ? t.n : 2) * b->node_bytes);
     if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
@@ -259,11 +666,12 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     else bvh_collapse(b, &t, 0, 0, 1);
     free(t.nodes);
     /* The build's arrays at their largest (the parts written: the rest of an allocation is
-     * never touched, so never resident): the binary tree, idx and the wide nodes; then those
-     * wide nodes and their copy at the size used; then the kept arrays and idx. */
+     * never touched, so never resident): the records and the binary tree (build_binary), the
+     * binary tree, idx and the wide nodes; then those wide nodes and their copy at the size
+     * used; then the kept arrays, idx and the leaves' offsets. */
     const double idx_bytes = (double)(n > 0 ? n : 1) * sizeof *b->idx;
     const double wide_first = (double)b->nnodes * b->node_bytes;
-    double peak = (double)t.n * sizeof(bvh_node) + idx_bytes + wide_first + 2 * BVH_JOBS * sizeof(bvh_job);
+    peak = rmax(peak, (double)t.n * sizeof(bvh_node) + idx_bytes + wide_first);
     void *used = bvh_alloc_lines((size_t)b->nnodes * b->node_bytes);
     if (!used) { bvh_free(b); return TR_ERR_NOMEM; }
     memcpy(used, b->nodes, (size_t)b->nnodes * b->node_bytes);
@@ -277,26 +685,23 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
         return TR_ERR_INTERNAL;
     }
     /* Pack the leaves (tr_prims.c) in node order, so that a node's leaves lie side by side;
-     * a leaf reference then holds its byte offset. */
+     * a leaf reference then holds its byte offset. Each node's first byte is counted here,
+     * then the nodes are packed on the threads. */
+    int64_t *node_at = malloc((size_t)b->nnodes * sizeof *node_at);
+    if (!node_at) { bvh_free(b); return TR_ERR_NOMEM; }
     int64_t bytes = 0;
-    for (int32_t w = 0; w < b->nnodes; w++)
+    for (int32_t w = 0; w < b->nnodes; w++) {
+        node_at[w] = bytes;
         for (int lane = 0; lane < width; lane++) {
             const int64_t ref = wide_child(b, w)[lane];
             if (ref < 0) bytes += (int64_t)prim_leaf_size(s, b->idx + (~ref >> 8), (int)(~ref & 255), width);
         }
+    }
     b->prims = bvh_alloc_lines(bytes ? bytes : 1);
-    if (!b->prims) { bvh_free(b); return TR_ERR_NOMEM; }
-    int64_t at = 0;
-    for (int32_t w = 0; w < b->nnodes; w++)
-        for (int lane = 0; lane < width; lane++) {
-            int64_t *child = wide_child(b, w);
-            if (child[lane] >= 0) continue;
-            const int32_t *first = b->idx + (~child[lane] >> 8);
-            const int count = (int)(~child[lane] & 255);
-            prim_leaf_pack(s, first, count, width, b->prims + at);
-            child[lane] = ~(at << 8 | count);
-            at += (int64_t)prim_leaf_size(s, first, count, width);
-        }
+    if (!b->prims) { free(node_at); bvh_free(b); return TR_ERR_NOMEM; }
+    bvh_packer P = { b, s, node_at };
+    tr_parallel_for(b->nnodes, 256, nthreads, 0, pack_range, &P, NULL);
+    free(node_at);
     free(b->idx); b->idx = NULL;
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
@@ -304,13 +709,19 @@ static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state,
     tr_stat(st, "max_depth", max_depth);
     /* What the BVH keeps (the scene's own arrays are not counted), and the build's peak. */
     tr_stat(st, "memory", (double)b->nnodes * b->node_bytes + (double)bytes);
-    tr_stat(st, "build_memory", rmax(peak, (double)b->nnodes * b->node_bytes + idx_bytes + (double)bytes));
+    tr_stat(st, "build_memory", rmax(peak, (double)b->nnodes * (b->node_bytes + sizeof *node_at)
+                                           + idx_bytes + (double)bytes));
     tr_stat(st, "simd_lanes", width);
     tr_stat(st, "isa", isa);         /* TR_ISA_*: 0 portable, 1 sse, 2 avx2, 3 avx512 */
+    tr_stat(st, "digest", bvh_tree_digest(b, bytes, nthreads));
     *state = b;
     return TR_OK;
 }
 
+static tr_status bvh_build(const tr_scene *s, const tr_params *p, void **state, tr_build_stats *st,
+                           char *err) {
+    return bvh_build_threads(s, p, 1, state, st, err);
+}
 /* A leaf reference ~(byte offset << 8 | count) -> its first record and its count. */
 static inline const unsigned char *bvh_leaf_records(const bvh *b, int64_t ref, int32_t *count) {
     const int64_t code = ~ref;
@@ -379,5 +790,5 @@ static const tr_param_def bvh_params[] = {
 
 static const tr_accel TR_SUF(tr_accel_bvh) = {
     { "bvh", "binned-SAH bounding volume hierarchy", bvh_params },
-    bvh_build, bvh_intersect, bvh_occluded, bvh_free
+    bvh_build, bvh_intersect, bvh_occluded, bvh_free, bvh_build_threads
 };

@@ -285,11 +285,12 @@ static PyObject *accel_result(scene_obj *s, PyObject *scap, void *accel, const t
     return Py_BuildValue("(NN)", cap, stats);
 }
 
-/* ---- accel_build(scene, name, params) -> (capsule, stats) ------------------------------- */
+/* ---- accel_build(scene, name, params, threads=1) -> (capsule, stats) ---------------------- */
 static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     PyObject *scap, *pdict;
     const char *name;
-    if (!PyArg_ParseTuple(args, "OsO!", &scap, &name, &PyDict_Type, &pdict)) return NULL;
+    int nthreads = 1;
+    if (!PyArg_ParseTuple(args, "OsO!|i", &scap, &name, &PyDict_Type, &pdict, &nthreads)) return NULL;
     scene_obj *s = as_scene(scap);
     if (!s) return NULL;
     const tr_accel_entry *e = find_accel(name);
@@ -307,8 +308,8 @@ static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     void *accel = NULL;
     tr_status rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, &accel, &st, err)
-                       : tr_accel_build_f64(s->scene, index, &p, &accel, &st, err);
+    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, nthreads, &accel, &st, err)
+                       : tr_accel_build_f64(s->scene, index, &p, nthreads, &accel, &st, err);
     Py_END_ALLOW_THREADS
     if (rc != TR_OK) return raise_status(rc, err);
     return accel_result(s, scap, accel, &st);

@@ -149,8 +149,9 @@ typedef struct {
     void tr_scene_bounds_##S(const void *scene, double lo[3], double hi[3]);                 \
     int64_t tr_scene_nprims_##S(const void *scene);                                           \
     void tr_scene_prim_bounds_##S(const void *scene, double *out);                           \
+    /* nthreads: the build's threads, for an accelerator that builds on several (the BVH). */ \
     tr_status tr_accel_build_##S(const void *scene, int index, const tr_params *p,           \
-                                 void **out, tr_build_stats *st, char *err);                  \
+                                 int nthreads, void **out, tr_build_stats *st, char *err);    \
     /* Checks and takes a tree built outside the core (a bad one: TR_ERR_VALUE naming the node). */ \
     tr_status tr_tree_build_##S(const void *scene, const tr_tree_desc *t, void **out,        \
                                 tr_build_stats *st, char *err);                               \

@@ -80,6 +80,9 @@ typedef struct {
     void (*occluded)(const void *state, const tr_scene *s, const tr_ray *rays, int n,
                      uint8_t *blocked, tr_counters *c);
     void (*free)(void *state);
+    /* Optional (NULL: build): the build on nthreads threads, its result the same for any. */
+    tr_status (*build_threads)(const tr_scene *s, const tr_params *p, int nthreads, void **state,
+                               tr_build_stats *st, char *err);
 } tr_accel;
 
 /* ---- small vector helpers ------------------------------------------------------------------ */

@@ -128,13 +128,14 @@ static const tr_accel *accel_table(int index) {
     return e->kind == TR_ACCEL_PLUGIN ? &TR_SUF(tr_accel_plugin) : e->impl[TR_PRECISION == 64];
 }
 
-tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
-                                 tr_build_stats *st, char *err) {
+tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, int nthreads,
+                                 void **out, tr_build_stats *st, char *err) {
     *out = NULL;
     accel_handle *h = calloc(1, sizeof *h);
     if (!h) return TR_ERR_NOMEM;
     h->acc = accel_table(index);
-    tr_status rc = h->acc->build(scene, p, &h->state, st, err);
+    tr_status rc = h->acc->build_threads ? h->acc->build_threads(scene, p, nthreads, &h->state, st, err)
+                                         : h->acc->build(scene, p, &h->state, st, err);
     if (rc != TR_OK) { free(h); return rc; }
     *out = h;
     return TR_OK;
