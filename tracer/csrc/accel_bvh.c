@@ -188,7 +188,9 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
 
 /* Centroid binning of one node: bins per axis, the centroid bounds' low corner and scale. */
 typedef struct { float lo[3], scale[3]; int use[3]; int nbins; } bvh_binning;
-typedef struct { bvh_fbox box[3][BVH_MAX_BINS]; int32_t count[3][BVH_MAX_BINS]; } bvh_bins;
+/* A bin's box: lo and hi of x, y, z, then an unused lane (one SSE register each). */
+typedef struct { float lo[4], hi[4]; } bvh_bin;
+typedef struct { bvh_bin box[3][BVH_MAX_BINS]; int32_t count[3][BVH_MAX_BINS]; } bvh_bins;
 /* A split: its axis (-1: none), the last bin of the left side, its left count and its cost. */
 typedef struct { int axis, bin; int32_t left; double cost; } bvh_split;
 
@@ -213,22 +215,60 @@ static inline int bin_of(const bvh_binning *g, const bvh_ref *r, int k) {
 
 static void bins_clear(bvh_bins *B, int nbins) {
     for (int k = 0; k < 3; k++)
-        for (int i = 0; i < nbins; i++) { fbox_empty(&B->box[k][i]); B->count[k][i] = 0; }
+        for (int i = 0; i < nbins; i++) {
+            for (int a = 0; a < 4; a++) { B->box[k][i].lo[a] = FLT_MAX; B->box[k][i].hi[a] = -FLT_MAX; }
+            B->count[k][i] = 0;
+        }
 }
 
+#if TR_HAVE_X86
+/* bin_of and fbox_grow on the three axes at once, with the same operations in SSE (minps
+ * and maxps are bvh_fmin and bvh_fmax; NaN goes to bin 0 as in bin_of). The records' fourth
+ * lanes (prim, pad) are masked to 0 before any arithmetic. */
+static void bins_add(bvh_bins *B, const bvh_binning *g, const bvh_ref *r, int32_t n) {
+    const __m128 mask = _mm_castsi128_ps(_mm_setr_epi32(-1, -1, -1, 0));
+    const __m128 lo = _mm_setr_ps(g->lo[0], g->lo[1], g->lo[2], 0);
+    const __m128 scale = _mm_setr_ps(g->scale[0], g->scale[1], g->scale[2], 0);
+    const __m128 half = _mm_set1_ps(0.5f), zero = _mm_setzero_ps(), last = _mm_set1_ps((float)(g->nbins - 1));
+    for (int32_t i = 0; i < n; i++) {
+        const __m128 a = _mm_and_ps(_mm_loadu_ps(r[i].lo), mask), b = _mm_and_ps(_mm_loadu_ps(r[i].hi), mask);
+        const __m128 x = _mm_mul_ps(_mm_sub_ps(_mm_add_ps(_mm_mul_ps(half, a), _mm_mul_ps(half, b)), lo), scale);
+        int32_t bi[4];
+        _mm_storeu_si128((__m128i *)bi, _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(x, zero), last)));
+        for (int k = 0; k < 3; k++) {
+            if (!g->use[k]) continue;
+            bvh_bin *bin = &B->box[k][bi[k]];
+            _mm_storeu_ps(bin->lo, _mm_min_ps(_mm_loadu_ps(bin->lo), a));
+            _mm_storeu_ps(bin->hi, _mm_max_ps(_mm_loadu_ps(bin->hi), b));
+            B->count[k][bi[k]]++;
+        }
+    }
+}
+#else
 static void bins_add(bvh_bins *B, const bvh_binning *g, const bvh_ref *r, int32_t n) {
     for (int32_t i = 0; i < n; i++)
         for (int k = 0; k < 3; k++) {
             if (!g->use[k]) continue;
             const int bi = bin_of(g, &r[i], k);
+            bvh_bin *bin = &B->box[k][bi];
+            for (int a = 0; a < 3; a++) { bin->lo[a] = bvh_fmin(bin->lo[a], r[i].lo[a]); bin->hi[a] = bvh_fmax(bin->hi[a], r[i].hi[a]); }
             B->count[k][bi]++;
-            fbox_grow(&B->box[k][bi], r[i].lo, r[i].hi);
         }
 }
+#endif
+
+/* A bin's box grows box b. */
+static inline void fbox_union_bin(bvh_fbox *b, const bvh_bin *o) { fbox_grow(b, o->lo, o->hi); }
 
 static void bins_merge(bvh_bins *B, const bvh_bins *o, int nbins) {
     for (int k = 0; k < 3; k++)
-        for (int i = 0; i < nbins; i++) { fbox_union(&B->box[k][i], &o->box[k][i]); B->count[k][i] += o->count[k][i]; }
+        for (int i = 0; i < nbins; i++) {
+            for (int a = 0; a < 3; a++) {
+                B->box[k][i].lo[a] = bvh_fmin(B->box[k][i].lo[a], o->box[k][i].lo[a]);
+                B->box[k][i].hi[a] = bvh_fmax(B->box[k][i].hi[a], o->box[k][i].hi[a]);
+            }
+            B->count[k][i] += o->count[k][i];
+        }
 }
 
 /* The cheapest binned split over the three axes: sweep from the right for the right-hand
@@ -244,12 +284,12 @@ static bvh_split sah_split(const bvh_bins *B, const bvh_binning *g, int width) {
         fbox_empty(&acc);
         int32_t accn = 0;
         for (int i = nbins - 1; i > 0; i--) {
-            fbox_union(&acc, &B->box[k][i]); accn += B->count[k][i];
+            fbox_union_bin(&acc, &B->box[k][i]); accn += B->count[k][i];
             right_area[i] = fbox_area(&acc); right_count[i] = accn;
         }
         fbox_empty(&acc); accn = 0;
         for (int i = 0; i < nbins - 1; i++) {
-            fbox_union(&acc, &B->box[k][i]); accn += B->count[k][i];
+            fbox_union_bin(&acc, &B->box[k][i]); accn += B->count[k][i];
             if (accn == 0 || right_count[i + 1] == 0) continue;
             const double cost = (double)blocks(accn, width) * fbox_area(&acc)
                               + (double)blocks(right_count[i + 1], width) * right_area[i + 1];
