@@ -71,7 +71,9 @@ typedef struct {
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
 
-typedef struct { int32_t node, begin, end, depth; bvh_fbox box, cb; } bvh_job;
+/* A node to build: its primitives' range, box and centroid bounds; in_tmp: its records are
+ * in the top's second array (bvh_builder). */
+typedef struct { int32_t node, begin, end, depth; bvh_fbox box, cb; int32_t in_tmp; } bvh_job;
 typedef struct { int64_t ref; real t; } bvh_entry;
 
 static void bvh_free(void *state) {
@@ -180,8 +182,9 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
  * partitions them in a second pass, which also grows both children's boxes and centroid
  * bounds. Nodes of at least BVH_TASK primitives (the top of the tree) are built one after
  * another, each pass split into chunks of BVH_CHUNK records run on the threads, the chunks'
- * bins added in chunk order and the partition done out of place (stable), so the result is
- * the same for any thread count. Below them, each node of fewer primitives is a task: its
+ * bins added in chunk order and the partition done out of place (stable; from one array of
+ * records to a second and back, level by level), so the result is the same for any thread
+ * count. Below them, each node of fewer primitives is a task: its
  * subtree is built on one thread, in place, into nodes [top + 2 begin, top + 2 end) of the
  * binary tree (a subtree of m primitives has at most 2 m - 1 nodes), so no task's result
  * depends on which thread ran it or when. */
@@ -328,7 +331,9 @@ static int32_t partition_refs(bvh_ref *r, int32_t n, const bvh_binning *g, const
 }
 
 typedef struct {
-    bvh_ref *refs, *tmp;           /* tmp: the out-of-place partition of the top nodes */
+    bvh_ref *refs, *tmp;           /* the top's partitions go from one to the other */
+    const bvh_ref *src;            /* the top node's records (refs or tmp), and where they go */
+    bvh_ref *dst;
     bvh_node *nodes;               /* the binary tree (during the tasks) */
     int leaf_size, nbins, width;
     int32_t top;                   /* nodes of the top of the tree: a task's nodes start after */
@@ -369,11 +374,11 @@ static void chunk_bin(void *ctx, int64_t c0, int64_t c1, int tid) {
     for (int64_t c = c0; c < c1; c++) {
         const int32_t b = B->begin + (int32_t)c * BVH_CHUNK;
         bins_clear(&B->chunk_bins[c], B->nbins);
-        bins_add(&B->chunk_bins[c], &B->g, B->refs + b, chunk_end(B, c) - b);
+        bins_add(&B->chunk_bins[c], &B->g, B->src + b, chunk_end(B, c) - b);
     }
 }
 
-/* Chunk c's records to tmp: its left ones from chunk_left[c] on, its right ones from
+/* Chunk c's records from src to dst: its left ones from chunk_left[c] on, its right ones from
  * chunk_right[c] on, in their order. */
 static void chunk_scatter(void *ctx, int64_t c0, int64_t c1, int tid) {
     bvh_builder *B = ctx;
@@ -381,18 +386,21 @@ static void chunk_scatter(void *ctx, int64_t c0, int64_t c1, int tid) {
         int32_t at[2] = { B->chunk_left[c], B->chunk_right[c] };
         for (int s = 0; s < 2; s++) { fbox_empty(&B->chunk_box[c][s]); fbox_empty(&B->chunk_cb[c][s]); }
         for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
-            const bvh_ref *r = &B->refs[i];
+            const bvh_ref *r = &B->src[i];
             const int side = bin_of(&B->g, r, B->sp.axis) > B->sp.bin;
             ref_grow(&B->chunk_box[c][side], &B->chunk_cb[c][side], r);
-            B->tmp[at[side]++] = *r;
+            B->dst[at[side]++] = *r;
         }
     }
 }
 
-static void chunk_copy_back(void *ctx, int64_t c0, int64_t c1, int tid) {
+/* The records of the tasks [t0, t1) that lie in tmp back to refs. */
+static void tasks_to_refs(void *ctx, int64_t t0, int64_t t1, int tid) {
     bvh_builder *B = ctx;
-    const int32_t b = B->begin + (int32_t)c0 * BVH_CHUNK, e = chunk_end(B, c1 - 1);
-    memcpy(B->refs + b, B->tmp + b, (size_t)(e - b) * sizeof *B->refs);
+    for (int64_t t = t0; t < t1; t++) {
+        const bvh_job *J = &B->tasks[t];
+        if (J->in_tmp) memcpy(B->refs + J->begin, B->tmp + J->begin, (size_t)(J->end - J->begin) * sizeof *B->refs);
+    }
 }
 
 /* Builds the subtree of job J on this thread; its nodes below J.node are taken from `next` on.
@@ -434,8 +442,8 @@ static int32_t build_subtree(const bvh_builder *B, bvh_job root, int32_t next, i
             refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
         }
         node->first = next; node->count = 0;
-        jobs[njobs++] = (bvh_job){ next + 1, mid, J.end, J.depth + 1, box[1], cb[1] };
-        jobs[njobs++] = (bvh_job){ next, J.begin, mid, J.depth + 1, box[0], cb[0] };
+        jobs[njobs++] = (bvh_job){ next + 1, mid, J.end, J.depth + 1, box[1], cb[1], 0 };
+        jobs[njobs++] = (bvh_job){ next, J.begin, mid, J.depth + 1, box[0], cb[0], 0 };
         next += 2;
     }
     return next - next0;
@@ -490,6 +498,9 @@ static int build_top(bvh_builder *B, bvh_job root, int nthreads, bvh_node **top_
         bvh_node *node = &(*top_nodes)[J.node];
         node->box = J.box;
         B->begin = J.begin; B->end = J.end;
+        B->src = J.in_tmp ? B->tmp : B->refs;
+        B->dst = J.in_tmp ? B->refs : B->tmp;
+        int in_tmp = J.in_tmp;
         binning_init(&B->g, &J.cb, B->nbins);
         tr_parallel_for(nchunks, 1, nthreads, 0, chunk_bin, B, NULL);
         bins_clear(&B->total, B->nbins);
@@ -509,23 +520,25 @@ static int build_top(bvh_builder *B, bvh_job root, int nthreads, bvh_node **top_
                 right += (chunk_end(B, c) - (J.begin + (int32_t)c * BVH_CHUNK)) - nl;
             }
             tr_parallel_for(nchunks, 1, nthreads, 0, chunk_scatter, B, NULL);
-            tr_parallel_for(nchunks, 4, nthreads, 0, chunk_copy_back, B, NULL);
+            in_tmp = !in_tmp;
             for (int64_t c = 0; c < nchunks; c++)
                 for (int s = 0; s < 2; s++) { fbox_union(&box[s], &B->chunk_box[c][s]); fbox_union(&cb[s], &B->chunk_cb[c][s]); }
             mid = J.begin + B->sp.left;
         }
         if (mid == J.begin || mid == J.end) {   /* no usable split: halve the range */
             mid = J.begin + cnt / 2;
-            refs_bounds(B->refs + J.begin, mid - J.begin, &box[0], &cb[0]);
-            refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
+            const bvh_ref *r = in_tmp ? B->tmp : B->refs;
+            for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
+            refs_bounds(r + J.begin, mid - J.begin, &box[0], &cb[0]);
+            refs_bounds(r + mid, J.end - mid, &box[1], &cb[1]);
         }
         const int32_t first = B->top;
         B->top += 2;
         if (grow_array((void **)top_nodes, top_cap, B->top, sizeof **top_nodes)) return -1;
         node = &(*top_nodes)[J.node];
         node->first = first; node->count = 0;
-        const bvh_job kid[2] = { { first, J.begin, mid, J.depth + 1, box[0], cb[0] },
-                                 { first + 1, mid, J.end, J.depth + 1, box[1], cb[1] } };
+        const bvh_job kid[2] = { { first, J.begin, mid, J.depth + 1, box[0], cb[0], in_tmp },
+                                 { first + 1, mid, J.end, J.depth + 1, box[1], cb[1], in_tmp } };
         for (int s = 1; s >= 0; s--) {
             if (kid[s].end - kid[s].begin >= BVH_TASK) { stack[nstack++] = kid[s]; continue; }
             if (grow_array((void **)&B->tasks, task_cap, *ntasks + 1, sizeof *B->tasks)) return -1;
@@ -634,6 +647,7 @@ static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, b
                                + (top ? sizeof *B->chunk_bins + 2 * sizeof *B->chunk_left : 0));
     const double task_bytes = (double)task_cap * sizeof *B->tasks;
     *peak = ref_bytes * (top ? 2 : 1) + chunk_bytes + (double)top_cap * sizeof *top_nodes + task_bytes;
+    if (top) tr_parallel_for(ntasks, 1, nthreads, 0, tasks_to_refs, B, NULL);
     free(B->tmp); B->tmp = NULL;
     free(B->chunk_bins); B->chunk_bins = NULL;
 
