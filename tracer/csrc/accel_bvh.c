@@ -588,10 +588,30 @@ static double bvh_tree_digest(const bvh *b, int64_t prim_bytes, int nthreads) {
 /* Packs the leaves of wide nodes [w0, w1), each from its byte offset node_at[w]. */
 typedef struct { bvh *b; const tr_scene *s; const int64_t *node_at; } bvh_packer;
 
+/* Starts loading what packing wide node w will read: its primitives' offsets and kinds
+ * (far = 1), or their data (far = 0), which lie anywhere in the scene's arrays. */
+static void pack_prefetch(const bvh_packer *P, int64_t w, int far) {
+    const bvh *b = P->b;
+    if (w >= b->nnodes) return;
+    const int64_t *child = wide_child(b, (int32_t)w);
+    for (int lane = 0; lane < b->width; lane++) {
+        if (child[lane] >= 0) continue;
+        const int32_t *first = b->idx + (~child[lane] >> 8);
+        for (int i = 0; i < (int)(~child[lane] & 255); i++) {
+#if defined(__GNUC__)
+            if (far) { __builtin_prefetch(&P->s->off[first[i]]); __builtin_prefetch(&P->s->kind[first[i]]); }
+            else __builtin_prefetch(P->s->data + P->s->off[first[i]]);
+#endif
+        }
+    }
+}
+
 static void pack_range(void *ctx, int64_t w0, int64_t w1, int tid) {
     const bvh_packer *P = ctx;
     bvh *b = P->b;
     for (int64_t w = w0; w < w1; w++) {
+        pack_prefetch(P, w + 4, 1);
+        pack_prefetch(P, w + 2, 0);
         int64_t at = P->node_at[w];
         int64_t *child = wide_child(b, (int32_t)w);
         for (int lane = 0; lane < b->width; lane++) {
