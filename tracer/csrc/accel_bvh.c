@@ -586,7 +586,21 @@ static double bvh_tree_digest(const bvh *b, int64_t prim_bytes, int nthreads) {
 }
 
 /* Packs the leaves of wide nodes [w0, w1), each from its byte offset node_at[w]. */
-typedef struct { bvh *b; const tr_scene *s; const int64_t *node_at; } bvh_packer;
+typedef struct { bvh *b; const tr_scene *s; int64_t *node_at; } bvh_packer;
+
+/* The bytes of the leaves of wide nodes [w0, w1) into node_at[w]. */
+static void leaf_bytes_range(void *ctx, int64_t w0, int64_t w1, int tid) {
+    const bvh_packer *P = ctx;
+    const bvh *b = P->b;
+    for (int64_t w = w0; w < w1; w++) {
+        int64_t bytes = 0;
+        for (int lane = 0; lane < b->width; lane++) {
+            const int64_t ref = wide_child(b, (int32_t)w)[lane];
+            if (ref < 0) bytes += (int64_t)prim_leaf_size(P->s, b->idx + (~ref >> 8), (int)(~ref & 255), b->width);
+        }
+        P->node_at[w] = bytes;
+    }
+}
 
 /* Starts loading what packing wide node w will read: its primitives' offsets and kinds
  * (far = 1), or their data (far = 0), which lie anywhere in the scene's arrays. */
@@ -759,21 +773,20 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
         return TR_ERR_INTERNAL;
     }
     /* Pack the leaves (tr_prims.c) in node order, so that a node's leaves lie side by side;
-     * a leaf reference then holds its byte offset. Each node's first byte is counted here,
-     * then the nodes are packed on the threads. */
+     * a leaf reference then holds its byte offset. Each node's leaf bytes are counted on the
+     * threads, summed into its first byte here, then the nodes are packed on the threads. */
     int64_t *node_at = malloc((size_t)b->nnodes * sizeof *node_at);
     if (!node_at) { bvh_free(b); return TR_ERR_NOMEM; }
+    bvh_packer P = { b, s, node_at };
+    tr_parallel_for(b->nnodes, 1024, nthreads, 0, leaf_bytes_range, &P, NULL);
     int64_t bytes = 0;
     for (int32_t w = 0; w < b->nnodes; w++) {
+        const int64_t own = node_at[w];
         node_at[w] = bytes;
-        for (int lane = 0; lane < width; lane++) {
-            const int64_t ref = wide_child(b, w)[lane];
-            if (ref < 0) bytes += (int64_t)prim_leaf_size(s, b->idx + (~ref >> 8), (int)(~ref & 255), width);
-        }
+        bytes += own;
     }
     b->prims = bvh_alloc_lines(bytes ? bytes : 1);
     if (!b->prims) { free(node_at); bvh_free(b); return TR_ERR_NOMEM; }
-    bvh_packer P = { b, s, node_at };
     tr_parallel_for(b->nnodes, 256, nthreads, 0, pack_range, &P, NULL);
     free(node_at);
     free(b->idx); b->idx = NULL;
