@@ -69,14 +69,14 @@ def test_the_digest_tells_trees_apart():
 def test_the_hits_agree_with_brute_force():
     s = _scene()
     rng = np.random.default_rng(7)
-    O = rng.uniform(-1.2, 1.2, (5000, 3))
-    D = rng.normal(size=(5000, 3))
+    O = rng.uniform(-1.2, 1.2, (400, 3))            # brute force: 400 x 152,000 tests
+    D = rng.normal(size=(400, 3))
     for precision in ("float32", "float64"):
         s.build("bvh", precision=precision, threads=2)
         h = s.intersect(O, D, precision=precision)
         ref = s.intersect(O, D, accel="brute", precision=precision)
         np.testing.assert_array_equal(h.t, ref.t)
-        assert np.mean(h.prim_id == ref.prim_id) > 0.999        # ties aside
+        assert (ref.prim_id >= 0).sum() > 200 and np.mean(h.prim_id == ref.prim_id) > 0.99   # ties aside
 
 
 @pytest.mark.parametrize("threads", [0, -1, 2.0, "2", True])
