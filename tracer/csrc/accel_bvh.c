@@ -13,7 +13,9 @@
  * triangles are tested W at a time (tr_prims.c; Embree's SAH block size). A node becomes a
  * leaf when it holds at most `leaf_size` primitives and no split is cheaper than testing them
  * all. Degenerate cases (all centroids equal, depth near the stack limit) split at the median
- * of the index range, so the tree is always finite and at most 71 deep.
+ * of the index range, so the tree is always finite and at most 71 deep. The build runs on the
+ * threads of the call, over compact per-primitive records, and gives the same tree bit for bit
+ * for any thread count ("the build" below).
  *
  * Collapse: each wide node takes a binary node's children and keeps replacing its largest
  * inner child by that child's two children until it has W (the usual BVH2 -> BVH4/8 collapse).
