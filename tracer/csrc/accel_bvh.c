@@ -605,10 +605,12 @@ static void leaf_bytes_range(void *ctx, int64_t w0, int64_t w1, int tid) {
 }
 
 /* Starts loading what packing wide node w will read: its primitives' offsets and kinds
- * (far = 1), or their data (far = 0), which lie anywhere in the scene's arrays. */
-static void pack_prefetch(const bvh_packer *P, int64_t w, int far) {
+ * (far = 1), or their data (far = 0), which lie anywhere in the scene's arrays. Only for a
+ * node of this thread's range (< end): another thread may have packed the others already,
+ * and their leaf references no longer point into idx. */
+static void pack_prefetch(const bvh_packer *P, int64_t w, int64_t end, int far) {
     const bvh *b = P->b;
-    if (w >= b->nnodes) return;
+    if (w >= end) return;
     const int64_t *child = wide_child(b, (int32_t)w);
     for (int lane = 0; lane < b->width; lane++) {
         if (child[lane] >= 0) continue;
@@ -626,8 +628,8 @@ static void pack_range(void *ctx, int64_t w0, int64_t w1, int tid) {
     const bvh_packer *P = ctx;
     bvh *b = P->b;
     for (int64_t w = w0; w < w1; w++) {
-        pack_prefetch(P, w + 4, 1);
-        pack_prefetch(P, w + 2, 0);
+        pack_prefetch(P, w + 4, w1, 1);
+        pack_prefetch(P, w + 2, w1, 0);
         int64_t at = P->node_at[w];
         int64_t *child = wide_child(b, (int32_t)w);
         for (int lane = 0; lane < b->width; lane++) {
