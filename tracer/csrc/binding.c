@@ -13,6 +13,9 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <string.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
 #include "tr_core.h"
 
@@ -291,11 +294,12 @@ static PyObject *accel_result(scene_obj *s, PyObject *scap, void *accel, const t
     return Py_BuildValue("(NN)", cap, stats);
 }
 
-/* ---- accel_build(scene, name, params) -> (capsule, stats) ------------------------------- */
+/* ---- accel_build(scene, name, params, threads=1) -> (capsule, stats) ---------------------- */
 static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     PyObject *scap, *pdict;
     const char *name;
-    if (!PyArg_ParseTuple(args, "OsO!", &scap, &name, &PyDict_Type, &pdict)) return NULL;
+    int nthreads = 1;
+    if (!PyArg_ParseTuple(args, "OsO!|i", &scap, &name, &PyDict_Type, &pdict, &nthreads)) return NULL;
     scene_obj *s = as_scene(scap);
     if (!s) return NULL;
     const tr_accel_entry *e = find_accel(name);
@@ -313,8 +317,8 @@ static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     void *accel = NULL;
     tr_status rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, &accel, &st, err)
-                       : tr_accel_build_f64(s->scene, index, &p, &accel, &st, err);
+    rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, nthreads, &accel, &st, err)
+                       : tr_accel_build_f64(s->scene, index, &p, nthreads, &accel, &st, err);
     Py_END_ALLOW_THREADS
     if (rc != TR_OK) return raise_status(rc, err);
     return accel_result(s, scap, accel, &st);
@@ -730,6 +734,14 @@ static struct PyModuleDef module = { PyModuleDef_HEAD_INIT, "tracer._core",
 
 PyMODINIT_FUNC PyInit__core(void) {
     char err[TR_ERRLEN] = "";
+#if defined(__GLIBC__)
+    /* Blocks of 4 MiB and more (a build's records, boxes, trees) are mapped and unmapped on
+     * their own. glibc's default threshold adapts upward to the largest block freed, after
+     * which such blocks come from the heap, where freed ones stay resident under later ones:
+     * the process would keep a float64 build's temporaries (and `build_memory` would not
+     * describe the peak). */
+    mallopt(M_MMAP_THRESHOLD, 4 << 20);
+#endif
     if (tr_registry_init(err) != TR_OK) {   /* a malformed built-in table: never a crash later */
         PyErr_Format(PyExc_ImportError, "tracer._core: %s", err);
         return NULL;

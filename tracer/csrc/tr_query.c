@@ -157,8 +157,8 @@ static const tr_accel *accel_table(int index) {
 
 /* A build sees the scene with its primitives' boxes, made for it and freed after (the scene
  * does not keep them: tr_kernel.h). */
-tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, void **out,
-                                 tr_build_stats *st, char *err) {
+tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, int nthreads,
+                                 void **out, tr_build_stats *st, char *err) {
     *out = NULL;
     accel_handle *h = calloc(1, sizeof *h);
     if (!h) return TR_ERR_NOMEM;
@@ -167,7 +167,8 @@ tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *
     tr_box *bounds = scene_new_bounds(&s);
     if (!bounds) { free(h); return TR_ERR_NOMEM; }
     s.bounds = bounds;
-    tr_status rc = h->acc->build(&s, p, &h->state, st, err);
+    tr_status rc = h->acc->build_threads ? h->acc->build_threads(&s, p, nthreads, &h->state, st, err)
+                                         : h->acc->build(&s, p, &h->state, st, err);
     scene_free_bounds(&s, bounds);
     if (rc != TR_OK) { free(h); return rc; }
     /* The boxes live through the whole build: part of its peak. */
