@@ -6,8 +6,8 @@ what we measured (the experiment and its numbers) and a verdict computed from th
 Reads results/speedup.csv, results/primitives.csv and results/quadrant_table.md (running those
 experiments first when a file is missing) and measures the rest here: the octants a ray
 crosses, the paper's stop rule, the children's object counts, the cost's growth with
-resolution and depth, and path finding over analytic primitives, each a task on the executor
-(common.run_tasks); the stop rule for every registered accelerator that has one.
+resolution and with depth (on the six spheres and a mirror box), and path finding over
+analytic primitives, each a task on the executor (common.run_tasks); the stop rule for every registered accelerator that has one.
 
 Verdicts follow fixed rules written beside each claim in `CLAIMS` below: "holds", "does not
 hold", or "holds only when ...", never chosen by hand.
@@ -21,7 +21,9 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
+from tracer.sceneio import load_scene
+
+from .common import (MIN_SAMPLE_S, SCENES, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host, interleaved_medians,
                      round_ratios,
                      paper_scene, primitive_count, pyplot, read_results_csv, run_tasks, save_figure,
                      six_spheres, whitted_rays, with_plane, write_results, wrong_pixels)
@@ -187,38 +189,58 @@ def children(cfg):
     return out
 
 
-def growth(cfg):
-    """Brute force's render time against resolution and against max_depth (the paper:
-    'time proportional to the resolution, the number of objects and the tree's depth'), on the
-    six spheres as polygons."""
-    scene, camera, _ = six_spheres(100)      # a mirror and a glass sphere: the ray tree can grow
+def resolution(cfg):
+    """Brute force's render time and primitive tests at two resolutions (the paper: 'time
+    proportional to the resolution'), on the six spheres as polygons, side by side."""
+    scene, camera, _ = six_spheres(100)
     w, h = cfg["res_size"]
     sizes = [(w, h), (2 * w, 2 * h)]
-    by_size = {f"{a}x{b}": (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
-                                                       accel="brute", threads=TIMING_THREADS, progress=False))
-               for a, b in sizes}
-    # The resolution pair on its own, with more rounds: its verdict sits on a ratio (4x +- 20%)
-    # that short renders on a shared machine can miss by noise alone.
-    res_times = interleaved_medians(by_size, repeats=cfg["res_repeats"], warmup=1,
-                                    desc="claims: resolution", min_time=cfg["res_min_time"])
-    fns = {f"depth {d}": (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute",
-                                                threads=TIMING_THREADS, progress=False, min_weight=0.0))
-           for d in cfg["depths"]}
-    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="claims: growth",
-                                min_time=cfg["min_time"])
-    rays = {}
-    for d in cfg["depths"]:
+    fns, tests = {}, {}
+    for a, b in sizes:
+        st = {}
+        tr.render(scene, camera, a, b, max_depth=cfg["max_depth"], accel="brute", stats=st, progress=False)
+        tests[f"{a}x{b}"] = int(st["prims_tested"])
+        fns[f"{a}x{b}"] = (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
+                                                      accel="brute", threads=TIMING_THREADS, progress=False))
+    # More rounds than elsewhere: the verdict in time sits on a ratio (4x +- 20%) that short
+    # renders on a shared machine can miss by noise alone.
+    times = interleaved_medians(fns, repeats=cfg["res_repeats"], warmup=1, desc="claims: resolution",
+                                min_time=cfg["res_min_time"])
+    (w0, h0), (w1, h1) = sizes
+    return dict(sizes=sizes, primitives=primitive_count(scene), sample_s=times.shortest,
+                time=round_ratios(times, f"{w1}x{h1}", f"{w0}x{h0}"),
+                tests=tests[f"{w1}x{h1}"] / tests[f"{w0}x{h0}"])
+
+
+DEPTH_SCENES = {"six spheres, polygons": lambda: six_spheres(100)[:2],
+                "mirror box, polygons": lambda: load_scene(SCENES / "mirror_box.toml", tessellate=100)[:2]}
+
+
+def depth_growth(cfg, sname):
+    """Brute force on one scene at every max_depth of cfg["depths"] (min_weight=0: no pruning):
+    the rays spawned and the primitive tests (deterministic), and the render times side by
+    side. The exponents are fitted on log-log axes against the levels of the ray tree
+    (max_depth + 1: the camera rays and max_depth generations after them)."""
+    scene, camera = DEPTH_SCENES[sname]()
+    w, h = cfg["res_size"]
+    depths = cfg["depths"]
+    rays, tests = {}, {}
+    for d in depths:
         st = {}
         tr.render(scene, camera, w, h, max_depth=d, accel="brute", stats=st, progress=False, min_weight=0.0)
-        rays[d] = sum(st[k] for k in ("primary", "shadow", "reflected", "refracted"))
-    (w0, h0), (w1, h1) = sizes
-    d0, d1 = min(cfg["depths"]), max(cfg["depths"])
-    spread = dict(res=round_ratios(res_times, f"{w1}x{h1}", f"{w0}x{h0}"),
-                  res_sample_s=min(res_times[k] * res_times.loops[k] for k in res_times),
-                  depth=round_ratios(times, f"depth {d1}", f"depth {d0}"),
-                  depth_sample_s=min(times[k] * times.loops[k] for k in times))
-    times.update(res_times)
-    return dict(times), rays, sizes, primitive_count(scene), spread
+        rays[d] = sum(int(st[k]) for k in ("primary", "shadow", "reflected", "refracted"))
+        tests[d] = int(st["prims_tested"])
+    fns = {d: (lambda d=d: tr.render(scene, camera, w, h, max_depth=d, accel="brute", threads=TIMING_THREADS,
+                                     progress=False, min_weight=0.0)) for d in depths}
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=f"claims: depth, {sname}",
+                                min_time=cfg["min_time"])
+    levels = np.log(np.asarray(depths, float) + 1)
+    d0, d1 = min(depths), max(depths)
+    return dict(scene=sname, primitives=primitive_count(scene), depths=list(depths), rays=rays, tests=tests,
+                times={d: times[d] for d in depths}, sample_s=times.shortest,
+                tests_exponent=float(np.polyfit(levels, np.log([tests[d] for d in depths]), 1)[0]),
+                time_exponent=float(np.polyfit(levels, np.log([times[d] for d in depths]), 1)[0]),
+                time=round_ratios(times, d1, d0), levels_ratio=(d1 + 1) / (d0 + 1))
 
 
 KINDS = ("sphere", "superellipsoid", "conoid", "cylindroid")
@@ -246,8 +268,8 @@ def kind_scene(kind: str, tessellate=None, shapes: bool = True):
 def analytic_vs_tessellated(cfg, kind):
     """One primitive kind: render times of the analytic shapes and of their tessellations
     under brute force, the BVH and the octree (interleaved); and the cost of one test of the
-    kind: brute force's time on the camera rays of the analytic scene less that on the floor
-    alone, per test more."""
+    kind and of one triangle test, in the same rounds: brute force's time on the camera rays of
+    the analytic (or tessellated) scene less that on the floor alone, per test more."""
     w, h = cfg["kind_size"]
     analytic, camera = kind_scene(kind)
     tess, _ = kind_scene(kind, cfg["tessellate"])
@@ -262,36 +284,25 @@ def analytic_vs_tessellated(cfg, kind):
             fns[f"{name}/{accel}"] = (lambda s=scene, a=accel: tr.render(s, camera, w, h, max_depth=cfg["max_depth"],
                                                                          accel=a, threads=TIMING_THREADS,
                                                                          progress=False))
-    for name, scene in (("query/shapes", analytic), ("query/floor", floor)):
+    for name, scene in (("query/shapes", analytic), ("query/triangles", tess), ("query/floor", floor)):
         tests[name] = int(np.sum(scene.intersect(O, D, accel="brute", stats=True).prims_tested))
         fns[name] = (lambda s=scene: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc=kind, min_time=cfg["min_time"])
-    out = dict(kind=kind, triangles_per_shape=len(tess.geometries[1].faces), sample_s=min(
-        times[k] * times.loops[k] for k in times), host=host())
+    out = dict(kind=kind, triangles_per_shape=len(tess.geometries[1].faces), sample_s=times.shortest, host=host())
     for accel in ("brute", "bvh", "octree"):
         r = round_ratios(times, f"tessellated/{accel}", f"analytic/{accel}")
         out.update({f"{accel}_tess_over_analytic": r["median"], f"{accel}_lo": r["lo"], f"{accel}_hi": r["hi"],
                     f"{accel}_tests_ratio": tests[f"tessellated/{accel}"] / max(tests[f"analytic/{accel}"], 1)})
-    extra = tests["query/shapes"] - tests["query/floor"]
-    out["ns_per_test"] = 1e9 * (times["query/shapes"] - times["query/floor"]) / max(extra, 1)
+    # ns per test in each round (the samples of one round side by side), and the ratio of the
+    # kind's test to a triangle's round by round.
+    floor_s = np.asarray(times.samples["query/floor"])
+    ns = {n: 1e9 * (np.asarray(times.samples[f"query/{n}"]) - floor_s) / max(tests[f"query/{n}"] - tests["query/floor"], 1)
+          for n in ("shapes", "triangles")}
+    ratio = ns["shapes"] / np.maximum(ns["triangles"], 1e-12)
+    out.update(ns_per_test=float(np.median(ns["shapes"])), ns_per_triangle_test=float(np.median(ns["triangles"])),
+               test_cost_ratio=float(np.median(ratio)), test_cost_ratio_lo=float(ratio.min()),
+               test_cost_ratio_hi=float(ratio.max()))
     return out
-
-
-def triangle_test_ns(cfg):
-    """The cost of one triangle test, measured as analytic_vs_tessellated measures the others:
-    brute force on the camera rays of the tessellated spheres less the floor alone. Returns
-    (ns per test, the shortest timed sample)."""
-    w, h = cfg["kind_size"]
-    tess, camera = kind_scene("sphere", cfg["tessellate"])
-    floor, _ = kind_scene("sphere", shapes=False)
-    O, D = (a.reshape(-1, 3) for a in camera.rays(w, h, 1))
-    fns = {n: (lambda s=s: s.intersect(O, D, accel="brute", threads=TIMING_THREADS))
-           for n, s in (("shapes", tess), ("floor", floor))}
-    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=1, desc="triangle test",
-                                min_time=cfg["min_time"])
-    extra = sum(int(np.sum(s.intersect(O, D, accel="brute", stats=True).prims_tested)) * sign
-                for s, sign in ((tess, 1), (floor, -1)))
-    return 1e9 * (times["shapes"] - times["floor"]) / max(extra, 1), min(times[k] * times.loops[k] for k in times)
 
 
 def analytic_paths(cfg, n):
@@ -310,6 +321,11 @@ def analytic_paths(cfg, n):
     w, h = cfg["res_size"]
     O, D, _ = whitted_rays(scene, camera, w, h)
     check = BruteCheck(scene, O, D)
+    tests = {}
+    for a in ("brute", "octree", "bvh"):
+        st = {}
+        tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=a, stats=st, progress=False)
+        tests[a] = int(st["prims_tested"])
     fns = {a: (lambda a=a: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=a,
                                      threads=TIMING_THREADS, progress=False))
            for a in ("brute", "octree", "bvh")}
@@ -317,10 +333,11 @@ def analytic_paths(cfg, n):
                                 min_time=cfg["min_time"])
     sp = round_ratios(times, "brute", "octree")
     return dict(primitives=primitive_count(scene), brute_s=times["brute"], octree_s=times["octree"],
-                bvh_s=times["bvh"], octree_speedup=times["brute"] / times["octree"],
-                octree_speedup_lo=sp["lo"], octree_speedup_hi=sp["hi"],
-                sample_s=min(times[k] * times.loops[k] for k in times),
-                bvh_speedup=times["brute"] / times["bvh"],
+                bvh_s=times["bvh"], octree_speedup=sp["median"],
+                octree_speedup_lo=sp["lo"], octree_speedup_hi=sp["hi"], sample_s=times.shortest,
+                octree_speedup_tests=tests["brute"] / max(tests["octree"], 1),
+                bvh_speedup=round_ratios(times, "brute", "bvh")["median"],
+                bvh_speedup_tests=tests["brute"] / max(tests["bvh"], 1),
                 hit_disagreements=f"{check.count('octree')}+{check.count('bvh')}/{len(O)}", host=host())
 
 
@@ -393,16 +410,18 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     g1 = [r for r in (read_results_csv("graph1", out_dir) or []) if r.get("section", "").startswith("Speedup")]
     # Each measurement a task (each stop-rule scene and each sphere count its own); times that
     # are divided by each other are measured in the same task.
-    tasks = ([(octants, (cfg,)), (children, (cfg,)), (growth, (cfg,))]
+    tasks = ([(octants, (cfg,)), (children, (cfg,)), (resolution, (cfg,))]
+             + [(depth_growth, (cfg, sname)) for sname in DEPTH_SCENES]
              + [(stop_rule, (cfg, sname)) for sname in STOP_SCENES]
              + [(analytic_paths, (cfg, n)) for n in cfg["n_spheres"]]
-             + [(analytic_vs_tessellated, (cfg, k)) for k in KINDS] + [(triangle_test_ns, (cfg,))])
+             + [(analytic_vs_tessellated, (cfg, k)) for k in KINDS])
     out = run_tasks(ex, tasks, desc="claims")
-    (oct_data, scene_label), kids, (times, rays_by_depth, sizes, n_growth, spread) = out[:3]
-    stops = [r for part in out[3:3 + len(STOP_SCENES)] for r in part]
-    spheres = out[3 + len(STOP_SCENES):3 + len(STOP_SCENES) + len(cfg["n_spheres"])]
-    per_kind = out[-1 - len(KINDS):-1]
-    tri_ns, tri_sample_s = out[-1]
+    (oct_data, scene_label), kids, res = out[:3]
+    out = out[3:]
+    depth, out = out[:len(DEPTH_SCENES)], out[len(DEPTH_SCENES):]
+    stops = [r for part in out[:len(STOP_SCENES)] for r in part]
+    spheres = out[len(STOP_SCENES):len(STOP_SCENES) + len(cfg["n_spheres"])]
+    per_kind = out[-len(KINDS):]
     plot_octants(oct_data, out_dir / f"{NAME}_octants.png")
 
     src_sp, src_pr = _source("speedup.md", out_dir), _source("primitives.md", out_dir)
@@ -462,21 +481,28 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     tests54 = _opt(ratios[0], "ours_tests")
     predicted = next((float(r["ours"]) for r in ratios if "predicted" in r["comparison"]), float("nan"))
     weak = next((r for r in ratios if "measured with an octree as weak" in r["comparison"]), None)
+    weak_tests = next((r for r in ratios if r["comparison"].startswith("the same, in primitive tests")), None)
     if weak:    # octree_strength measured the ratio at an octree about 4.5x faster than brute force
-        weak_v, weak_what = float(weak["ours"]), "measured"
+        weak_v, weak_what = float(weak["ours"]), "measured in time"
         weak_text = f"{weak['comparison']}: {weak_v:.0f}x"
+        if weak_tests:      # decided in tests (deterministic), as the speedups of section 2.3
+            weak_v, weak_what = float(weak_tests["ours"]), "measured in primitive tests"
+            weak_text += f", in primitive tests {weak_v:.0f}x"
     else:
         weak_v, weak_what = predicted, "predicted"
         weak_text = (f"brute force's polygons / analytic ratio divided by the paper's 4.5x octree speedup: "
                      f"{predicted:.0f}x")
-    v54 = speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54)
+    v54_time = speedup_verdict(ours54, 3800 / 70, lo54, hi54, s54)
+    v54 = speedup_verdict(tests54, 3800 / 70) if tests54 is not None else v54_time
     claim("3", "spheres as primitives with the canonical method take 70 min, 2400 polygons with the "
           "octree 3800 min: about 54x less",
           f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x in time"
           + (f" (rounds {lo54:.1f}..{hi54:.1f}), {tests54:.1f}x in primitive tests" if tests54 is not None else "")
           + f"; {weak_text}",
           (f"holds only for an octree as weak as the paper's: {weak_v:.0f}x {weak_what} (at the octree's "
-           f"defaults: {v54})" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds" else v54),
+           f"defaults: {v54})" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds" else v54)
+          + (f" (in primitive tests; in time on this machine, at the defaults: {verdict_class(v54_time)})"
+             if tests54 is not None else ""),
           src_pr)
 
     # 4. At most three octants.
@@ -564,29 +590,46 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
           timing_verdict(s_lo, s_hi, (0.85, 1.15), samples)
           or ("holds" if abs(slope - 1) <= 0.15 else f"does not hold: exponent {slope:.2f}"), src_sp)
 
-    # 9. Proportional to resolution and to the depth of the ray tree.
-    (w0, h0), (w1, h1) = sizes
-    t_res = spread["res"]["median"]
+    # 9. Proportional to resolution and to the depth of the ray tree: decided in primitive
+    # tests (deterministic), the verdict in time on this machine quoted beside.
+    (w0, h0), (w1, h1) = res["sizes"]
     px = (w1 * h1) / (w0 * h0)
+    rt = res["time"]
+    v_time = (timing_verdict(rt["lo"], rt["hi"], (0.8 * px, 1.2 * px), res["sample_s"])
+              or ("holds" if abs(rt["median"] / px - 1) <= 0.2 else "does not hold"))
     claim("2", "the method's time is proportional to the resolution",
-          f"brute force, six spheres as {n_growth} polygons: {w1}x{h1} takes {t_res:.2f}x the time of {w0}x{h0} "
-          f"(rounds {spread['res']['lo']:.2f}..{spread['res']['hi']:.2f}; {px:.0f}x the pixels)",
-          timing_verdict(spread["res"]["lo"], spread["res"]["hi"], (0.8 * px, 1.2 * px), spread["res_sample_s"])
-          or ("holds" if abs(t_res / px - 1) <= 0.2 else f"does not hold: {t_res:.2f}x for {px:.0f}x the pixels"),
-          "here")
+          f"brute force, six spheres as {res['primitives']} polygons: {w1}x{h1} takes {res['tests']:.2f}x the "
+          f"primitive tests and {rt['median']:.2f}x the time of {w0}x{h0} (rounds {rt['lo']:.2f}..{rt['hi']:.2f}; "
+          f"{px:.0f}x the pixels)",
+          ("holds" if abs(res["tests"] / px - 1) <= 0.2 else
+           f"does not hold: {res['tests']:.2f}x the tests for {px:.0f}x the pixels")
+          + f" (in primitive tests; in time on this machine: {verdict_class(v_time)})", "here")
     d0, d1_ = min(cfg["depths"]), max(cfg["depths"])
-    t_depth = spread["depth"]["median"]
-    r_depth = rays_by_depth[d1_] / rays_by_depth[d0]
+    parts, holds_in, fails_in, in_time = [], [], [], []
+    for g in depth:
+        gt = g["time"]
+        parts.append(f"{g['scene']} ({g['primitives']} primitives): max_depth {d1_} against {d0} spawns "
+                     f"{g['rays'][d1_] / g['rays'][d0]:.2f}x the rays, {g['tests'][d1_] / g['tests'][d0]:.2f}x "
+                     f"the tests, {gt['median']:.2f}x the time (rounds {gt['lo']:.2f}..{gt['hi']:.2f}) for "
+                     f"{g['levels_ratio']:.1f}x the levels; tests ~ levels^{g['tests_exponent']:.2f}, time ~ "
+                     f"levels^{g['time_exponent']:.2f}; per depth: "
+                     + ", ".join(f"{k}: {g['times'][k] * 1e3:.0f} ms" for k in cfg["depths"]))
+        (holds_in if abs(g["tests_exponent"] - 1) <= 0.15 else fails_in).append(g)
+        v = (timing_verdict(gt["lo"], gt["hi"], (0.8 * g["levels_ratio"], 1.2 * g["levels_ratio"]), g["sample_s"])
+             or ("holds" if abs(gt["median"] / g["levels_ratio"] - 1) <= 0.2 else "does not hold"))
+        in_time.append(f"{g['scene']}: {verdict_class(v)}")
+
+    def exps(gs):
+        return ", ".join(f"{g['scene']}: levels^{g['tests_exponent']:.2f}" for g in gs)
+    verdict = ("holds" if not fails_in else
+               f"does not hold: the tests grow with the rays actually spawned, which end at misses and diffuse "
+               f"surfaces ({exps(fails_in)})" if not holds_in else
+               f"holds only where nearly every ray meets a mirror ({exps(holds_in)}): where rays end at misses "
+               f"and diffuse surfaces the cost grows with the rays actually spawned ({exps(fails_in)})")
     claim("2", "the method's time is proportional to the depth of the ray tree",
-          f"brute force: max_depth {d1_} takes {t_depth:.2f}x the time of max_depth {d0} "
-          f"(rounds {spread['depth']['lo']:.2f}..{spread['depth']['hi']:.2f}; "
-          f"{r_depth:.2f}x the rays; min_weight=0, no pruning); per depth: "
-          + ", ".join(f"{k}: {times[f'depth {k}'] * 1e3:.0f} ms" for k in cfg["depths"]),
-          timing_verdict(spread["depth"]["lo"], spread["depth"]["hi"], (0.8 * d1_ / d0, 1.2 * d1_ / d0),
-                         spread["depth_sample_s"]) or
-          ("holds" if abs(t_depth / (d1_ / d0) - 1) <= 0.2 else
-           "does not hold: it grows with the rays actually spawned, which end at misses and diffuse "
-           "surfaces (a factor set by the scene's mirrors and glass, not by the depth)"), "here")
+          "brute force, min_weight=0 (no pruning), levels = max_depth + 1; " + "; ".join(parts),
+          verdict + f" (in primitive tests; in time on this machine: {'; '.join(in_time)})",
+          "here; experiments/scenes/mirror_box.toml")
 
     # 10. Analytic primitives give better images.
     q = [r for r in pr if r["section"].startswith("Image quality")]
@@ -640,48 +683,72 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
            "the rows the printed table leaves empty" if max(harmful.values()) == 0 and max(no_answer.values()) > 0
            else "holds" if max(harmful.values()) == 0 else "does not hold: it loses quadrants"), src_qt)
 
-    # 12. Path finding over analytic primitives (the conclusion's future work).
+    # 12. Path finding over analytic primitives (the conclusion's future work): decided in
+    # primitive tests, the verdict in time on this machine quoted beside.
     small, large = spheres[0], spheres[-1]
-    # The verdict turns on whether the octree beats brute force (1x) at the smallest and largest N.
-    undecided = next(filter(None, (timing_verdict(r["octree_speedup_lo"], r["octree_speedup_hi"], (1.0,),
-                                                  r["sample_s"]) for r in (small, large))), "")
-    claim("4", "combining path finding with analytic primitives should accelerate the method further",
-          "; ".join(f"{r['primitives']} analytic primitives: octree {r['octree_speedup']:.2f}x, BVH "
-                    f"{r['bvh_speedup']:.2f}x over brute force" for r in spheres),
-          undecided or (("holds" if small["octree_speedup"] > 1 else
-                         f"holds only when there are many objects: with {small['primitives']} primitives brute "
-                         f"force is fastest; with {large['primitives']} the octree is "
-                         f"{large['octree_speedup']:.0f}x faster")
-                        if large["octree_speedup"] > 1 else "does not hold"), "here")
 
-    # 13. Analytic primitives beat their tessellations, per kind (section 3 for the sphere).
+    def paths_verdict(key):
+        if large[key] <= 1:
+            return "does not hold"
+        if small[key] > 1:
+            return "holds"
+        return (f"holds only when there are many objects: with {small['primitives']} primitives brute force "
+                f"is the cheapest; with {large['primitives']} the octree is {large[key]:.0f}x cheaper")
+    # In time the verdict turns on whether the octree beats brute force (1x) at the smallest and
+    # largest N, so each spread must lie on one side of 1.
+    v_time = next(filter(None, (timing_verdict(r["octree_speedup_lo"], r["octree_speedup_hi"], (1.0,),
+                                               r["sample_s"]) for r in (small, large))), "") \
+        or paths_verdict("octree_speedup")
+    claim("4", "combining path finding with analytic primitives should accelerate the method further",
+          "; ".join(f"{r['primitives']} analytic primitives: octree {r['octree_speedup_tests']:.2f}x in tests, "
+                    f"{r['octree_speedup']:.2f}x in time ({r['octree_speedup_lo']:.2f}..{r['octree_speedup_hi']:.2f}), "
+                    f"BVH {r['bvh_speedup_tests']:.2f}x in tests, {r['bvh_speedup']:.2f}x in time over brute force"
+                    for r in spheres),
+          paths_verdict("octree_speedup_tests") + f" (in primitive tests; in time on this machine: "
+          f"{verdict_class(v_time)})", "here")
+
+    # 13. Analytic primitives beat their tessellations, per kind (section 3 for the sphere): a
+    # claim about time (a test of an analytic shape costs more than a triangle's, so the tests
+    # do not decide it). The accelerators whose whole spread lies above 1 make the verdict;
+    # the others are named after it.
+    accels = ("brute", "bvh", "octree")
     for r in per_kind:
-        accels = ("brute", "bvh", "octree")
-        undecided = next(filter(None, (timing_verdict(r[f"{a}_lo"], r[f"{a}_hi"], (1.0,), r["sample_s"])
-                                       for a in accels)), "")
-        slower = [a for a in accels if r[f"{a}_tess_over_analytic"] < 1]     # the mesh is faster
-        faster = [a for a in accels if a not in slower]
-        verdict = (undecided or ("holds" if not slower else
-                                 "does not hold: the mesh is faster under every accelerator" if not faster else
-                                 f"holds only under {', '.join(faster)}: under {', '.join(slower)} the mesh is faster"))
+        faster = [a for a in accels if r[f"{a}_lo"] > 1]     # the analytic shapes are faster
+        slower = [a for a in accels if r[f"{a}_hi"] < 1]     # the mesh is faster
+        nd = [a for a in accels if a not in faster + slower]
+        rest = "; ".join(([f"under {', '.join(slower)} the mesh is faster"] if slower else [])
+                         + ([f"under {', '.join(nd)} not distinguishable (the spread straddles 1)"] if nd else []))
+        verdict = (timing_verdict(None, None, (), r["sample_s"]) or
+                   ("holds" if len(faster) == len(accels) else
+                    "does not hold: the mesh is faster under every accelerator" if len(slower) == len(accels) else
+                    f"holds only under {', '.join(faster)}: {rest}" if faster else
+                    f"does not hold under {', '.join(slower)}: {rest}" if slower else
+                    "not distinguishable: every spread straddles 1"))
         claim("3", f"analytic primitives render faster than their tessellation ({r['kind']}s)",
               f"nine {r['kind']}s against meshes of {r['triangles_per_shape']} triangles each: the mesh takes "
               + ", ".join(f"{r[f'{a}_tess_over_analytic']:.2f}x ({r[f'{a}_lo']:.2f}..{r[f'{a}_hi']:.2f}) the time under "
                           f"{a}, {r[f'{a}_tests_ratio']:.1f}x the tests" for a in accels),
               verdict, "here")
 
-    # 14. The cost of one intersection test per kind (the 54x counts tests as if alike).
-    costs = "; ".join(f"{r['kind']} {r['ns_per_test']:.0f} ns" for r in per_kind) + f"; triangle {tri_ns:.0f} ns"
-    dearest = max(per_kind, key=lambda r: r["ns_per_test"])
+    # 14. The cost of one intersection test per kind (the 54x counts tests as if alike), against a
+    # triangle test measured in the same rounds; "about as much": within 1.5x.
+    within = [r["kind"] for r in per_kind if r["test_cost_ratio_hi"] <= 1.5]
+    above = [r["kind"] for r in per_kind if r["test_cost_ratio_lo"] > 1.5]
+    nd = [r["kind"] for r in per_kind if r["kind"] not in within + above]
+    rest = "; ".join(([f"{', '.join(within)} within 1.5x"] if within else [])
+                     + ([f"{', '.join(nd)} not distinguishable (the spread straddles 1.5x)"] if nd else []))
     claim("3", "an intersection test with an analytic primitive costs about as much as one with a polygon "
           "(the comparison of section 3 counts tests)",
-          f"brute force, camera rays, time per test beyond the floor's: {costs}",
-          timing_verdict(None, None, (), min([tri_sample_s] + [r["sample_s"] for r in per_kind])) or
-          ("holds" if dearest["ns_per_test"] <= 1.5 * tri_ns else
-           "does not hold: every analytic test costs more than 1.5 triangle tests"
-           if all(r["ns_per_test"] > 1.5 * tri_ns for r in per_kind) else
-           f"holds only for the kinds within 1.5x of a triangle test: "
-           f"{', '.join(r['kind'] for r in per_kind if r['ns_per_test'] <= 1.5 * tri_ns)}"), "here")
+          "brute force, camera rays, time per test beyond the floor's, against a triangle test in the same rounds: "
+          + "; ".join(f"{r['kind']} {r['ns_per_test']:.0f} ns = {r['test_cost_ratio']:.1f}x a triangle's "
+                      f"{r['ns_per_triangle_test']:.0f} ns ({r['test_cost_ratio_lo']:.1f}..{r['test_cost_ratio_hi']:.1f})"
+                      for r in per_kind),
+          timing_verdict(None, None, (), min(r["sample_s"] for r in per_kind)) or
+          ("holds" if len(within) == len(per_kind) else
+           "does not hold: every analytic test costs more than 1.5 triangle tests" if len(above) == len(per_kind) else
+           f"does not hold for {', '.join(above)}: a test costs more than 1.5 triangle tests; {rest}" if above else
+           f"holds for {', '.join(within)}: {rest}" if within else
+           "not distinguishable: every spread straddles 1.5x"), "here")
 
     n_hold = sum(verdict_class(r["verdict"]) == "holds" for r in rows)
     n_not = sum(r["verdict"].startswith("does not hold") for r in rows)
@@ -691,22 +758,27 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                 f"{100 * frac4:.0f}% of rays enter 4 sibling octants (paper: at most 3)")
     text = f"""
 Scene for the measurements made here: {scene_label} (octants, stop rule, children), plus the
-six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons; rays = the first
-two generations of a {cfg['width']}x{cfg['height']} render (camera rays, shadow rays, mirror
-reflections from every hit). {TIMING_NOTE}
+six spheres (experiments/scenes/six_spheres.toml) analytic and as polygons, and for the depth
+of the ray tree a mirror-heavy scene (experiments/scenes/mirror_box.toml: a closed box of
+mirrors with mirror and diffuse spheres, where nearly every ray spawns a reflection); rays =
+the first two generations of a {cfg['width']}x{cfg['height']} render (camera rays, shadow rays,
+mirror reflections from every hit). {TIMING_NOTE}
 
 Verdict rules. Speedups: *holds* within a factor 1.5 of the paper's figure, *holds only as a
-lower bound* when ours is larger still, else *does not hold*; the speedups of section 2.3 are
-judged in primitive tests (deterministic, and the speedup of a machine where the tests
-dominate, as the paper's did), with the verdict in time on this machine quoted beside. Counts that the paper says are
-bounded or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
-Proportionality: *holds* when the exponent is within 0.15 of 1 or the ratio within 20% of the
-proportional one. Images: *holds* when the analytic render's CIEDE2000 to the reference is the
-smaller. Timings (timing_verdict): a verdict that rests on a time ratio is given only when
-every sample lasted at least {MIN_SAMPLE_S} s ("not measured long enough" otherwise) and the
-ratio's spread over its interleaved rounds (lowest..highest) lies on one side of each of the
-verdict's thresholds ("not distinguishable" otherwise). Counts (tests, wrong rays and
-pixels) decide wherever the claim is about them.
+lower bound* when ours is larger still, else *does not hold*. Deterministic counts decide
+wherever they exist: the speedups of section 2.3, the 54x, path finding and the growth with
+resolution and depth are judged in primitive tests (the cost on a machine where the tests
+dominate, as the paper's did), with the verdict in time on this machine quoted beside in
+parentheses; the stop rules by wrong rays and pixels. Counts that the paper says are bounded
+or zero (octants, wrong rays, children not smaller): *holds* only if never exceeded.
+Proportionality: *holds* when the exponent is within 0.15 of 1 (the depth: tests against the
+levels of the ray tree, max_depth + 1) or the ratio within 20% of the proportional one.
+Images: *holds* when the analytic render's CIEDE2000 to the reference is the smaller. Claims
+that only time can decide (analytic shapes against their tessellations, the cost of one test;
+the time of the canonical method against N) and every verdict in time (timing_verdict): each
+timed sample lasts at least {MIN_SAMPLE_S} s (the render repeats within it), a ratio is taken
+round by round over at least 5 interleaved rounds, and it decides only when its whole spread
+(lowest..highest round) lies on one side of the threshold: "not distinguishable" otherwise.
 
 Sources: {src_sp}, {src_pr}, {src_qt}.
 

@@ -162,10 +162,17 @@ TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of sing
 class Timings(dict):
     """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
     `.loops` the calls per round, `.samples` name -> the CPU seconds of one call in each round
-    (in round order: sample i of every name comes from the same round)."""
+    (in round order: sample i of every name comes from the same round), `.shortest` the
+    shortest counted sample (CPU seconds of one round's calls of one name)."""
     wall: dict
     loops: dict
     samples: dict
+    shortest: float
+
+    def spread(self, name: str) -> dict:
+        """The median of one name's time per call and its spread: the lowest and highest round."""
+        v = np.asarray(self.samples[name])
+        return dict(median=float(np.median(v)), lo=float(v.min()), hi=float(v.max()), rounds=len(v))
 
 
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
@@ -173,9 +180,11 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     """Median time of one call of each fn() in `fns` (name -> callable), measured side by side:
     after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
-    runs several times per round (as many as fit in min_time, judged from the warm-up or from
-    `first`, name -> seconds of a call the caller already timed) and the round counts the mean;
-    a round in which some sample still fell short of min_time sets more calls and is run again.
+    runs several times per round (as many as fit in 1.1 min_time, judged from the warm-up or
+    from `first`, name -> seconds of a call the caller already timed) and the round counts the
+    mean; a round in which some sample still fell short of min_time sets more calls (for every
+    fn whose calls took less than 1.25 min_time) and is run again, until every counted sample
+    lasts min_time (`.shortest`).
     The times are the process's CPU time (time.process_time: the work done, whatever else the
     shared machine runs; with one thread it is the wall time of an idle machine); the
     wall-clock medians are in `.wall`."""
@@ -186,12 +195,13 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
             c0 = time.process_time()
             fns[n]()
             first.setdefault(n, time.process_time() - c0)
-    loops = {n: max(1, int(np.ceil(min_time / max(first.get(n, min_time), 1e-6)))) if min_time > 0 else 1
+    target = 1.1 * min_time
+    loops = {n: max(1, int(np.ceil(target / max(first.get(n, target), 1e-6)))) if min_time > 0 else 1
              for n in names}
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
     bar = progress(range(repeats), desc=desc, unit="round")
-    recalibrations = 0
+    recalibrations, shortest = 0, float("inf")
     while len(cpu[names[0]]) < repeats if names else False:
         c_round, w_round = {}, {}
         for n in names:
@@ -200,18 +210,20 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
                 fns[n]()
             c_round[n] = time.process_time() - c0
             w_round[n] = time.perf_counter() - w0
-        # A sample shorter than min_time (the first call was slower than the warm ones): more
-        # calls per sample, and the round is run again (at most twice), so every counted
-        # sample lasts min_time.
-        short = [n for n in names if min_time > 0 and c_round[n] < min_time]
-        if short and recalibrations < 2:
-            for n in short:
-                loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
+        # A sample shorter than min_time (the first call was slower than the warm ones, or the
+        # load changed): more calls per sample for every fn near the limit, and the round is
+        # run again, so every counted sample lasts min_time (after 10 recalibrations, a safety
+        # net against a load that keeps changing, the round counts: `.shortest` tells).
+        if min_time > 0 and any(c_round[n] < min_time for n in names) and recalibrations < 10:
+            for n in names:
+                if c_round[n] < 1.25 * min_time:
+                    loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
             recalibrations += 1
             continue
         for n in names:
             cpu[n].append(c_round[n] / loops[n])
             wall[n].append(w_round[n] / loops[n])
+        shortest = min([shortest] + list(c_round.values()))
         if hasattr(bar, "update"):
             bar.update(1)
     if hasattr(bar, "close"):
@@ -220,6 +232,7 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops
     out.samples = cpu
+    out.shortest = shortest if names and repeats > 0 else 0.0
     return out
 
 
