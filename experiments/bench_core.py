@@ -30,8 +30,8 @@ import numpy as np
 import tracer as tr
 from tracer import _core
 
-from .common import (BruteCheck, config, configurations, host, interleaved_medians, log_axes, pyplot,
-                     run_tasks, save_figure, special, write_results)
+from .common import (MIN_SAMPLE_S, BruteCheck, config, configurations, host, interleaved_medians, log_axes,
+                     pyplot, rate_spread, round_ratios, run_tasks, save_figure, special, write_results)
 
 
 def embree_run(V, F, O, D):
@@ -54,11 +54,13 @@ N_TRI = 80_000
 
 def sizes(quick: bool) -> dict:
     side = 200 if quick else 707              # 40,000 or 500,000 primary rays
-    return dict(side=side, n_random=side * side, repeats=3 if quick else 9,
-                n_brute=500 if quick else 2000,
+    # Every timing: median and spread over at least 5 interleaved rounds; the headline's pair in
+    # samples of at least MIN_SAMPLE_S, the others of at least min_time (mesh set: mesh_min_time).
+    return dict(side=side, n_random=side * side, repeats=5 if quick else 9, min_time=0.05 if quick else 0.1,
+                n_brute=250 if quick else 2000,
                 # the mesh set: triangle counts, rays per set, rounds
                 mesh_sizes=(1_000, 10_000, 100_000) if quick else (1_000, 10_000, 100_000, 1_000_000),
-                mesh_rays=10_000 if quick else 100_000, mesh_repeats=3 if quick else 5)
+                mesh_rays=10_000 if quick else 100_000, mesh_repeats=5, mesh_min_time=0.0 if quick else 0.05)
 
 
 class isa_env:
@@ -134,21 +136,36 @@ def timing_task(cfg, kind, accels):
     if embree is not None:
         fns["embree"] = embree
     # Wall times: process CPU time would also count the threads Embree's runtime (TBB) keeps
-    # spinning after its calls, charged to whatever runs next.
-    tm = interleaved_medians(fns, cfg["repeats"], desc=f"bench_core {kind}").wall
-    embree_rate = len(o) / tm["embree"] if embree is not None else float("nan")
+    # spinning after its calls, charged to whatever runs next. The headline's pair (the widest
+    # BVH in float32, one thread, and Embree) in samples of at least MIN_SAMPLE_S, the other
+    # configurations in samples of at least cfg["min_time"].
+    headline = {("bvh", _core.isas()[-1], "float32", 1), "embree"}
+    tm = interleaved_medians(fns, cfg["repeats"], desc=f"bench_core {kind}", clock="wall",
+                             min_time={k: MIN_SAMPLE_S if k in headline else cfg["min_time"] for k in fns})
     rows = []
     for (accel, isa, precision), n in n_rays.items():
-        t1, t2 = tm[(accel, isa, precision, 1)], tm.get((accel, isa, precision, 2))
+        one, two = (accel, isa, precision, 1), (accel, isa, precision, 2)
+        r1 = rate_spread(n, tm, one, wall=True)
+        r2 = rate_spread(n, tm, two, wall=True) if two in fns else None
+        ratio = round_ratios(tm, "embree", one, wall=True) if embree is not None else None
         rows.append({"rays": kind, "accel": accel, "isa": isa, "precision": precision, "rays_timed": n,
-                     "Mrays_s": n / t1 / 1e6,
-                     "Mrays_s_2threads": n / t2 / 1e6 if t2 else "",
-                     "scaling_2threads": t1 / t2 if t2 else "",
-                     "over_embree": n / t1 / embree_rate, "host": host()})
+                     "Mrays_s": r1["median"] / 1e6, "Mrays_s_lo": r1["lo"] / 1e6, "Mrays_s_hi": r1["hi"] / 1e6,
+                     "sample_s": r1["sample_s"],
+                     "Mrays_s_2threads": r2["median"] / 1e6 if r2 else "",
+                     "spread_2threads_pct": 100 * (r2["hi"] - r2["lo"]) / r2["median"] if r2 else "",
+                     "scaling_2threads": round_ratios(tm, one, two, wall=True)["median"] if r2 else "",
+                     # rays per second over Embree's = Embree's time per ray over ours, round by round
+                     **({"over_embree": ratio["median"] * n / len(o), "over_embree_lo": ratio["lo"] * n / len(o),
+                         "over_embree_hi": ratio["hi"] * n / len(o)} if ratio else
+                        {"over_embree": float("nan"), "over_embree_lo": "", "over_embree_hi": ""}),
+                     "host": host()})
     if embree is not None:
+        r = rate_spread(len(o), tm, "embree", wall=True)
         rows.append({"rays": kind, "accel": "embree", "isa": "", "precision": "float32", "rays_timed": len(o),
-                     "Mrays_s": embree_rate / 1e6, "Mrays_s_2threads": "", "scaling_2threads": "",
-                     "over_embree": 1.0, "host": host()})
+                     "Mrays_s": r["median"] / 1e6, "Mrays_s_lo": r["lo"] / 1e6, "Mrays_s_hi": r["hi"] / 1e6,
+                     "sample_s": r["sample_s"], "Mrays_s_2threads": "", "spread_2threads_pct": "",
+                     "scaling_2threads": "", "over_embree": 1.0, "over_embree_lo": "", "over_embree_hi": "",
+                     "host": host()})
     return rows
 
 
@@ -375,14 +392,21 @@ def mesh_task(cfg, mesh, n):
             fns[("embree", "", "float32", kind, "closest")] = lambda o32=o32, d32=d32: es.run(o32, d32, output=1)
             fns[("embree", "", "float32", kind, "any")] = (
                 lambda o32=o32, d32=d32: es.run(o32, d32, query="OCCLUDED"))
-    tm = interleaved_medians(fns, cfg["mesh_repeats"], desc=f"bench_core {mesh} {n}").wall
+    tm = interleaved_medians(fns, cfg["mesh_repeats"], desc=f"bench_core {mesh} {n}", clock="wall",
+                             min_time=cfg["mesh_min_time"])
     rows = []
-    for (engine, isa, precision, kind, query), t in tm.items():
-        e = tm.get(("embree", "", "float32", kind, query))
+    for key in fns:
+        engine, isa, precision, kind, query = key
+        e = ("embree", "", "float32", kind, query)
+        r = rate_spread(len(sets[kind][0]), tm, key, wall=True)
+        ratio = round_ratios(tm, e, key, wall=True) if e in fns else None
         rows.append({"mesh": mesh, "triangles": len(F), "rays": kind, "query": query, "engine": engine,
-                     "isa": isa, "precision": precision, "Mrays_s": len(sets[kind][0]) / t / 1e6,
-                     "ns_per_ray": t / len(sets[kind][0]) * 1e9,
-                     "over_embree": e / t if e else float("nan"), "host": host()})
+                     "isa": isa, "precision": precision, "Mrays_s": r["median"] / 1e6, "Mrays_s_lo": r["lo"] / 1e6,
+                     "Mrays_s_hi": r["hi"] / 1e6, "sample_s": r["sample_s"],
+                     "ns_per_ray": tm.wall[key] / len(sets[kind][0]) * 1e9,
+                     "over_embree": ratio["median"] if ratio else float("nan"),
+                     "over_embree_lo": ratio["lo"] if ratio else "", "over_embree_hi": ratio["hi"] if ratio else "",
+                     "host": host()})
     return rows, builds
 
 
@@ -459,7 +483,12 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             "uniform points in the box [-1, 1]^3 in uniform directions. Every registered accelerator "
             "in both precisions, single-threaded unless stated; medians of wall time of "
             f"{cfg['repeats']} rounds after a warm-up, every configuration (and Embree) timed in turn "
-            "in each round, in one task per ray set; "
+            "in each round, in one task per ray set, with the spread: `Mrays_s_lo`..`Mrays_s_hi` the "
+            "slowest and fastest round, `spread_2threads_pct` the same as a percentage of the median, "
+            "`over_embree_lo`..`_hi` the ratio's lowest and highest round (both from the same round). "
+            f"Each sample (`sample_s`, the shortest) repeats its query for at least {MIN_SAMPLE_S} s for "
+            f"the headline's pair (the widest BVH in float32, one thread, and Embree) and at least "
+            f"{cfg['min_time']} s for the others; "
             f"{' and '.join(linear)} (cost growing with N) on the first {cfg['n_brute']} rays of each "
             "set (`rays_timed`), one thread. `over_embree` = the rate (rays per second) over "
             "Embree's on the same ray set in the same task. Embree (embreex 4.4, robust mode, one "
@@ -469,7 +498,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             f"Mesh set: {', '.join(MESHES)} at {', '.join(f'{n:,}' for n in cfg['mesh_sizes'])} triangles "
             f"(about: the generators round); {cfg['mesh_rays']} coherent (pinhole camera outside the box) and "
             f"{cfg['mesh_rays']} random rays (origins in the box) per mesh, float32-rounded, one thread, "
-            f"medians of wall time of {cfg['mesh_repeats']} interleaved rounds in one task per mesh and size, "
+            f"medians of wall time of {cfg['mesh_repeats']} interleaved rounds in one task per mesh and size "
+            f"(spread: the slowest and fastest round; samples of at least {cfg['mesh_min_time']} s, "
+            "`sample_s` the shortest: the calls of one round, no headline comes from them), "
             "closest hit (Embree: run(output=1)) and any hit (Embree: OCCLUDED). `over_embree` divides by "
             "Embree's rate on the same rays and query. Build: wall time of scene.build (C scene and BVH) "
             "against Embree's scene set-up and commit, with the BVH's `memory` and `build_memory` stats "
@@ -484,14 +515,15 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                and r["precision"] == "float32"), None)
     headline = ""
     if r0 is not None:
-        headline = f"BVH {r0['Mrays_s']:.2f} Mrays/s single-threaded on coherent rays (float32)"
+        headline = (f"BVH {r0['Mrays_s']:.2f} Mrays/s ({r0['Mrays_s_lo']:.2f}..{r0['Mrays_s_hi']:.2f}) "
+                    "single-threaded on coherent rays (float32)")
         if has_embree:
-            headline += f", {r0['over_embree']:.2f}x Embree's rate"
+            headline += f", {r0['over_embree']:.2f}x ({r0['over_embree_lo']:.2f}..{r0['over_embree_hi']:.2f}) Embree's rate"
     write_results("bench_core", "Core throughput: every accelerator against Embree",
                   {"triangles": build_rows[0]["primitives"], "coherent_rays": cfg["side"] ** 2,
-                   "random_rays": cfg["n_random"], "repeats": cfg["repeats"], "brute_rays": cfg["n_brute"],
-                   "mesh_sizes": list(cfg["mesh_sizes"]), "mesh_rays": cfg["mesh_rays"],
-                   "mesh_repeats": cfg["mesh_repeats"], "quick": quick},
+                   "random_rays": cfg["n_random"], "repeats": cfg["repeats"], "min_time": cfg["min_time"],
+                   "brute_rays": cfg["n_brute"], "mesh_sizes": list(cfg["mesh_sizes"]), "mesh_rays": cfg["mesh_rays"],
+                   "mesh_repeats": cfg["mesh_repeats"], "mesh_min_time": cfg["mesh_min_time"], "quick": quick},
                   [("Rays per second", rows, list(rows[0])),
                    ("Build", build_rows, list(build_rows[0])),
                    ("Mesh set: rays per second", mesh_rows, list(mesh_rows[0])),

@@ -162,46 +162,53 @@ TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of sing
 class Timings(dict):
     """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
     `.loops` the calls per round, `.samples` name -> the CPU seconds of one call in each round
-    (in round order: sample i of every name comes from the same round), `.shortest` the
-    shortest counted sample (CPU seconds of one round's calls of one name)."""
+    (in round order: sample i of every name comes from the same round), `.wall_samples` the
+    same in wall time, `.sample_s` name -> its shortest counted sample (seconds of one round's
+    calls, on the clock that was calibrated), `.shortest` the shortest of all."""
     wall: dict
     loops: dict
     samples: dict
+    wall_samples: dict
+    sample_s: dict
     shortest: float
 
-    def spread(self, name: str) -> dict:
-        """The median of one name's time per call and its spread: the lowest and highest round."""
-        v = np.asarray(self.samples[name])
+    def spread(self, name, wall: bool = False) -> dict:
+        """One name's time per call: the median and the spread (lowest and highest round)."""
+        v = np.asarray((self.wall_samples if wall else self.samples)[name])
         return dict(median=float(np.median(v)), lo=float(v.min()), hi=float(v.max()), rounds=len(v))
 
 
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
-                        min_time: float = 0.0, first: dict | None = None) -> Timings:
+                        min_time: float | dict = 0.0, first: dict | None = None, clock: str = "cpu") -> Timings:
     """Median time of one call of each fn() in `fns` (name -> callable), measured side by side:
     after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
-    runs several times per round (as many as fit in 1.1 min_time, judged from the warm-up or
-    from `first`, name -> seconds of a call the caller already timed) and the round counts the
-    mean; a round in which some sample still fell short of min_time sets more calls (for every
-    fn whose calls took less than 1.25 min_time) and is run again, until every counted sample
-    lasts min_time (`.shortest`).
-    The times are the process's CPU time (time.process_time: the work done, whatever else the
-    shared machine runs; with one thread it is the wall time of an idle machine); the
-    wall-clock medians are in `.wall`."""
+    (one number for all, or name -> seconds, 0 for a name left out) runs several times per
+    round (as many as fit in 1.1 min_time, judged from the warm-up or from `first`, name ->
+    seconds of a call the caller already timed) and the round counts the mean; a round in
+    which some sample still fell short of its min_time sets more calls (for every fn whose
+    calls took less than 1.25 min_time) and is run again, until every counted sample lasts its
+    min_time (`.shortest`). The times are the process's CPU time (time.process_time: the work
+    done, whatever else the shared machine runs; with one thread it is the wall time of an
+    idle machine), and min_time is judged on it; with clock="wall", on the wall time (for
+    libraries whose idle threads spin, as Embree's do). The wall-clock medians are in `.wall`."""
+    if clock not in ("cpu", "wall"):
+        raise ValueError(f"clock must be 'cpu' or 'wall', got {clock!r}")
     names = list(fns)
+    need = {n: float(min_time.get(n, 0.0) if isinstance(min_time, dict) else min_time) for n in names}
+    now = time.process_time if clock == "cpu" else time.perf_counter
     first = dict(first or {})
     for _ in range(warmup):
         for n in names:
-            c0 = time.process_time()
+            c0 = now()
             fns[n]()
-            first.setdefault(n, time.process_time() - c0)
-    target = 1.1 * min_time
-    loops = {n: max(1, int(np.ceil(target / max(first.get(n, target), 1e-6)))) if min_time > 0 else 1
+            first.setdefault(n, now() - c0)
+    loops = {n: max(1, int(np.ceil(1.1 * need[n] / max(first.get(n, 1.1 * need[n]), 1e-6)))) if need[n] > 0 else 1
              for n in names}
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
     bar = progress(range(repeats), desc=desc, unit="round")
-    recalibrations, shortest = 0, float("inf")
+    recalibrations, shortest = 0, {n: float("inf") for n in names}
     while len(cpu[names[0]]) < repeats if names else False:
         c_round, w_round = {}, {}
         for n in names:
@@ -210,20 +217,21 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
                 fns[n]()
             c_round[n] = time.process_time() - c0
             w_round[n] = time.perf_counter() - w0
+        judged = c_round if clock == "cpu" else w_round
         # A sample shorter than min_time (the first call was slower than the warm ones, or the
-        # load changed): more calls per sample for every fn near the limit, and the round is
+        # load changed): more calls per sample for every fn near its limit, and the round is
         # run again, so every counted sample lasts min_time (after 10 recalibrations, a safety
         # net against a load that keeps changing, the round counts: `.shortest` tells).
-        if min_time > 0 and any(c_round[n] < min_time for n in names) and recalibrations < 10:
+        if any(judged[n] < need[n] for n in names) and recalibrations < 10:
             for n in names:
-                if c_round[n] < 1.25 * min_time:
-                    loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
+                if judged[n] < 1.25 * need[n]:
+                    loops[n] = int(np.ceil(loops[n] * 1.25 * need[n] / max(judged[n], 1e-9)))
             recalibrations += 1
             continue
         for n in names:
             cpu[n].append(c_round[n] / loops[n])
             wall[n].append(w_round[n] / loops[n])
-        shortest = min([shortest] + list(c_round.values()))
+            shortest[n] = min(shortest[n], judged[n])
         if hasattr(bar, "update"):
             bar.update(1)
     if hasattr(bar, "close"):
@@ -232,8 +240,18 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops
     out.samples = cpu
-    out.shortest = shortest if names and repeats > 0 else 0.0
+    out.wall_samples = wall
+    out.sample_s = shortest if repeats > 0 else {n: 0.0 for n in names}
+    out.shortest = min(out.sample_s.values(), default=0.0)
     return out
+
+
+def rate_spread(n: float, times: Timings, name, wall: bool = False) -> dict:
+    """n / time (a rate: rays per second and the like) from an interleaved measurement: the
+    median and the spread, the slowest round's rate (lo) and the fastest's (hi), with the
+    sample length (seconds of one round's calls) of this name."""
+    sp = times.spread(name, wall=wall)
+    return dict(median=n / sp["median"], lo=n / sp["hi"], hi=n / sp["lo"], sample_s=times.sample_s[name])
 
 
 # ---- rays ------------------------------------------------------------------------------------
@@ -591,10 +609,12 @@ def host() -> str:
 MIN_SAMPLE_S = 0.2      # no headline time from a sample shorter than this
 
 
-def round_ratios(times: Timings, num: str, den: str) -> dict:
+def round_ratios(times: Timings, num: str, den: str, wall: bool = False) -> dict:
     """The ratio times[num] / times[den] of an interleaved measurement, round by round (both
-    from the same round): its median, and its spread as the lowest and highest round."""
-    r = np.asarray(times.samples[num]) / np.maximum(np.asarray(times.samples[den]), 1e-12)
+    from the same round): its median, and its spread as the lowest and highest round (in wall
+    time with wall=True)."""
+    samples = times.wall_samples if wall else times.samples
+    r = np.asarray(samples[num]) / np.maximum(np.asarray(samples[den]), 1e-12)
     return dict(median=float(np.median(r)), lo=float(r.min()), hi=float(r.max()), rounds=len(r))
 
 

@@ -419,8 +419,8 @@ def test_configurations_cover_the_registry_with_the_special_sweeps(monkeypatch):
 
 
 def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
-    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=1, n_brute=10, mesh_sizes=(300, 1000),
-                   mesh_rays=100, mesh_repeats=1)
+    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=2, min_time=0.0, n_brute=10,
+                   mesh_sizes=(300, 1000), mesh_rays=100, mesh_repeats=1)
     rows = read_csv(tmp_path / "bench_core.csv")
     rates = section(rows, "Rays per second")
     want = {(k, a, p) for k in ("coherent", "random") for a in tr.accelerators() for p in ("float32", "float64")}
@@ -447,6 +447,12 @@ def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
                    for r in memory), memory
     assert (tmp_path / "bench_core_meshes.png").stat().st_size > 0
     assert_positive(rates, "Mrays_s", "bench_core")
+    # Every rate with its spread over the rounds; the headline's rows from samples >= 0.2 s.
+    for r in rates + mesh:
+        assert float(r["Mrays_s_lo"]) <= float(r["Mrays_s"]) <= float(r["Mrays_s_hi"]), r
+    head = [r for r in rates if (r["accel"], r["isa"], r["precision"]) in (("bvh", tr._core.isas()[-1], "float32"),
+                                                                          ("embree", "", "float32"))]
+    assert head and all(float(r["sample_s"]) >= common.MIN_SAMPLE_S for r in head), head
     assert_checked([r for r in rates if r["accel"] != "embree"], "disagreements_vs_brute", "bench_core")
     assert all(int(r["rays_timed"]) == 10 for r in rates if r["accel"] in ("brute", "quadrant"))
     builds = section(rows, "Build")
