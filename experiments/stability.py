@@ -1245,25 +1245,32 @@ def case_recursion(quick=True, refs=()):
     finite and below the bound; total internal reflection (R = 1) is never pruned by weight,
     so the ray count grows with the depth, but linearly (each level one more bounce of the
     surviving paths), not as 2^depth."""
+    from experiments.common import TIMING_THREADS, interleaved_medians
     w, h = (24, 18) if quick else (64, 48)
     scene, cam, bound = recursion_scene()
-    rays, secs, ratios, finite = {}, {}, {}, True
+    rays, ratios, finite = {}, {}, True
     for prec in PRECISIONS:
         for depth in (25, 50):
             st = {}
-            t0 = time.perf_counter()
             img = tr.render(scene, cam, w, h, max_depth=depth, precision=prec, stats=st, progress=False)
-            secs[(prec, depth)] = time.perf_counter() - t0
             rays[(prec, depth)] = st["reflected"] + st["refracted"]
             finite &= bool(np.all(np.isfinite(img)))
         ratios[prec] = float(img.max()) / bound if np.all(np.isfinite(img)) else np.inf
+    # The render time at depth 50 (the note's, no limit rests on it): median and spread of 5
+    # interleaved rounds, one thread.
+    times = interleaved_medians({prec: (lambda p=prec: tr.render(scene, cam, w, h, max_depth=50, precision=p,
+                                                                 threads=TIMING_THREADS, progress=False))
+                                 for prec in PRECISIONS}, repeats=5, desc="recursion")
+    secs = {p: times.spread(p) for p in PRECISIONS}
     growth = rays[("float64", 50)] / rays[("float64", 25)]
     row = Row("glass in a mirror box, max_depth 50 (min_weight 1e-4)",
               "max pixel radiance / the light's bound on it", limit=1.0 + 1e-5, atol=0.05,
               f32=ratios["float32"], f64=ratios["float64"],
               note=f"{w}x{h}; specular rays per pixel at depth 50: {rays[('float64', 50)] / (w * h):.0f} "
                    f"(f64), x{growth:.2f} those at depth 25 (linear growth: x2; the whole tree: "
-                   f"x2^25); render {secs[('float64', 50)]:.2f} s f64, {secs[('float32', 50)]:.2f} s f32; "
+                   f"x2^25); render (CPU time, median of 5 interleaved rounds, lowest..highest) "
+                   + ", ".join(f"{secs[p]['median']:.3f} s ({secs[p]['lo']:.3f}..{secs[p]['hi']:.3f}) "
+                               f"{p.replace('float', 'f')}" for p in ("float64", "float32")) + "; "
                    f"all finite: {finite}; the limit allows the float32 image's rounding")
     row.extra["ray growth 25 -> 50"] = growth
     if not finite or growth > 3:
@@ -1657,7 +1664,8 @@ def run(quick: bool = False, out_dir: Path | None = None) -> Path:
     text = (__doc__.split("\n\n", 2)[2].strip() + "\n\n"
             f"{len(records)} cases, {n_fail} failing their limit; against the references (our "
             f"float32): {summary or 'no reference installed'}. References run: "
-            f"{', '.join(refs) or 'none'}. Total time {time.perf_counter() - t0:.0f} s.")
+            f"{', '.join(refs) or 'none'}. This run took {time.perf_counter() - t0:.0f} s of wall time "
+            "(not a measurement).")
     headline = (f"{len(records) - n_fail} of {len(records)} hard cases within their limits; "
                 f"against the references: {summary or 'none run'}")
     params = {"quick": quick, "seed": SEED, "band_ulps": BAND_ULPS, "refs": ",".join(refs) or "none"}

@@ -31,7 +31,9 @@ FULL_TEXT = "each scene's [render] size and spp, 8192 secondary rays"
 CSV_FIELDS = ["scene", "accel", "precision", "check", "width", "height", "spp", "max_depth",
               "rays", "hit_miss", "hit_miss_ties", "cracks", "ref_cracks", "prim", "prim_ties",
               "t_err_max", "t_rel_max", "de2000_mean", "de2000_p99", "de2000_max", "max_abs",
-              "n_over", "tracer_s", "mitsuba_s", "mitsuba_warm_s", "mitsuba_variant", "ok"]
+              "n_over", "tracer_s", "tracer_s_lo", "tracer_s_hi", "mitsuba_s", "mitsuba_warm_s",
+              "mitsuba_warm_s_lo", "mitsuba_warm_s_hi", "mitsuba_over_tracer", "mitsuba_over_tracer_lo",
+              "mitsuba_over_tracer_hi", "mitsuba_variant", "ok"]
 
 
 def _header(title, params) -> str:
@@ -66,9 +68,43 @@ def check_task(path, name, tessellate, images, quick, accels):
         w, h, spp, rays = 64, 48, 4, 2048
     else:
         w, h, spp, rays = settings["width"], settings["height"], settings["spp"], 8192
-    return check.check_scene(scene, camera, w, h, spp=spp, max_depth=settings["max_depth"],
-                             accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
-                             out_dir=None, name=name, images=images)
+    # repeats=0: the check renders each image once, untimed; the times come from time_images.
+    result = check.check_scene(scene, camera, w, h, spp=spp, max_depth=settings["max_depth"],
+                               accels=accels, precisions=PRECISIONS, n_rays=rays, seed=SEED,
+                               out_dir=None, name=name, images=images, repeats=0)
+    time_images(result, scene, camera, w, h, spp, settings["max_depth"])
+    return result
+
+
+TIMING_ROUNDS = 5
+
+
+def time_images(result, scene, camera, w, h, spp, max_depth):
+    """The render times of the images compared (every accelerator x precision, and Mitsuba's
+    warm render): wall time (Mitsuba runs on all cores, the tracer too, as a user runs them),
+    TIMING_ROUNDS interleaved rounds (common.interleaved_medians; the check's own render was
+    the warm-up), each time its median and spread, and Mitsuba's over the tracer's round by
+    round. Fills the image rows of the check's result in place."""
+    import tracer as tr
+
+    from experiments.common import interleaved_medians, round_ratios
+    from reference import mitsuba as ref_mitsuba
+
+    if not result["images"]:
+        return
+    fns = {(r["accel"], r["precision"]): (lambda a=r["accel"], p=r["precision"]: tr.render(
+        scene, camera, w, h, spp=spp, max_depth=max_depth, accel=a, precision=p, progress=False))
+        for r in result["images"]}
+    fns["mitsuba"] = lambda: ref_mitsuba.render(scene, camera, w, h, spp=spp, max_depth=max_depth)
+    times = interleaved_medians(fns, repeats=TIMING_ROUNDS, warmup=0, desc=f"validation {result['name']}",
+                                clock="wall")
+    m = times.spread("mitsuba", wall=True)
+    for r in result["images"]:
+        key = (r["accel"], r["precision"])
+        t, ratio = times.spread(key, wall=True), round_ratios(times, "mitsuba", key, wall=True)
+        r.update(tracer_s=t["median"], tracer_s_lo=t["lo"], tracer_s_hi=t["hi"], mitsuba_warm_s=m["median"],
+                 mitsuba_warm_s_lo=m["lo"], mitsuba_warm_s_hi=m["hi"], mitsuba_over_tracer=ratio["median"],
+                 mitsuba_over_tracer_lo=ratio["lo"], mitsuba_over_tracer_hi=ratio["hi"])
 
 
 def validate(quick: bool, scenes=None, accels=None, ex=None):
@@ -117,8 +153,11 @@ def _rows(results):
             rows.append(dict(base, accel=irow["accel"], precision=irow["precision"],
                              check="image vs mitsuba", ok=ok,
                              **{k: irow[k] for k in ("de2000_mean", "de2000_p99", "de2000_max",
-                                                     "max_abs", "n_over", "tracer_s", "mitsuba_s",
-                                                     "mitsuba_warm_s")}))
+                                                     "max_abs", "n_over", "tracer_s", "tracer_s_lo",
+                                                     "tracer_s_hi", "mitsuba_s", "mitsuba_warm_s",
+                                                     "mitsuba_warm_s_lo", "mitsuba_warm_s_hi",
+                                                     "mitsuba_over_tracer", "mitsuba_over_tracer_lo",
+                                                     "mitsuba_over_tracer_hi")}))
     return rows
 
 
@@ -172,21 +211,27 @@ def write(results, out_dir, quick):
             r["hit_miss"], r["hit_miss_ties"], r["prim"], r["prim_ties"], r["ref_cracks"],
             _fmt(r["t_err_max"], ".1e"), "ok" if r["ok"] else "**FAIL**"]) + " |")
     lines += ["", "Images: the tracer's render against Mitsuba's (same pixel-centre sample grid, "
-              "box filter). Tracer time: median of 3 after a warm-up; Mitsuba: the first call "
-              "(includes JIT compilation unless drjit's kernel cache is warm) / a second call.", ""]
+              f"box filter). Times: wall time, the tracer and Mitsuba on all cores as a user runs them; "
+              f"median (lowest..highest) of {TIMING_ROUNDS} interleaved rounds after the check's own "
+              "render, every accelerator, precision and Mitsuba's warm render in turn in each round "
+              "(experiments.common.interleaved_medians), the time ratio round by round; Mitsuba's "
+              "first call, once (it includes JIT compilation unless drjit's kernel cache is warm), "
+              "beside its warm median.", ""]
     hdr = ["scene", "size", "spp", "accel", "precision", "dE00 mean", "dE00 p99", "max abs",
            f"dE00>{1:g}", "tracer s", "mitsuba s (first / warm)", "mitsuba / tracer time", "ok"]
     lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
     for r in rows:
         if r["check"] != "image vs mitsuba":
             continue
-        warm = r["mitsuba_warm_s"]
-        ratio = (warm if not math.isnan(warm) else r["mitsuba_s"]) / r["tracer_s"]
         lines.append("| " + " | ".join(str(x) for x in [
             r["scene"], f"{r['width']}x{r['height']}", r["spp"], r["accel"], r["precision"],
             _fmt(r["de2000_mean"], ".4f"), _fmt(r["de2000_p99"], ".3f"), _fmt(r["max_abs"], ".2e"),
-            r["n_over"], _fmt(r["tracer_s"], ".4f"),
-            f"{_fmt(r['mitsuba_s'], '.3f')} / {_fmt(warm, '.3f')}", f"{ratio:.1f}x",
+            r["n_over"], f"{_fmt(r['tracer_s'], '.4f')} ({_fmt(r['tracer_s_lo'], '.4f')}.."
+            f"{_fmt(r['tracer_s_hi'], '.4f')})",
+            f"{_fmt(r['mitsuba_s'], '.3f')} / {_fmt(r['mitsuba_warm_s'], '.3f')} "
+            f"({_fmt(r['mitsuba_warm_s_lo'], '.3f')}..{_fmt(r['mitsuba_warm_s_hi'], '.3f')})",
+            f"{_fmt(r['mitsuba_over_tracer'], '.2f')}x ({_fmt(r['mitsuba_over_tracer_lo'], '.2f')}.."
+            f"{_fmt(r['mitsuba_over_tracer_hi'], '.2f')})",
             "ok" if r["ok"] else "**FAIL**"]) + " |")
     not_comp = [f"{p.stem}: {m}" for p, r in results for m in r["not_comparable"]]
     if not_comp:

@@ -58,3 +58,17 @@ def test_rates_and_ratios_keep_their_spread_in_order():
     assert 1.3 < q["median"] < 3.0
     w = common.round_ratios(t, "y", "x", wall=True)
     assert np.isfinite(w["median"])
+
+
+def test_shapes_render_times_gives_every_time_with_its_spread(tmp_path):
+    from experiments import shapes_render_times
+    shapes_render_times.run(True, tmp_path, width=16, height=12, counts=[40, 160], repeats=5, min_time=0.02,
+                            check_rays=50)
+    text = (tmp_path / "shapes_render_times.md").read_text()
+    rows = common.read_results_csv("shapes_render_times", tmp_path)
+    assert len(rows) == 4           # analytic brute and bvh, two tessellations under the bvh
+    for r in rows:
+        assert float(r["render_s_lo"]) <= float(r["render_s"]) <= float(r["render_s_hi"]), r
+        assert float(r["ratio_lo"]) <= float(r["ratio_to_analytic_bvh"]) <= float(r["ratio_hi"]), r
+        assert float(r["sample_s"]) >= 0.02, r
+    assert common.HEADLINE in text and ".." in text.split(common.HEADLINE)[1].splitlines()[0]
