@@ -288,10 +288,14 @@ def plot_stop(rows, path):
         ax.set_xlabel("render time (CPU s, one thread)")
         ax.set_title(sname, fontsize=9)
         ax.grid(True, axis="x", which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=7, loc="lower left")
+    # One legend for all panels, below them, where no point is.
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=2, frameon=False)
     fig.suptitle("The paper's stop rule against the exact one: render time, and the pixels it gets wrong",
                  fontsize=10)
-    save_figure(fig, path)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ---- tessellation, spp, depth ------------------------------------------------------------------
@@ -382,12 +386,28 @@ def plot_images(sets, path):
     plot_pareto_series(axes[1], [([r["render_s"] for r in spp], [r["de2000_mean"] for r in spp],
                                   [r["spp"] for r in spp], "C0", "spp")])
     axes[1].set_title("samples per pixel (reference: a high-spp render)", fontsize=9)
-    series = []
-    for i, w in enumerate(sorted(set(r["min_weight"] for r in depth))):
-        pts = [r for r in depth if r["min_weight"] == w]
-        series.append(([r["render_s"] for r in pts], [max(r["de2000_mean"], 1e-6) for r in pts],
-                       [r["max_depth"] for r in pts], f"C{i}", f"min_weight={w:g}"))
-    plot_pareto_series(axes[2], series)
+    by_weight = [[r for r in depth if r["min_weight"] == w] for w in sorted(set(r["min_weight"] for r in depth))]
+    plot_pareto_series(axes[2], [([r["render_s"] for r in pts], [max(r["de2000_mean"], 1e-6) for r in pts], None,
+                                  f"C{i}", f"min_weight={pts[0]['min_weight']:g}") for i, pts in enumerate(by_weight)])
+    # The min_weight series nearly coincide at the same depth: each series writes its depth
+    # labels on its own side of the points (right/left, above/below), so that none overlap; the
+    # depths of one series that give the same image (pruning stopped the tree) in about the same
+    # time (within 5 %) share one label.
+    sides = [(5, 3, "left", "bottom"), (-5, -3, "right", "top"), (5, -3, "left", "top"), (-5, 3, "right", "bottom")]
+    for i, pts in enumerate(by_weight):
+        dx, dy, ha, va = sides[i % len(sides)]
+        groups = []
+        for r in pts:
+            g = next((g for g in groups if g[0]["de2000_mean"] == r["de2000_mean"]
+                      and abs(r["render_s"] / g[0]["render_s"] - 1) < 0.05), None)
+            if g is None:
+                groups.append([r])
+            else:
+                g.append(r)
+        for group in groups:
+            xy = (group[0]["render_s"], max(group[0]["de2000_mean"], 1e-6))
+            axes[2].annotate(", ".join(str(r["max_depth"]) for r in group), xy, textcoords="offset points",
+                             xytext=(dx, dy), ha=ha, va=va, fontsize=7, color=f"C{i}")
     axes[2].set_title("max_depth (labels) and min_weight (reference: depth 16+, no pruning)", fontsize=9)
     for ax in axes:
         log_axes(ax)
