@@ -342,6 +342,9 @@ def analytic_paths(cfg, n):
 
 
 # ---- verdicts -------------------------------------------------------------------------------
+SAME_TIME = 1.15    # a time ratio whose median lies within 15 % of 1: "about the same"
+
+
 def timing_verdict(lo, hi, edges, sample_s=None) -> str:
     """"" when a timed ratio's spread [lo, hi] (the lowest and highest of its interleaved
     rounds) decides against every verdict threshold in edges; else why it cannot: its samples
@@ -499,8 +502,9 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
           f"octree + polygons / brute force + analytic spheres = {ours54:.1f}x in time"
           + (f" (rounds {lo54:.1f}..{hi54:.1f}), {tests54:.1f}x in primitive tests" if tests54 is not None else "")
           + f"; {weak_text}",
-          (f"holds only for an octree as weak as the paper's: {weak_v:.0f}x {weak_what} (at the octree's "
-           f"defaults: {v54})" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds" else v54)
+          (f"holds only for an octree as weak as the paper's: {weak_v:.0f}x {weak_what}; at the octree's "
+           f"defaults {verdict_class(v54)}" if speedup_verdict(weak_v, 3800 / 70) == "holds" and v54 != "holds"
+           else v54)
           + (f" (in primitive tests; in time on this machine, at the defaults: {verdict_class(v54_time)})"
              if tests54 is not None else ""),
           src_pr)
@@ -709,21 +713,28 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
 
     # 13. Analytic primitives beat their tessellations, per kind (section 3 for the sphere): a
     # claim about time (a test of an analytic shape costs more than a triangle's, so the tests
-    # do not decide it). The accelerators whose whole spread lies above 1 make the verdict;
+    # do not decide it). Per accelerator: faster when the whole spread lies above 1 and the
+    # median beyond SAME_TIME; slower likewise below; "about the same" when the median lies
+    # within SAME_TIME of 1 (a ratio near 1 would otherwise flip from run to run); else not
+    # distinguishable. The accelerators where the analytic shapes are faster make the verdict;
     # the others are named after it.
     accels = ("brute", "bvh", "octree")
     for r in per_kind:
-        faster = [a for a in accels if r[f"{a}_lo"] > 1]     # the analytic shapes are faster
-        slower = [a for a in accels if r[f"{a}_hi"] < 1]     # the mesh is faster
-        nd = [a for a in accels if a not in faster + slower]
+        med = {a: r[f"{a}_tess_over_analytic"] for a in accels}
+        faster = [a for a in accels if r[f"{a}_lo"] > 1 and med[a] > SAME_TIME]
+        slower = [a for a in accels if r[f"{a}_hi"] < 1 and med[a] < 1 / SAME_TIME]
+        same = [a for a in accels if 1 / SAME_TIME <= med[a] <= SAME_TIME]
+        nd = [a for a in accels if a not in faster + slower + same]
         rest = "; ".join(([f"under {', '.join(slower)} the mesh is faster"] if slower else [])
+                         + ([f"under {', '.join(same)} about the same (within {100 * (SAME_TIME - 1):.0f} %)"]
+                            if same else [])
                          + ([f"under {', '.join(nd)} not distinguishable (the spread straddles 1)"] if nd else []))
         verdict = (timing_verdict(None, None, (), r["sample_s"]) or
                    ("holds" if len(faster) == len(accels) else
                     "does not hold: the mesh is faster under every accelerator" if len(slower) == len(accels) else
                     f"holds only under {', '.join(faster)}: {rest}" if faster else
                     f"does not hold under {', '.join(slower)}: {rest}" if slower else
-                    "not distinguishable: every spread straddles 1"))
+                    f"not distinguishable: {rest}"))
         claim("3", f"analytic primitives render faster than their tessellation ({r['kind']}s)",
               f"nine {r['kind']}s against meshes of {r['triangles_per_shape']} triangles each: the mesh takes "
               + ", ".join(f"{r[f'{a}_tess_over_analytic']:.2f}x ({r[f'{a}_lo']:.2f}..{r[f'{a}_hi']:.2f}) the time under "
@@ -779,6 +790,9 @@ the time of the canonical method against N) and every verdict in time (timing_ve
 timed sample lasts at least {MIN_SAMPLE_S} s (the render repeats within it), a ratio is taken
 round by round over at least 5 interleaved rounds, and it decides only when its whole spread
 (lowest..highest round) lies on one side of the threshold: "not distinguishable" otherwise.
+Analytic against tessellated, per accelerator: faster (or slower) only when, besides, the
+median is more than {100 * (SAME_TIME - 1):.0f} % from 1; a median within it is "about the same",
+so that a ratio near 1 does not flip the verdict from run to run.
 
 Sources: {src_sp}, {src_pr}, {src_qt}.
 
