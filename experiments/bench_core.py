@@ -53,10 +53,10 @@ N_TRI = 80_000
 
 
 def sizes(quick: bool) -> dict:
-    side = 200 if quick else 707              # 40,000 or 500,000 primary rays
+    side = 141 if quick else 707              # 19,881 or 500,000 primary rays
     # Every timing: median and spread over at least 5 interleaved rounds; the headline's pair in
     # samples of at least MIN_SAMPLE_S, the others of at least min_time (mesh set: mesh_min_time).
-    return dict(side=side, n_random=side * side, repeats=5 if quick else 9, min_time=0.05 if quick else 0.1,
+    return dict(side=side, n_random=side * side, repeats=5 if quick else 9, min_time=0.0 if quick else 0.1,
                 n_brute=250 if quick else 2000,
                 # the mesh set: triangle counts, rays per set, rounds
                 mesh_sizes=(1_000, 10_000, 100_000) if quick else (1_000, 10_000, 100_000, 1_000_000),

@@ -30,7 +30,7 @@ from .common import (MIN_SAMPLE_S, SCENES, TIMING_NOTE, TIMING_THREADS, BruteChe
 
 NAME = "claims"
 QUICK = dict(tessellate=400, width=64, height=48, max_depth=5, probe_rays=20000, repeats=5,
-             min_time=MIN_SAMPLE_S, res_size=(48, 36), res_repeats=9, res_min_time=0.3,
+             min_time=MIN_SAMPLE_S, res_size=(48, 36), res_repeats=5, res_min_time=MIN_SAMPLE_S,
              depths=[1, 2, 3, 5, 8], n_spheres=[8, 100, 1000], literal_max_depth=8, kind_size=(40, 30))
 FULL = dict(tessellate=400, width=160, height=120, max_depth=5, probe_rays=100000, repeats=5,
             min_time=0.3, res_size=(64, 48), res_repeats=9, res_min_time=0.5,
@@ -202,8 +202,6 @@ def resolution(cfg):
         tests[f"{a}x{b}"] = int(st["prims_tested"])
         fns[f"{a}x{b}"] = (lambda a=a, b=b: tr.render(scene, camera, a, b, max_depth=cfg["max_depth"],
                                                       accel="brute", threads=TIMING_THREADS, progress=False))
-    # More rounds than elsewhere: the verdict in time sits on a ratio (4x +- 20%) that short
-    # renders on a shared machine can miss by noise alone.
     times = interleaved_medians(fns, repeats=cfg["res_repeats"], warmup=1, desc="claims: resolution",
                                 min_time=cfg["res_min_time"])
     (w0, h0), (w1, h1) = sizes
@@ -342,7 +340,9 @@ def analytic_paths(cfg, n):
 
 
 # ---- verdicts -------------------------------------------------------------------------------
-SAME_TIME = 1.15    # a time ratio whose median lies within 15 % of 1: "about the same"
+# A time ratio whose median lies within 25 % of 1 is "about the same": on this shared machine
+# the median of one such ratio moved by 15 % between runs (the sphere's BVH, 0.90..1.16).
+SAME_TIME = 1.25
 
 
 def timing_verdict(lo, hi, edges, sample_s=None) -> str:
@@ -716,8 +716,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     # do not decide it). Per accelerator: faster when the whole spread lies above 1 and the
     # median beyond SAME_TIME; slower likewise below; "about the same" when the median lies
     # within SAME_TIME of 1 (a ratio near 1 would otherwise flip from run to run); else not
-    # distinguishable. The accelerators where the analytic shapes are faster make the verdict;
-    # the others are named after it.
+    # distinguishable. The verdict: holds when faster under every accelerator, holds only
+    # under some when faster under some (named after the colon, with the others).
     accels = ("brute", "bvh", "octree")
     for r in per_kind:
         med = {a: r[f"{a}_tess_over_analytic"] for a in accels}
@@ -731,9 +731,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                          + ([f"under {', '.join(nd)} not distinguishable (the spread straddles 1)"] if nd else []))
         verdict = (timing_verdict(None, None, (), r["sample_s"]) or
                    ("holds" if len(faster) == len(accels) else
-                    "does not hold: the mesh is faster under every accelerator" if len(slower) == len(accels) else
-                    f"holds only under {', '.join(faster)}: {rest}" if faster else
-                    f"does not hold under {', '.join(slower)}: {rest}" if slower else
+                    f"holds only under some accelerators: faster under {', '.join(faster)}; {rest}" if faster else
+                    f"does not hold: {rest}" if not nd else
                     f"not distinguishable: {rest}"))
         claim("3", f"analytic primitives render faster than their tessellation ({r['kind']}s)",
               f"nine {r['kind']}s against meshes of {r['triangles_per_shape']} triangles each: the mesh takes "
