@@ -345,6 +345,19 @@ def analytic_paths(cfg, n):
 SAME_TIME = 1.25
 
 
+def ratio_side(median, lo, hi, same=SAME_TIME) -> str:
+    """Where a time ratio lies against 1: "above" (its whole spread [lo, hi] above 1 and the
+    median beyond `same`), "below" (likewise), "same" (the median within a factor `same` of
+    1), or "nd" (not distinguishable: the spread straddles 1)."""
+    if 1 / same <= median <= same:
+        return "same"
+    if lo > 1:
+        return "above"
+    if hi < 1:
+        return "below"
+    return "nd"
+
+
 def timing_verdict(lo, hi, edges, sample_s=None) -> str:
     """"" when a timed ratio's spread [lo, hi] (the lowest and highest of its interleaved
     rounds) decides against every verdict threshold in edges; else why it cannot: its samples
@@ -720,11 +733,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     # under some when faster under some (named after the colon, with the others).
     accels = ("brute", "bvh", "octree")
     for r in per_kind:
-        med = {a: r[f"{a}_tess_over_analytic"] for a in accels}
-        faster = [a for a in accels if r[f"{a}_lo"] > 1 and med[a] > SAME_TIME]
-        slower = [a for a in accels if r[f"{a}_hi"] < 1 and med[a] < 1 / SAME_TIME]
-        same = [a for a in accels if 1 / SAME_TIME <= med[a] <= SAME_TIME]
-        nd = [a for a in accels if a not in faster + slower + same]
+        side = {a: ratio_side(r[f"{a}_tess_over_analytic"], r[f"{a}_lo"], r[f"{a}_hi"]) for a in accels}
+        faster, slower, same, nd = ([a for a in accels if side[a] == k] for k in ("above", "below", "same", "nd"))
         rest = "; ".join(([f"under {', '.join(slower)} the mesh is faster"] if slower else [])
                          + ([f"under {', '.join(same)} about the same (within {100 * (SAME_TIME - 1):.0f} %)"]
                             if same else [])

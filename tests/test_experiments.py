@@ -303,6 +303,8 @@ def test_claims(results):
         assert r["verdict"].startswith(("holds", "does not hold", "not distinguishable",
                                         "not measured long enough")), r
     said = " ".join(r["paper_says"] for r in table)
+    depth = next(r for r in table if "depth of the ray tree" in r["paper_says"])
+    assert "mirror box" in depth["measured"] and "six spheres" in depth["measured"], depth
     for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
                   "need not be tested", "decision table", "faster than their tessellation (superellipsoids)",
                   "costs about as much as one with a polygon"):
@@ -311,6 +313,18 @@ def test_claims(results):
     counts = [sum(int(r[f"siblings_{k}"]) for k in range(5)) for r in octs]
     assert all(c == int(r["rays"]) for c, r in zip(counts, octs))
     assert (results / "claims_octants.png").exists()
+
+
+def test_depth_claim_grows_with_the_levels_in_the_mirror_box_only():
+    # Deterministic counts: in the closed box of mirrors nearly every ray reflects until
+    # max_depth, so the tests grow about as the tree's levels; on the six spheres most rays end
+    # at diffuse surfaces after one bounce.
+    cfg = dict(TINY["claims"], res_size=(24, 18), depths=[1, 3, 8])
+    got = {s: claims.depth_growth(cfg, s) for s in claims.DEPTH_SCENES}
+    box, six = got["mirror box, polygons"], got["six spheres, polygons"]
+    assert box["tests_exponent"] > 0.8 and six["tests_exponent"] < 0.5, (box, six)
+    assert all(box["rays"][a] < box["rays"][b] for a, b in ((1, 3), (3, 8)))
+    assert box["time"]["lo"] <= box["time"]["median"] <= box["time"]["hi"]
 
 
 def test_literal_octree_counts_children_as_full_as_their_parent():
@@ -384,6 +398,15 @@ def test_speedup_verdicts():
     assert claims.speedup_verdict(1.6, 1.5, lo=0.9, hi=1.9).startswith("not distinguishable")
     assert claims.speedup_verdict(6.5, 4.5, lo=6.0, hi=7.0).startswith("not distinguishable")
     assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9, sample_s=0.05).startswith("not measured long enough")
+
+
+def test_time_ratio_side_has_a_band_of_about_the_same():
+    assert claims.ratio_side(2.0, 1.6, 2.5) == "above"
+    assert claims.ratio_side(0.4, 0.3, 0.5) == "below"
+    # A median within 25 % of 1 is "about the same" whatever its spread: a ratio near 1 does
+    # not flip between "faster" and "not distinguishable" from run to run.
+    assert claims.ratio_side(1.16, 1.02, 1.42) == claims.ratio_side(0.9, 0.5, 1.05) == "same"
+    assert claims.ratio_side(1.32, 0.99, 1.64) == "nd"
 
 
 def test_claims_verdicts_are_the_same_in_two_runs(tmp_path):
