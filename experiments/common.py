@@ -185,10 +185,10 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
     (one number for all, or name -> seconds, 0 for a name left out) runs several times per
     round (as many as fit in 1.1 min_time, judged from the warm-up or from `first`, name ->
-    seconds of a call the caller already timed) and the round counts the mean; a round in
-    which some sample still fell short of its min_time sets more calls (for every fn whose
-    calls took less than 1.25 min_time) and is run again, until every counted sample lasts its
-    min_time (`.shortest`). The times are the process's CPU time (time.process_time: the work
+    seconds of a call the caller already timed) and the round counts the mean; a sample that
+    still falls short of its min_time sets more calls (1.25 min_time's worth) and is taken
+    again at once, in the same round, so that every counted sample lasts its min_time
+    (`.sample_s`, `.shortest`). The times are the process's CPU time (time.process_time: the work
     done, whatever else the shared machine runs; with one thread it is the wall time of an
     idle machine), and min_time is judged on it; with clock="wall", on the wall time (for
     libraries whose idle threads spin, as Embree's do). The wall-clock medians are in `.wall`."""
@@ -208,30 +208,25 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
     bar = progress(range(repeats), desc=desc, unit="round")
-    recalibrations, shortest = 0, {n: float("inf") for n in names}
-    while len(cpu[names[0]]) < repeats if names else False:
-        c_round, w_round = {}, {}
+    shortest = {n: float("inf") for n in names}
+    for _ in range(repeats):
         for n in names:
-            w0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(loops[n]):
-                fns[n]()
-            c_round[n] = time.process_time() - c0
-            w_round[n] = time.perf_counter() - w0
-        judged = c_round if clock == "cpu" else w_round
-        # A sample shorter than min_time (the first call was slower than the warm ones, or the
-        # load changed): more calls per sample for every fn near its limit, and the round is
-        # run again, so every counted sample lasts min_time (after 10 recalibrations, a safety
-        # net against a load that keeps changing, the round counts: `.shortest` tells).
-        if any(judged[n] < need[n] for n in names) and recalibrations < 10:
-            for n in names:
-                if judged[n] < 1.25 * need[n]:
-                    loops[n] = int(np.ceil(loops[n] * 1.25 * need[n] / max(judged[n], 1e-9)))
-            recalibrations += 1
-            continue
-        for n in names:
-            cpu[n].append(c_round[n] / loops[n])
-            wall[n].append(w_round[n] / loops[n])
-            shortest[n] = min(shortest[n], judged[n])
+            # A sample shorter than its min_time (the first call was slower than the warm
+            # ones, or the load changed): more calls, and this sample is taken again at once, so
+            # every counted sample lasts min_time (after 10 tries, a safety net against a load
+            # that keeps changing, it counts: `.sample_s` tells).
+            for attempt in range(10):
+                w0, c0 = time.perf_counter(), time.process_time()
+                for _ in range(loops[n]):
+                    fns[n]()
+                c, w = time.process_time() - c0, time.perf_counter() - w0
+                judged = c if clock == "cpu" else w
+                if judged >= need[n] or attempt == 9:
+                    break
+                loops[n] = int(np.ceil(loops[n] * 1.25 * need[n] / max(judged, 1e-9)))
+            cpu[n].append(c / loops[n])
+            wall[n].append(w / loops[n])
+            shortest[n] = min(shortest[n], judged)
         if hasattr(bar, "update"):
             bar.update(1)
     if hasattr(bar, "close"):
