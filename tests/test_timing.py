@@ -19,7 +19,7 @@ def busy(seconds):
 
 def test_every_counted_sample_lasts_min_time_even_when_the_warm_up_misleads():
     # The first call is slow (as a cold render is), the later ones fast: judged from the
-    # warm-up alone, one call per sample would be too short; the rounds recalibrate.
+    # warm-up alone, one call per sample would be too short; the short samples are taken again.
     calls = {"n": 0}
 
     def cold_then_fast():
