@@ -60,7 +60,7 @@ def sizes(quick: bool) -> dict:
                 n_brute=250 if quick else 2000,
                 # the mesh set: triangle counts, rays per set, rounds
                 mesh_sizes=(1_000, 10_000, 100_000) if quick else (1_000, 10_000, 100_000, 1_000_000),
-                mesh_rays=10_000 if quick else 100_000, mesh_repeats=5, mesh_min_time=0.0 if quick else 0.05)
+                mesh_rays=5_000 if quick else 100_000, mesh_repeats=5, mesh_min_time=0.0 if quick else 0.05)
 
 
 class isa_env:
