@@ -162,56 +162,71 @@ TIMING_NOTE = ("Times are CPU seconds of the process (time.process_time) of sing
 class Timings(dict):
     """name -> median seconds of CPU time of this process; `.wall` the wall-clock medians,
     `.loops` the calls per round, `.samples` name -> the CPU seconds of one call in each round
-    (in round order: sample i of every name comes from the same round)."""
+    (in round order: sample i of every name comes from the same round), `.wall_samples` the
+    same in wall time, `.sample_s` name -> its shortest counted sample (seconds of one round's
+    calls, on the clock that was calibrated), `.shortest` the shortest of all."""
     wall: dict
     loops: dict
     samples: dict
+    wall_samples: dict
+    sample_s: dict
+    shortest: float
+
+    def spread(self, name, wall: bool = False) -> dict:
+        """One name's time per call: the median and the spread (lowest and highest round)."""
+        v = np.asarray((self.wall_samples if wall else self.samples)[name])
+        return dict(median=float(np.median(v)), lo=float(v.min()), hi=float(v.max()), rounds=len(v))
 
 
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
-                        min_time: float = 0.0, first: dict | None = None) -> Timings:
+                        min_time: float | dict = 0.0, first: dict | None = None, clock: str = "cpu") -> Timings:
     """Median time of one call of each fn() in `fns` (name -> callable), measured side by side:
     after `warmup` untimed rounds, `repeats` rounds that each run every fn in turn, so a change
     of the machine's load hits all configurations alike. A fn faster than `min_time` seconds
-    runs several times per round (as many as fit in min_time, judged from the warm-up or from
-    `first`, name -> seconds of a call the caller already timed) and the round counts the mean;
-    a round in which some sample still fell short of min_time sets more calls and is run again.
-    The times are the process's CPU time (time.process_time: the work done, whatever else the
-    shared machine runs; with one thread it is the wall time of an idle machine); the
-    wall-clock medians are in `.wall`."""
+    (one number for all, or name -> seconds, 0 for a name left out) runs several times per
+    round (as many as fit in 1.1 min_time, judged from the warm-up or from `first`, name ->
+    seconds of a call the caller already timed) and the round counts the mean; a sample that
+    still falls short of its min_time sets more calls (1.25 min_time's worth) and is taken
+    again at once, in the same round, so that every counted sample lasts its min_time
+    (`.sample_s`, `.shortest`). The times are the process's CPU time (time.process_time: the work
+    done, whatever else the shared machine runs; with one thread it is the wall time of an
+    idle machine), and min_time is judged on it; with clock="wall", on the wall time (for
+    libraries whose idle threads spin, as Embree's do). The wall-clock medians are in `.wall`."""
+    if clock not in ("cpu", "wall"):
+        raise ValueError(f"clock must be 'cpu' or 'wall', got {clock!r}")
     names = list(fns)
+    need = {n: float(min_time.get(n, 0.0) if isinstance(min_time, dict) else min_time) for n in names}
+    now = time.process_time if clock == "cpu" else time.perf_counter
     first = dict(first or {})
     for _ in range(warmup):
         for n in names:
-            c0 = time.process_time()
+            c0 = now()
             fns[n]()
-            first.setdefault(n, time.process_time() - c0)
-    loops = {n: max(1, int(np.ceil(min_time / max(first.get(n, min_time), 1e-6)))) if min_time > 0 else 1
+            first.setdefault(n, now() - c0)
+    loops = {n: max(1, int(np.ceil(1.1 * need[n] / max(first.get(n, 1.1 * need[n]), 1e-6)))) if need[n] > 0 else 1
              for n in names}
     cpu = {n: [] for n in names}
     wall = {n: [] for n in names}
     bar = progress(range(repeats), desc=desc, unit="round")
-    recalibrations = 0
-    while len(cpu[names[0]]) < repeats if names else False:
-        c_round, w_round = {}, {}
+    shortest = {n: float("inf") for n in names}
+    for _ in range(repeats):
         for n in names:
-            w0, c0 = time.perf_counter(), time.process_time()
-            for _ in range(loops[n]):
-                fns[n]()
-            c_round[n] = time.process_time() - c0
-            w_round[n] = time.perf_counter() - w0
-        # A sample shorter than min_time (the first call was slower than the warm ones): more
-        # calls per sample, and the round is run again (at most twice), so every counted
-        # sample lasts min_time.
-        short = [n for n in names if min_time > 0 and c_round[n] < min_time]
-        if short and recalibrations < 2:
-            for n in short:
-                loops[n] = int(np.ceil(loops[n] * 1.25 * min_time / max(c_round[n], 1e-9)))
-            recalibrations += 1
-            continue
-        for n in names:
-            cpu[n].append(c_round[n] / loops[n])
-            wall[n].append(w_round[n] / loops[n])
+            # A sample shorter than its min_time (the first call was slower than the warm
+            # ones, or the load changed): more calls, and this sample is taken again at once, so
+            # every counted sample lasts min_time (after 10 tries, a safety net against a load
+            # that keeps changing, it counts: `.sample_s` tells).
+            for attempt in range(10):
+                w0, c0 = time.perf_counter(), time.process_time()
+                for _ in range(loops[n]):
+                    fns[n]()
+                c, w = time.process_time() - c0, time.perf_counter() - w0
+                judged = c if clock == "cpu" else w
+                if judged >= need[n] or attempt == 9:
+                    break
+                loops[n] = int(np.ceil(loops[n] * 1.25 * need[n] / max(judged, 1e-9)))
+            cpu[n].append(c / loops[n])
+            wall[n].append(w / loops[n])
+            shortest[n] = min(shortest[n], judged)
         if hasattr(bar, "update"):
             bar.update(1)
     if hasattr(bar, "close"):
@@ -220,7 +235,18 @@ def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str 
     out.wall = {n: float(np.median(v)) for n, v in wall.items()}
     out.loops = loops
     out.samples = cpu
+    out.wall_samples = wall
+    out.sample_s = shortest if repeats > 0 else {n: 0.0 for n in names}
+    out.shortest = min(out.sample_s.values(), default=0.0)
     return out
+
+
+def rate_spread(n: float, times: Timings, name, wall: bool = False) -> dict:
+    """n / time (a rate: rays per second and the like) from an interleaved measurement: the
+    median and the spread, the slowest round's rate (lo) and the fastest's (hi), with the
+    sample length (seconds of one round's calls) of this name."""
+    sp = times.spread(name, wall=wall)
+    return dict(median=n / sp["median"], lo=n / sp["hi"], hi=n / sp["lo"], sample_s=times.sample_s[name])
 
 
 # ---- rays ------------------------------------------------------------------------------------
@@ -578,10 +604,12 @@ def host() -> str:
 MIN_SAMPLE_S = 0.2      # no headline time from a sample shorter than this
 
 
-def round_ratios(times: Timings, num: str, den: str) -> dict:
+def round_ratios(times: Timings, num: str, den: str, wall: bool = False) -> dict:
     """The ratio times[num] / times[den] of an interleaved measurement, round by round (both
-    from the same round): its median, and its spread as the lowest and highest round."""
-    r = np.asarray(times.samples[num]) / np.maximum(np.asarray(times.samples[den]), 1e-12)
+    from the same round): its median, and its spread as the lowest and highest round (in wall
+    time with wall=True)."""
+    samples = times.wall_samples if wall else times.samples
+    r = np.asarray(samples[num]) / np.maximum(np.asarray(samples[den]), 1e-12)
     return dict(median=float(np.median(r)), lo=float(r.min()), hi=float(r.max()), rounds=len(r))
 
 

@@ -353,6 +353,8 @@ def test_claims(results):
         assert r["verdict"].startswith(("holds", "does not hold", "not distinguishable",
                                         "not measured long enough")), r
     said = " ".join(r["paper_says"] for r in table)
+    depth = next(r for r in table if "depth of the ray tree" in r["paper_says"])
+    assert "mirror box" in depth["measured"] and "six spheres" in depth["measured"], depth
     for words in ("1.5x", "4.5x", "54x", "three octants", "fewer objects", "proportional to the number",
                   "need not be tested", "decision table", "faster than their tessellation (superellipsoids)",
                   "costs about as much as one with a polygon"):
@@ -361,6 +363,18 @@ def test_claims(results):
     counts = [sum(int(r[f"siblings_{k}"]) for k in range(5)) for r in octs]
     assert all(c == int(r["rays"]) for c, r in zip(counts, octs))
     assert (results / "claims_octants.png").exists()
+
+
+def test_depth_claim_grows_with_the_levels_in_the_mirror_box_only():
+    # Deterministic counts: in the closed box of mirrors nearly every ray reflects until
+    # max_depth, so the tests grow about as the tree's levels; on the six spheres most rays end
+    # at diffuse surfaces after one bounce.
+    cfg = dict(TINY["claims"], res_size=(24, 18), depths=[1, 3, 8])
+    got = {s: claims.depth_growth(cfg, s) for s in claims.DEPTH_SCENES}
+    box, six = got["mirror box, polygons"], got["six spheres, polygons"]
+    assert box["tests_exponent"] > 0.8 and six["tests_exponent"] < 0.5, (box, six)
+    assert all(box["rays"][a] < box["rays"][b] for a, b in ((1, 3), (3, 8)))
+    assert box["time"]["lo"] <= box["time"]["median"] <= box["time"]["hi"]
 
 
 def test_literal_octree_counts_children_as_full_as_their_parent():
@@ -442,6 +456,15 @@ def test_speedup_verdicts():
     assert claims.speedup_verdict(1.6, 1.5, lo=1.2, hi=1.9, sample_s=0.05).startswith("not measured long enough")
 
 
+def test_time_ratio_side_has_a_band_of_about_the_same():
+    assert claims.ratio_side(2.0, 1.6, 2.5) == "above"
+    assert claims.ratio_side(0.4, 0.3, 0.5) == "below"
+    # A median within 25 % of 1 is "about the same" whatever its spread: a ratio near 1 does
+    # not flip between "faster" and "not distinguishable" from run to run.
+    assert claims.ratio_side(1.16, 1.02, 1.42) == claims.ratio_side(0.9, 0.5, 1.05) == "same"
+    assert claims.ratio_side(1.32, 0.99, 1.64) == "nd"
+
+
 def test_claims_verdicts_are_the_same_in_two_runs(tmp_path):
     # Everything claims reads, run twice from scratch at a small size: the verdict column must not
     # change (timings too short or too noisy to decide say so, the same way each time). The
@@ -475,8 +498,8 @@ def test_configurations_cover_the_registry_with_the_special_sweeps(monkeypatch):
 
 
 def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
-    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=1, n_brute=10, mesh_sizes=(300, 1000),
-                   mesh_rays=100, mesh_repeats=1)
+    bench_core.run(True, tmp_path, side=12, n_random=100, repeats=2, min_time=0.0, n_brute=10,
+                   mesh_sizes=(300, 1000), mesh_rays=100, mesh_repeats=1)
     rows = read_csv(tmp_path / "bench_core.csv")
     rates = section(rows, "Rays per second")
     want = {(k, a, p) for k in ("coherent", "random") for a in tr.accelerators() for p in ("float32", "float64")}
@@ -503,6 +526,12 @@ def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
                    for r in memory), memory
     assert (tmp_path / "bench_core_meshes.png").stat().st_size > 0
     assert_positive(rates, "Mrays_s", "bench_core")
+    # Every rate with its spread over the rounds; the headline's rows from samples >= 0.2 s.
+    for r in rates + mesh:
+        assert float(r["Mrays_s_lo"]) <= float(r["Mrays_s"]) <= float(r["Mrays_s_hi"]), r
+    head = [r for r in rates if (r["accel"], r["isa"], r["precision"]) in (("bvh", tr._core.isas()[-1], "float32"),
+                                                                          ("embree", "", "float32"))]
+    assert head and all(float(r["sample_s"]) >= common.MIN_SAMPLE_S for r in head), head
     assert_checked([r for r in rates if r["accel"] != "embree"], "disagreements_vs_brute", "bench_core")
     assert all(int(r["rays_timed"]) == 10 for r in rates if r["accel"] in ("brute", "quadrant"))
     builds = section(rows, "Build")
