@@ -356,15 +356,17 @@ static int32_t chunk_end(const bvh_builder *B, int64_t c) {
     return e < B->end ? (int32_t)e : B->end;
 }
 
-/* The records of chunks [c0, c1) from the scene's bounds, and their bounds. */
+/* The records of chunks [c0, c1) from the primitives' boxes (prim_bounds, here on the threads:
+ * the BVH's build is given no boxes), and their bounds. */
 static void chunk_init(void *ctx, int64_t c0, int64_t c1, int tid) {
     bvh_builder *B = ctx;
     for (int64_t c = c0; c < c1; c++) {
         fbox_empty(&B->chunk_box[c][0]); fbox_empty(&B->chunk_cb[c][0]);
         for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
-            const tr_box *pb = &B->s->bounds[i];
+            tr_box pb;
+            prim_bounds(B->s, i, &pb);
             bvh_ref *r = &B->refs[i];
-            for (int k = 0; k < 3; k++) { r->lo[k] = bvh_box_lo(pb->lo[k]); r->hi[k] = bvh_box_hi(pb->hi[k]); }
+            for (int k = 0; k < 3; k++) { r->lo[k] = bvh_box_lo(pb.lo[k]); r->hi[k] = bvh_box_hi(pb.hi[k]); }
             r->prim = i; r->pad = 0;
             ref_grow(&B->chunk_box[c][0], &B->chunk_cb[c][0], r);
         }

@@ -74,7 +74,8 @@ typedef struct tr_scene {
                                   scene has at most SCENE_GEOM_SEARCH geometries */
     real *data;                /* the analytic shapes' reals, one run per geometry */
     /* Per primitive, during builds only (tr_query.c's tr_accel_build makes them and frees them
-     * after; NULL in queries): the boxes the accelerators are built from. */
+     * after; NULL in queries and in the parallel `build_threads`, which call prim_bounds on
+     * their threads): the boxes the accelerators are built from. */
     const tr_box *bounds;
     tr_box world;
     tr_geom *geoms;

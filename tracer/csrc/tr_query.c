@@ -156,7 +156,8 @@ static const tr_accel *accel_table(int index) {
 }
 
 /* A build sees the scene with its primitives' boxes, made for it and freed after (the scene
- * does not keep them: tr_kernel.h). */
+ * does not keep them: tr_kernel.h). The parallel builds (build_threads: the BVH) make their
+ * records from prim_bounds on their threads and see no boxes. */
 tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *p, int nthreads,
                                  void **out, tr_build_stats *st, char *err) {
     *out = NULL;
@@ -164,11 +165,17 @@ tr_status TR_SUF(tr_accel_build)(const void *scene, int index, const tr_params *
     if (!h) return TR_ERR_NOMEM;
     h->acc = accel_table(index);
     tr_scene s = *(const tr_scene *)scene;        /* the scene with its boxes, for the build */
+    s.bounds = NULL;
+    if (h->acc->build_threads) {                  /* the BVH: its records from prim_bounds */
+        tr_status rc = h->acc->build_threads(&s, p, nthreads, &h->state, st, err);
+        if (rc != TR_OK) { free(h); return rc; }
+        *out = h;
+        return TR_OK;
+    }
     tr_box *bounds = scene_new_bounds(&s);
     if (!bounds) { free(h); return TR_ERR_NOMEM; }
     s.bounds = bounds;
-    tr_status rc = h->acc->build_threads ? h->acc->build_threads(&s, p, nthreads, &h->state, st, err)
-                                         : h->acc->build(&s, p, &h->state, st, err);
+    tr_status rc = h->acc->build(&s, p, &h->state, st, err);
     scene_free_bounds(&s, bounds);
     if (rc != TR_OK) { free(h); return rc; }
     /* The boxes live through the whole build: part of its peak. */
