@@ -285,6 +285,16 @@ def _status(key):
         return next(int(line.split()[1]) * 1024 for line in f if line.startswith(key + ":"))
 
 
+def _heap_trim():
+    """glibc's malloc_trim(0): freed heap pages go back to the system (elsewhere: nothing)."""
+    import ctypes
+    import ctypes.util
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def memory_child(mesh, n, engine, precision):
     """In a fresh process (python -c): the resident set growth over setting up one engine's
     scene and accelerator for the mesh, kept and peak, printed as JSON. The mesh arrays exist
@@ -294,6 +304,9 @@ def memory_child(mesh, n, engine, precision):
     V = np.concatenate([p[0] for p in parts])
     F = np.concatenate([p[1] + off for p, off in zip(parts, np.cumsum([0] + [len(p[0]) for p in parts[:-1]]))])
     V32, F32 = V.astype(np.float32), F.astype(np.int32)
+    # Memory freed while making the mesh (an OBJ's parse) goes back first, not during the
+    # build, where it would count as negative growth (the obj_file row once said -51 B/tri).
+    _heap_trim()
     before = _status("VmRSS")
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")
