@@ -178,6 +178,17 @@ class Timings(dict):
         return dict(median=float(np.median(v)), lo=float(v.min()), hi=float(v.max()), rounds=len(v))
 
 
+def first_render(render):
+    """render(stats) called once and timed in CPU seconds: (its result, the seconds, the stats).
+    The same `render`, called with no arguments, is then the function interleaved_medians
+    times, with these seconds as its `first` sample, so the first and the timed renders cannot
+    differ."""
+    stats = {}
+    c0 = time.process_time()
+    out = render(stats)
+    return out, time.process_time() - c0, stats
+
+
 def interleaved_medians(fns: dict, repeats: int = 3, warmup: int = 1, desc: str = "timing",
                         min_time: float | dict = 0.0, first: dict | None = None, clock: str = "cpu") -> Timings:
     """Median time of one call of each fn() in `fns` (name -> callable), measured side by side:

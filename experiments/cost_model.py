@@ -27,14 +27,13 @@ One task per scene (common.run_tasks): every accelerator at every size, interlea
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
                      round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane,
                      write_results)
@@ -104,18 +103,16 @@ def scene_task(cfg, name):
         agree = check.label(accel, **p)
         for w, h in sizes:
             key = f"{accel} {w}x{h}"
-            stats = {}
-            c0 = time.process_time()
-            tr.render(scene, camera, w, h, max_depth=cfg["max_depth"], accel=accel, stats=stats,
-                      threads=TIMING_THREADS, progress=False, **p)
-            first[key] = 0.8 * (time.process_time() - c0)   # slack: a warm call is faster than this cold one
+            fns[key] = (lambda stats=None, a=accel, w=w, h=h, p=p: tr.render(
+                scene, camera, w, h, max_depth=cfg["max_depth"], accel=a, stats=stats,
+                threads=TIMING_THREADS, progress=False, **p))
+            _, cold_s, stats = first_render(fns[key])
+            first[key] = 0.8 * cold_s           # slack: a warm call is faster than this cold one
             rc = ray_columns(stats)
             meta[key] = dict(scene=name, kind=kind, primitives=primitive_count(scene), accel=accel,
                              plane=p.get("plane", ""), size=f"{w}x{h}", rays=rc["rays"],
                              tests=int(stats["prims_tested"]), nodes=int(stats["nodes_visited"]),
                              hit_disagreements=agree)
-            fns[key] = (lambda a=accel, w=w, h=h, p=p: tr.render(scene, camera, w, h, max_depth=cfg["max_depth"],
-                                                               accel=a, threads=TIMING_THREADS, progress=False, **p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=name, min_time=cfg["min_time"],
                                 first=first)
     rows = []

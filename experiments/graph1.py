@@ -19,7 +19,7 @@ import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_polygon_scene,
                      primitive_count, pyplot, ray_columns, round_ratios,
                      run_tasks, save_figure, short_sample_caveat, subset,
@@ -60,12 +60,9 @@ def level_task(cfg, scene_name, level):
     for accel in ACCELS:
         p = params[accel] = with_plane(accel, {}, camera)
         scene.build(accel, **p)
-        stats = {}
-        c0 = time.process_time()
-        images[accel] = _render(scene, camera, size, cfg, accel, p, stats)
-        first[accel] = time.process_time() - c0
+        fns[accel] = (lambda stats=None, a=accel, p=p: _render(scene, camera, size, cfg, a, p, stats))
+        images[accel], first[accel], stats = first_render(fns[accel])
         counters[accel] = dict(ray_columns(stats), tests=int(stats["prims_tested"]))
-        fns[accel] = (lambda a=accel, p=p: _render(scene, camera, size, cfg, a, p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=f"{scene_name}, {level}",
                                 min_time=cfg["min_time"], first=first)
     rows = []

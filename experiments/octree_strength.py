@@ -20,14 +20,13 @@ setting for the ratio.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_polygon_scene,
                      primitive_count, pyplot, ray_columns, round_ratios,
                      run_tasks, save_figure, short_sample_caveat, subset,
@@ -69,14 +68,11 @@ def sweep_task(cfg, scene_name, max_depth):
     fns, first, counters, images, meta = {}, {}, {}, {}, {}
     for key, (accel, p) in configs.items():
         build = scene.build(accel, **p)
-        stats = {}
-        c0 = time.process_time()
-        images[key] = _render(scene, camera, cfg, accel, p, stats)
-        first[key] = time.process_time() - c0
+        fns[key] = (lambda stats=None, a=accel, p=p: _render(scene, camera, cfg, a, p, stats))
+        images[key], first[key], stats = first_render(fns[key])
         counters[key] = dict(ray_columns(stats), tests=int(stats.get("prims_tested", 0)))
         meta[key] = dict(build_s=build["time"], leaves=int(build.get("leaves", 0)),
                          hit_disagreements=check.label(accel, **p))
-        fns[key] = (lambda a=accel, p=p: _render(scene, camera, cfg, a, p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=f"{scene_name}, depth {max_depth}",
                                 min_time=cfg["min_time"], first=first)
     b = counters["brute"]
@@ -133,12 +129,9 @@ def ratio_task(cfg, max_objects, max_depth, why):
     fns, first, tests, images = {}, {}, {}, {}
     for key, (scene, accel, q) in runs.items():
         scene.build(accel, **q)
-        stats = {}
-        c0 = time.process_time()
-        images[key] = _render(scene, camera, cfg, accel, q, stats)
-        first[key] = time.process_time() - c0
+        fns[key] = (lambda stats=None, s=scene, a=accel, q=q: _render(s, camera, cfg, a, q, stats))
+        images[key], first[key], stats = first_render(fns[key])
         tests[key] = int(stats.get("prims_tested", 0))
-        fns[key] = (lambda s=scene, a=accel, q=q: _render(s, camera, cfg, a, q))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=f"ratio {max_objects}/{max_depth}",
                                 min_time=cfg["min_time"], first=first)
     ratio = round_ratios(times, "polygons/octree", "analytic/brute")

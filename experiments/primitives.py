@@ -19,7 +19,7 @@ import numpy as np
 import tracer as tr
 from tracer.imageio import write_image
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, interleaved_medians,
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, interleaved_medians,
                      log_axes, plot_pareto_series, primitive_count, progress, project, pyplot, ray_columns,
                      read_results_csv, reference_renderer, round_ratios, six_spheres, subset, whitted_rays,
                      with_plane, write_results, save_figure)
@@ -53,14 +53,10 @@ def timing_table(cfg):
             p = with_plane(accel, {}, camera)     # the quadrant scheme: the plane facing the camera
             disagree = check.label(accel, **p)
             build = scene.build(accel, **p)
-            stats = {}
-            c0 = time.process_time()
-            images[key] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
-                                    threads=TIMING_THREADS, progress=False, **p)
-            first[key] = time.process_time() - c0
-            fns[key] = (lambda s=scene, c=camera, a=accel, p=p:
-                        tr.render(s, c, w, h, max_depth=depth, accel=a, threads=TIMING_THREADS,
-                                  progress=False, **p))
+            fns[key] = (lambda stats=None, s=scene, c=camera, a=accel, p=p:
+                        tr.render(s, c, w, h, max_depth=depth, accel=a, stats=stats,
+                                  threads=TIMING_THREADS, progress=False, **p))
+            images[key], first[key], stats = first_render(fns[key])
             rc = ray_columns(stats)
             rows.append(dict(primitive=kind, accel=accel, plane=p.get("plane", ""),
                              primitives=primitive_count(scene),

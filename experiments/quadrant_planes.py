@@ -13,14 +13,13 @@ One task per scene (common.run_tasks): brute force and the four planes rendered 
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 import tracer as tr
 
-from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, host,
+from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, paper_polygon_scene, primitive_count,
                      pyplot, quadrant_plane, ray_columns, round_ratios,
                      run_tasks, save_figure, screen_params,
@@ -53,18 +52,15 @@ def scene_task(cfg, scene_name):
     fns, first, counters, images, meta = {}, {}, {}, {}, {}
     for key, (accel, p) in runs.items():
         build = scene.build(accel, **p)
-        stats = {}
-        c0 = time.process_time()
-        images[key] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
-                                threads=TIMING_THREADS, progress=False, **p)
-        first[key] = time.process_time() - c0
+        fns[key] = (lambda stats=None, a=accel, p=p: tr.render(
+            scene, camera, w, h, max_depth=depth, accel=a, stats=stats, threads=TIMING_THREADS,
+            progress=False, **p))
+        images[key], first[key], stats = first_render(fns[key])
         counters[key] = dict(ray_columns(stats), tests=int(stats.get("prims_tested", 0)))
         hp = scene.intersect(O[primary], D[primary], accel=accel, stats=True, **p)
         meta[key] = dict(refs=int(build.get("refs", 0)), hit_disagreements=check.label(accel, **p),
                          primary_tests_per_ray=float(np.mean(hp.prims_tested)),
                          primary_cells_per_ray=float(np.mean(hp.cells_visited)))
-        fns[key] = (lambda a=accel, p=p: tr.render(scene, camera, w, h, max_depth=depth, accel=a,
-                                                   threads=TIMING_THREADS, progress=False, **p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=scene_name,
                                 min_time=cfg["min_time"], first=first)
     rule = quadrant_plane(camera)

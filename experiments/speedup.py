@@ -19,14 +19,13 @@ force and the quadrant scheme, whose cost grows with N, are timed on a subset of
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 import tracer as tr
 
-from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, config_label, configurations,
+from .common import (TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, config_label, configurations,
                      describe_scene, host, interleaved_medians, paper_scene, primitive_count, progress,
                      pyplot, quadrant_plane, ray_columns, run_tasks, save_figure, special, subset,
                      whitted_rays, with_plane, write_results, wrong_pixels)
@@ -86,14 +85,11 @@ def timing_task(cfg, configs):
         p = with_plane(accel, params, camera)
         name = config_label(accel, params)
         scene.build(accel, **p)                  # built before, so that no timing includes it
-        stats = {}
-        c0 = time.process_time()
-        images[name] = tr.render(scene, camera, w, h, max_depth=depth, accel=accel, stats=stats,
-                                 threads=TIMING_THREADS, progress=False, **p)
-        first[name] = time.process_time() - c0
+        fns[name] = (lambda stats=None, a=accel, p=p: tr.render(
+            scene, camera, w, h, max_depth=depth, accel=a, stats=stats, threads=TIMING_THREADS,
+            progress=False, **p))
+        images[name], first[name], stats = first_render(fns[name])
         counters[name] = ray_columns(stats)
-        fns[name] = (lambda a=accel, p=p: tr.render(scene, camera, w, h, max_depth=depth, accel=a,
-                                                    threads=TIMING_THREADS, progress=False, **p))
     times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc="speedup: timing",
                                 min_time=cfg["min_time"], first=first)
     return dict(cpu=dict(times), wall=times.wall, loops=times.loops, samples=times.samples, images=images,
