@@ -605,6 +605,11 @@ def run_tasks(ex, tasks: list, desc: str = "tasks") -> list:
     return out
 
 
+def run_task_rows(ex, tasks: list, desc: str = "tasks") -> list:
+    """run_tasks for tasks that each return a list of rows: all the rows, in task order."""
+    return [row for rows in run_tasks(ex, tasks, desc) for row in rows]
+
+
 def host() -> str:
     """The machine a task ran on (timing rows name it)."""
     import socket

@@ -35,7 +35,7 @@ import tracer as tr
 
 from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
-                     round_ratios, run_tasks, save_figure, six_spheres, subset, whitted_rays, with_plane,
+                     round_ratios, run_task_rows, save_figure, six_spheres, subset, whitted_rays, with_plane,
                      write_results)
 
 NAME = "cost_model"
@@ -302,7 +302,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         raise ValueError(f"scenes: unknown scene(s) {', '.join(map(repr, unknown))}; valid: {', '.join(SCENES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = [r for part in run_tasks(ex, [(scene_task, (cfg, s)) for s in cfg["scenes"]], desc=NAME) for r in part]
+    rows = run_task_rows(ex, [(scene_task, (cfg, s)) for s in cfg["scenes"]], desc=NAME)
     models = fit(rows)
     sp = speedups(rows)
     plot(rows, out_dir / f"{NAME}.png")

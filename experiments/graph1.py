@@ -22,7 +22,7 @@ import tracer as tr
 from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_polygon_scene,
                      primitive_count, pyplot, ray_columns, round_ratios,
-                     run_tasks, save_figure, short_sample_caveat, subset,
+                     run_task_rows, save_figure, short_sample_caveat, subset,
                      whitted_rays, with_plane, write_results, wrong_pixels)
 
 NAME = "graph1"
@@ -108,7 +108,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(level_task, (cfg, s, n)) for s in SCENES for n in cfg["levels"]]
-    rows = [r for part in run_tasks(ex, tasks, desc=NAME) for r in part]
+    rows = run_task_rows(ex, tasks, desc=NAME)
     plot(rows, out_dir / f"{NAME}.png")
     parts = []
     for scene in SCENES:

@@ -29,7 +29,7 @@ import tracer as tr
 from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, log_axes, paper_polygon_scene,
                      primitive_count, pyplot, ray_columns, round_ratios,
-                     run_tasks, save_figure, short_sample_caveat, subset,
+                     run_task_rows, run_tasks, save_figure, short_sample_caveat, subset,
                      whitted_rays, write_results, wrong_pixels)
 
 NAME = "octree_strength"
@@ -204,7 +204,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(sweep_task, (cfg, s, d)) for s in SCENES for d in cfg["max_depths"]]
-    rows = [r for part in run_tasks(ex, tasks, desc="octree_strength: sweep") for r in part]
+    rows = run_task_rows(ex, tasks, desc="octree_strength: sweep")
     mark(rows)
     settings = [(m, d, "near 4.5x: " + "; ".join(f"{r['scene']} in {r['near_4_5x']}" for r in rows
                                                  if (r["max_objects"], r["max_depth"]) == (m, d) and r["near_4_5x"]))

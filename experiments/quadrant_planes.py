@@ -22,7 +22,7 @@ import tracer as tr
 from .common import (MIN_SAMPLE_S, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
                      interleaved_medians, paper_polygon_scene, primitive_count,
                      pyplot, quadrant_plane, ray_columns, round_ratios,
-                     run_tasks, save_figure, screen_params,
+                     run_task_rows, save_figure, screen_params,
                      short_sample_caveat, subset, whitted_rays, write_results,
                      wrong_pixels)
 
@@ -112,7 +112,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     cfg = config(quick, QUICK, FULL, overrides)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = [r for part in run_tasks(ex, [(scene_task, (cfg, s)) for s in SCENES], desc=NAME) for r in part]
+    rows = run_task_rows(ex, [(scene_task, (cfg, s)) for s in SCENES], desc=NAME)
     plot(rows, out_dir / f"{NAME}.png")
     parts = []
     for scene in SCENES:
