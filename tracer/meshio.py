@@ -175,14 +175,14 @@ def _obj_by_blocks(path):
                 break
             vl = [line[2:] for line in lines if line.startswith("v ")]
             fl = [line[2:] for line in lines if line.startswith("f ")]
-            text = "".join(vl) + "".join(fl)
-            if "\t" in text or "#" in text or "-" in "".join(fl):
+            vtext, ftext = "".join(vl), "".join(fl)   # every line but a file's last ends in \n
+            if "\t" in vtext + ftext or "#" in vtext + ftext or "-" in ftext:
                 return None
             try:
-                v = np.array(" ".join(vl).split(), dtype=np.float64)
+                v = np.array(vtext.split(), dtype=np.float64)
                 n = np.fromiter(map(len, map(str.split, fl)), np.int64, len(fl))
-                refs = " ".join(fl).split()
-                if "/" in text:                   # i/t, i//n, i/t/n: the vertex index i
+                refs = ftext.split()
+                if "/" in ftext:                  # i/t, i//n, i/t/n: the vertex index i
                     refs = [ref.partition("/")[0] for ref in refs]
                 flat = np.array(refs, dtype=np.int64)
             except (ValueError, OverflowError):
