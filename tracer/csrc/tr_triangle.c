@@ -47,7 +47,10 @@ static inline int triangle_edges(const real *A, const real *B, const real *C, co
         *W = (real)((double)Bx * Ay - (double)By * Ax);
     }
 #endif
-    return !((*U < 0 || *V < 0 || *W < 0) && (*U > 0 || *V > 0 || *W > 0));
+    /* Bitwise, not short-circuit: the signs are data, and six dependent branches on them
+     * mispredict by the scene (a closed mesh's far faces) where one branch on the result does not. */
+    const int neg = (*U < 0) | (*V < 0) | (*W < 0), pos = (*U > 0) | (*V > 0) | (*W > 0);
+    return !(neg & pos);
 }
 
 TR_HOT int triangle_intersect(const real *v, const tr_ray *r, tr_hit *h, int32_t prim) {
