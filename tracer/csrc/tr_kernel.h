@@ -70,8 +70,9 @@ typedef struct {
 
 typedef struct tr_scene {
     int32_t nprims, ngeoms;
-    int32_t *geom;             /* per primitive: geometry id; NULL (found by search) if the
-                                  scene has at most SCENE_GEOM_SEARCH geometries */
+    uint8_t *geom8;            /* per primitive: geometry id, in scenes of 2..256 geometries */
+    int32_t *geom;             /* per primitive: geometry id, in scenes of more; both NULL in a
+                                  scene of one geometry */
     real *data;                /* the analytic shapes' reals, one run per geometry */
     /* Per primitive, during builds only (tr_query.c's tr_accel_build makes them and frees them
      * after; NULL in queries and in the parallel `build_threads`, which call prim_bounds on
@@ -81,17 +82,15 @@ typedef struct tr_scene {
     tr_geom *geoms;
 } tr_scene;
 
-/* The id of the geometry primitive i belongs to: the last one whose prim0 <= i (geometries
- * of no primitives share their successor's prim0, and lose the search to it). */
-#define SCENE_GEOM_SEARCH 8
+/* The id of the geometry primitive i belongs to. A table, not a search over the geometries'
+ * prim0: the search cost every primitive test of a scene of a few geometries about 45
+ * instructions and mispredicted branches, which made a triangle's cost depend on the scene
+ * (issue 13: six spheres' triangles cost 1.6x the paper scene's). One byte per primitive
+ * where the ids fit in one. */
+#define SCENE_GEOM8_MAX 256
 static inline int32_t scene_geom_of(const tr_scene *s, int32_t i) {
-    if (s->geom) return s->geom[i];
-    int32_t lo = 0, hi = s->ngeoms - 1;
-    while (lo < hi) {
-        const int32_t mid = (lo + hi + 1) / 2;
-        if (s->geoms[mid].prim0 <= i) lo = mid; else hi = mid - 1;
-    }
-    return lo;
+    if (s->geom8) return s->geom8[i];
+    return s->geom ? s->geom[i] : 0;
 }
 
 /* Vertices of triangle f of mesh g, rounded to `real`, into v[9] (v0, v1, v2). A triangle that

@@ -7,16 +7,16 @@
  * Meshes are not copied: the scene points at the description's vertex, face and normal arrays
  * (the Python scene's, read-only and kept alive by the capsule) and rounds a triangle's
  * vertices to `real` where it is read (scene_triangle, tr_kernel.h). What it owns per
- * triangle is one bit (is the triangle degenerate in `real`), and in scenes of more than
- * SCENE_GEOM_SEARCH geometries its geometry id (4 bytes). Analytic shapes keep their reals in
- * `data`. */
+ * triangle is one bit (is the triangle degenerate in `real`), and in scenes of more than one
+ * geometry its geometry id (1 byte up to SCENE_GEOM8_MAX geometries, 4 beyond). Analytic
+ * shapes keep their reals in `data`. */
 
 void TR_SUF(tr_scene_free)(void *ptr) {
     tr_scene *s = ptr;
     if (!s) return;
     if (s->geoms)
         for (int g = 0; g < s->ngeoms; g++) free(s->geoms[g].flat);
-    free(s->geoms); free(s->geom); free(s->data);
+    free(s->geoms); free(s->geom8); free(s->geom); free(s->data);
     free(s);
 }
 
@@ -59,8 +59,10 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
     s->nprims = (int32_t)nprims;
     s->ngeoms = desc->ngeoms;
     s->geoms = calloc(desc->ngeoms > 0 ? (size_t)desc->ngeoms : 1, sizeof *s->geoms);
-    if (desc->ngeoms > SCENE_GEOM_SEARCH && !(s->geom = malloc((nprims ? nprims : 1) * sizeof *s->geom)))
-        goto nomem;
+    const size_t np = nprims ? (size_t)nprims : 1;
+    if (desc->ngeoms > SCENE_GEOM8_MAX) {
+        if (!(s->geom = malloc(np * sizeof *s->geom))) goto nomem;
+    } else if (desc->ngeoms > 1 && !(s->geom8 = malloc(np))) goto nomem;
     s->data = malloc((nreals ? nreals : 1) * sizeof *s->data);
     if (!s->geoms || !s->data) goto nomem;
 
@@ -73,7 +75,8 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
         G->prim0 = (int32_t)prim;
         G->nprims = (int32_t)geom_nprims(gd);
         for (int32_t i = 0; i < G->nprims; i++, prim++)
-            if (s->geom) s->geom[prim] = g;
+            if (s->geom8) s->geom8[prim] = (uint8_t)g;
+            else if (s->geom) s->geom[prim] = g;
         if (gd->kind == TR_GEOM_MESH) {
             G->nverts = (int32_t)gd->nverts;
             G->verts = gd->verts;
