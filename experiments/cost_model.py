@@ -42,6 +42,10 @@ NAME = "cost_model"
 KINDS = ("triangle", "sphere", "superellipsoid")
 ACCELS = ("brute", "octree", "bvh", "grid", "quadrant")
 TARGET = 0.10       # held-out prediction error the model should stay under
+# The accelerators whose leaves test one primitive at a time through the same prim_intersect as
+# brute force (plus a mailbox): a test costs them at least brute force's b_kind. (The BVH tests
+# triangles four or eight to a SIMD leaf, so its b_triangle may be lower.)
+SCALAR_TESTS = ("octree", "grid", "quadrant")
 
 
 def _random_shapes(kind: str, n: int):
@@ -59,20 +63,24 @@ def _random_shapes(kind: str, n: int):
     return scene, tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
 
 
-# name -> (kind, builder, scale of the image sides: 0.5 where brute force is slow)
+# name -> (kind, builder). Every scene is rendered at the same sizes: the octree's cost per
+# node falls with the image size (coherent neighbouring rays: 35 -> 24 ns from 48x36 to 192x144
+# on the paper scene, which no counter records), so scenes fitted at one size predicted another
+# scene's renders at a larger one 23 % high (the 400-polygon scenes had been rendered at half
+# the sides).
 SCENES = {
-    "paper scene, 50 triangles a shape": ("triangle", lambda: paper_scene(50)[:2], 1.0),
-    "six spheres, 100 polygons each": ("triangle", lambda: six_spheres(100)[:2], 1.0),
-    "six spheres, 400 polygons each": ("triangle", lambda: six_spheres(400)[:2], 0.5),
-    "paper scene, 400 triangles a shape": ("triangle", lambda: paper_scene(400)[:2], 0.5),
-    "30 spheres": ("sphere", lambda: _random_shapes("sphere", 30), 1.0),
-    "100 spheres": ("sphere", lambda: _random_shapes("sphere", 100), 1.0),
-    "300 spheres": ("sphere", lambda: _random_shapes("sphere", 300), 1.0),
-    "1000 spheres": ("sphere", lambda: _random_shapes("sphere", 1000), 1.0),
-    "20 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 20), 1.0),
-    "50 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 50), 1.0),
-    "100 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 100), 1.0),
-    "200 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 200), 0.5),
+    "paper scene, 50 triangles a shape": ("triangle", lambda: paper_scene(50)[:2]),
+    "six spheres, 100 polygons each": ("triangle", lambda: six_spheres(100)[:2]),
+    "six spheres, 400 polygons each": ("triangle", lambda: six_spheres(400)[:2]),
+    "paper scene, 400 triangles a shape": ("triangle", lambda: paper_scene(400)[:2]),
+    "30 spheres": ("sphere", lambda: _random_shapes("sphere", 30)),
+    "100 spheres": ("sphere", lambda: _random_shapes("sphere", 100)),
+    "300 spheres": ("sphere", lambda: _random_shapes("sphere", 300)),
+    "1000 spheres": ("sphere", lambda: _random_shapes("sphere", 1000)),
+    "20 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 20)),
+    "50 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 50)),
+    "100 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 100)),
+    "200 superellipsoids": ("superellipsoid", lambda: _random_shapes("superellipsoid", 200)),
 }
 QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 100 polygons each",
                      "six spheres, 400 polygons each", "30 spheres", "100 spheres", "300 spheres",
@@ -82,18 +90,12 @@ FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_dep
             min_time=1.1 * MIN_SAMPLE_S, check_rays=1000)     # 1.1: a quiet round's sample stays over 0.2 s
 
 
-def scene_sizes(cfg, name):
-    """The image sizes of a scene: cfg["sizes"] scaled by the scene's factor."""
-    scale = SCENES[name][2]
-    return [(max(1, round(w * scale)), max(1, round(h * scale))) for w, h in cfg["sizes"]]
-
-
 def scene_task(cfg, name):
     """Every accelerator at every size on one scene: counters, the check against brute force,
     and interleaved timed renders. One row per (accelerator, size)."""
-    kind, make, _ = SCENES[name]
+    kind, make = SCENES[name]
     scene, camera = make()
-    sizes = scene_sizes(cfg, name)
+    sizes = cfg["sizes"]
     O, D, _ = whitted_rays(scene, camera, *sizes[-1])
     check = BruteCheck(scene, *(a[subset(len(O), cfg["check_rays"], seed=1)] for a in (O, D)))
     fns, first, meta = {}, {}, {}
@@ -159,9 +161,12 @@ def fit(rows):
     """Per accelerator: the coefficients fitted on the rows of the scenes not held out (NNLS on
     relative errors of render_min_s), and every row's prediction and error. Brute force is
     fitted first: an accelerator's cost per ray is at least brute force's (the camera ray and
-    the shading are the same code; an accelerator adds its own set-up of a ray)."""
+    the shading are the same code; an accelerator adds its own set-up of a ray), and so is a
+    test of the SCALAR_TESTS accelerators (the same test; without the bound the fit traded the
+    octree's tests, which correlate with its nodes, for nodes: 1 ns a triangle test, 24 % off on
+    a held-out scene)."""
     held_scenes = held_out_scenes(rows)
-    models, a_brute = {}, 0.0
+    models, brute = {}, np.zeros(len(COEFFICIENTS))
     for accel in ACCELS:
         rs = [r for r in rows if r["accel"] == accel]
         for r in rs:
@@ -170,10 +175,12 @@ def fit(rows):
         X = np.array([features(r, accel) for r in train])
         t = np.array([r["render_min_s"] for r in train])
         low = np.zeros(X.shape[1])
-        low[1] = a_brute
+        low[1] = brute[1]
+        if accel in SCALAR_TESTS:
+            low[2:2 + len(KINDS)] = brute[2:2 + len(KINDS)]
         beta = _nnls_relative(X, t, low)
         if accel == "brute":
-            a_brute = beta[1]
+            brute[:len(beta)] = beta
         for r in rs:
             r["predicted_s"] = float(features(r, accel) @ beta)
             r["error"] = r["predicted_s"] / r["render_min_s"] - 1
@@ -321,15 +328,17 @@ started for every band of 16 rows). `a` also carries the shading of a ray, `c` t
 a node. Each scene has primitives of one kind only. Fitted by non-negative least squares on
 the relative error, on the scenes not held out; brute force first, and an accelerator's `a` is
 at least brute force's (the camera ray and the shading are the same code; an accelerator adds
-its own set-up of a ray). Held out, with all their sizes: of each kind,
+its own set-up of a ray), and so is the cost of a test for the accelerators that test one
+primitive at a time through brute force's test ({', '.join(SCALAR_TESTS)}). Held out, with all their sizes: of each kind,
 the scenes whose primitive count lies between two fitted ones ({'; '.join(held) or 'none'}).
 The model is fitted on, and its error measured against, `render_min_s`: the quietest of the
 interleaved rounds. On this shared machine another job's load slows a round, in CPU time too
 (the cores and caches are shared), and never speeds one up; the median (`render_s`) and the
 slowest round (`render_max_s`) are beside it.
 
-Scenes: {', '.join(cfg['scenes'])}; sizes {', '.join(f'{w}x{h}' for w, h in cfg['sizes'])} (halved for the scenes where
-brute force is slow); Whitted to depth {cfg['max_depth']}; the quadrant scheme on the plane facing the camera.
+Scenes: {', '.join(cfg['scenes'])}; sizes {', '.join(f'{w}x{h}' for w, h in cfg['sizes'])}, the same for every scene
+(the octree's cost per node falls with the image size, as neighbouring rays grow coherent, and
+no counter records that); Whitted to depth {cfg['max_depth']}; the quadrant scheme on the plane facing the camera.
 {TIMING_NOTE} {cfg['repeats']} interleaved rounds (`sample_s` the quietest timed sample, at least
 {cfg['min_time']} s when the calibration held). Every accelerator's hits were checked against brute
 force on {cfg['check_rays']} rays of the largest render (`hit_disagreements`).

@@ -237,9 +237,7 @@ def test_cost_model(tmp_path):
     assert (tmp_path / "cost_model_breakdown.png").stat().st_size > 1000
 
 
-def test_cost_model_scales_the_slow_scenes_and_rejects_unknown_ones(tmp_path):
-    assert cost_model.scene_sizes(dict(sizes=[(48, 36), (96, 72)]), "six spheres, 400 polygons each") == [(24, 18),
-                                                                                                         (48, 36)]
+def test_cost_model_rejects_unknown_scenes(tmp_path):
     with pytest.raises(ValueError, match="scenes: unknown scene.*'no such scene'"):
         cost_model.run(True, tmp_path, scenes=["30 spheres", "no such scene"])
 
@@ -276,6 +274,20 @@ def test_cost_model_fit_recovers_known_costs():
         assert m["a_ns_per_ray"] == pytest.approx(500 if accel == "brute" else 700, rel=1e-6), m
         assert m["d_us_per_render"] == pytest.approx(200, rel=1e-6), m
         assert m["held_out_error_max"] < 1e-9, m
+
+
+def test_cost_model_scalar_tests_cost_at_least_brute_force():
+    # Renders whose tests cost the octree and the BVH nothing: the octree tests through brute
+    # force's prim_intersect, so its b_kind stays at brute force's; the BVH's may go lower.
+    rows = _synthetic_rows(np.random.default_rng(4))
+    for r in rows:
+        if r["accel"] in ("octree", "bvh"):
+            r["render_min_s"] = 200e-6 + 700e-9 * r["rays"] + 5e-9 * r["nodes"]
+    models = cost_model.fit(rows)
+    assert "octree" in cost_model.SCALAR_TESTS and "bvh" not in cost_model.SCALAR_TESTS
+    for k in cost_model.KINDS:
+        assert models["octree"][f"b_ns_per_{k}_test"] == pytest.approx(models["brute"][f"b_ns_per_{k}_test"])
+        assert models["bvh"][f"b_ns_per_{k}_test"] < 0.5 * models["brute"][f"b_ns_per_{k}_test"]
 
 
 def test_cost_model_lower_bounds_hold():
