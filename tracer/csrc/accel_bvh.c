@@ -60,6 +60,8 @@ typedef struct {
     size_t node_bytes;
     int32_t *idx;          /* primitive indices in leaf order (build only) */
     unsigned char *prims;  /* the packed leaves, in node order (tr_prims.c) */
+    int prefetch;          /* one ray at a time prefetches the children it will visit: the
+                              tree (nodes and leaves) takes at least BVH_PREFETCH_BYTES */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
@@ -69,6 +71,12 @@ typedef struct {
 #define BVH_MAX_BINS 64
 #define BVH_CHUNK 8192     /* primitives per chunk of a parallel pass */
 #define BVH_TASK (1 << 16) /* nodes of fewer primitives are built as one task each */
+/* A smaller tree stays in the L2 and L3 caches, where the prefetches' instructions and their
+ * mispredicted loop over the hit lanes (4 of a random ray's 9 mispredictions on a 1k-triangle
+ * sphere, by cachegrind) cost more than they save: without them, one ray after another was
+ * 1-8 % faster up to 100k triangles (5.5 MiB) and the same at 1M (54 MiB; AMD Zen 5, 2 MiB L2,
+ * coherent and random rays, in-process A/B). */
+#define BVH_PREFETCH_BYTES (16.0 * 1024 * 1024)
 
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
@@ -799,6 +807,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     tr_parallel_for(b->nnodes, 256, nthreads, 0, pack_range, &P, NULL);
     free(node_at);
     free(b->idx); b->idx = NULL;
+    b->prefetch = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_PREFETCH_BYTES;
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);

@@ -191,7 +191,8 @@ static void VL_FN(bvh_intersect_one)(const bvh *b, const tr_ray *rays, int n, tr
                 nodes_j++;
                 real te[VL_W];
                 int mask = VL_FN(bvh_wide_hit)(w, &wr, h->t, te);
-                for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
+                if (b->prefetch)
+                    for (int m = mask; m; m &= m - 1) VL_FN(prefetch_ref)(b, w->child[lowest_lane(m)]);
                 if (mask) {
                     const int i0 = lowest_lane(mask);
                     const int rest = mask & (mask - 1);
