@@ -369,15 +369,21 @@ static int32_t chunk_end(const bvh_builder *B, int64_t c) {
 static void chunk_init(void *ctx, int64_t c0, int64_t c1, int tid) {
     bvh_builder *B = ctx;
     for (int64_t c = c0; c < c1; c++) {
-        fbox_empty(&B->chunk_box[c][0]); fbox_empty(&B->chunk_cb[c][0]);
+        /* The chunk's bounds grow in locals and are stored once: neighbouring chunks' bounds
+         * share cache lines, and grown in place, record by record, on two threads, the lines
+         * bounced between the cores (the top of a 1M-triangle build took 1.6x longer on two
+         * threads than on one; now 0.54x). */
+        bvh_fbox box, cb;
+        fbox_empty(&box); fbox_empty(&cb);
         for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
             tr_box pb;
             prim_bounds(B->s, i, &pb);
             bvh_ref *r = &B->refs[i];
             for (int k = 0; k < 3; k++) { r->lo[k] = bvh_box_lo(pb.lo[k]); r->hi[k] = bvh_box_hi(pb.hi[k]); }
             r->prim = i; r->pad = 0;
-            ref_grow(&B->chunk_box[c][0], &B->chunk_cb[c][0], r);
+            ref_grow(&box, &cb, r);
         }
+        B->chunk_box[c][0] = box; B->chunk_cb[c][0] = cb;
     }
 }
 
@@ -396,13 +402,15 @@ static void chunk_scatter(void *ctx, int64_t c0, int64_t c1, int tid) {
     bvh_builder *B = ctx;
     for (int64_t c = c0; c < c1; c++) {
         int32_t at[2] = { B->chunk_left[c], B->chunk_right[c] };
-        for (int s = 0; s < 2; s++) { fbox_empty(&B->chunk_box[c][s]); fbox_empty(&B->chunk_cb[c][s]); }
+        bvh_fbox box[2], cb[2];         /* locals, stored once, as in chunk_init */
+        for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
         for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
             const bvh_ref *r = &B->src[i];
             const int side = bin_of(&B->g, r, B->sp.axis) > B->sp.bin;
-            ref_grow(&B->chunk_box[c][side], &B->chunk_cb[c][side], r);
+            ref_grow(&box[side], &cb[side], r);
             B->dst[at[side]++] = *r;
         }
+        for (int s = 0; s < 2; s++) { B->chunk_box[c][s] = box[s]; B->chunk_cb[c][s] = cb[s]; }
     }
 }
 
