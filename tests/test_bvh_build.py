@@ -85,3 +85,37 @@ def test_build_threads_must_be_a_positive_integer(threads):
     s.add_sphere((0, 0, 0), 1.0)
     with pytest.raises(ValueError, match="threads"):
         s.build("bvh", threads=threads)
+
+
+def test_the_c_scene_does_not_depend_on_the_thread_count():
+    # The C scene marks the triangles degenerate in its precision and bounds the primitives in
+    # one pass on the threads, in tasks of 65536 faces (SCENE_CHUNK in tr_scene.c). Triangles
+    # degenerate in float32 only (their far vertex's y, 1e-50, rounds to 0, so the edges are
+    # parallel) sit at the tasks' edges, and in a small mesh after analytic shapes: each reads
+    # as its first vertex, so its far vertex (x = +-5) must not widen the float32 world box.
+    from tracer import _core
+    rng = np.random.default_rng(8)
+    n = 2 * 65536 + 10
+    V = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.01, size=(n, 3, 3))).reshape(-1, 3)
+    for f in (0, 65535, 65536, 65537, 131071, 131072, n - 1):
+        V[3 * f:3 * f + 3] = [(0, 0, 0), (1, 0, 0), (5, 1e-50, 0)]
+    small = np.array([(0, 0, 0), (-1, 0, 0), (-5, -1e-50, 0), (0, 0, 0.5), (0, 0.5, 0), (0.5, 0, 0)])
+    centres = rng.uniform(-1, 1, (20, 3))
+
+    def scene():
+        s = tr.Scene()
+        s.add_mesh(V, np.arange(3 * n).reshape(n, 3))
+        for c in centres:
+            s.add_sphere(tuple(c), 0.01)
+        s.add_mesh(small, [[0, 1, 2], [3, 4, 5]])
+        return s
+
+    runs = []
+    for nthreads in (1, 2, 5):
+        s = scene()
+        lo, hi = _core.scene_bounds(s._core(32, nthreads=nthreads))
+        runs.append((lo, hi, _build(s, 32, 1)["digest"]))
+    assert runs[0][1][0] < 1.1 and runs[0][0][0] > -1.1, runs[0]
+    assert all(r == runs[0] for r in runs[1:]), runs
+    lo64, hi64 = scene().bounds()                  # float64: no triangle is degenerate
+    assert hi64[0] == 5 and lo64[0] == -5

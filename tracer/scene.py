@@ -330,7 +330,9 @@ class Scene:
         return np.array(lo), np.array(hi)
 
     # ---- C scene and accelerators ------------------------------------------------------
-    def _core(self, bits: int, keep: bool = True):
+    def _core(self, bits: int, keep: bool = True, nthreads: int = 1):
+        """The C scene of one precision (made on nthreads threads: the result does not
+        depend on them)."""
         with self._lock:
             core = self._cores.get(bits)
             if core is None:
@@ -338,7 +340,7 @@ class Scene:
                           g.normals if g.smooth else None,
                           np.ascontiguousarray(g.params, np.float64))
                          for i, g in enumerate(self._geoms)]
-                core = _core.scene_new(bits, geoms)
+                core = _core.scene_new(bits, geoms, nthreads)
                 if keep:
                     self._cores[bits] = core
             return core
@@ -350,7 +352,7 @@ class Scene:
             key = (accel, tuple(sorted(params.items())), bits)
             entry = self._accels.get(key)
             if entry is None:
-                core = self._core(bits)
+                core = self._core(bits, nthreads=nthreads)
                 t0 = time.perf_counter()
                 if registry.python_build(accel) is not None:
                     capsule, stats = registry.build_tree(core, accel, params,
@@ -364,7 +366,7 @@ class Scene:
     def _prepared(self, accel: str, bits: int, params: dict, nthreads: int = 1):
         """(C scene, accelerator) of one state of the scene, for one query."""
         with self._lock:
-            return self._core(bits), self._accel(accel, bits, params, nthreads)
+            return self._core(bits, nthreads=nthreads), self._accel(accel, bits, params, nthreads)
 
     def _prim_bounds(self, bits: int) -> np.ndarray:
         raw = _core.prim_bounds(self._core(bits))

@@ -147,11 +147,11 @@ static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
     return list;
 }
 
-/* ---- scene_new(bits, [(kind, id, smooth, verts, faces, vnormals, params), ...]) ---------- */
+/* ---- scene_new(bits, [(kind, id, smooth, verts, faces, vnormals, params), ...][, threads]) -- */
 static PyObject *py_scene_new(PyObject *self, PyObject *args) {
-    int bits;
+    int bits, nthreads = 1;
     PyObject *geoms;
-    if (!PyArg_ParseTuple(args, "iO!", &bits, &PyList_Type, &geoms)) return NULL;
+    if (!PyArg_ParseTuple(args, "iO!|i", &bits, &PyList_Type, &geoms, &nthreads)) return NULL;
     if (bits != 32 && bits != 64) { PyErr_SetString(PyExc_ValueError, "bits must be 32 or 64"); return NULL; }
     const Py_ssize_t ng = PyList_GET_SIZE(geoms);
     tr_geom_desc *desc = PyMem_Calloc(ng ? ng : 1, sizeof *desc);
@@ -199,7 +199,7 @@ static PyObject *py_scene_new(PyObject *self, PyObject *args) {
     void *scene = NULL;
     tr_status rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = bits == 32 ? tr_scene_new_f32(&sd, &scene, err) : tr_scene_new_f64(&sd, &scene, err);
+    rc = bits == 32 ? tr_scene_new_f32(&sd, nthreads, &scene, err) : tr_scene_new_f64(&sd, nthreads, &scene, err);
     Py_END_ALLOW_THREADS
     if (rc != TR_OK) { raise_status(rc, err); goto done; }
     scene_obj *so = PyMem_Malloc(sizeof *so);

@@ -144,7 +144,7 @@ typedef struct {
 
 /* ---- the per-precision entry points ------------------------------------------------------- */
 #define TR_DECLARE_API(S)                                                                     \
-    tr_status tr_scene_new_##S(const tr_scene_desc *desc, void **out, char *err);            \
+    tr_status tr_scene_new_##S(const tr_scene_desc *desc, int nthreads, void **out, char *err); \
     void tr_scene_free_##S(void *scene);                                                     \
     void tr_scene_bounds_##S(const void *scene, double lo[3], double hi[3]);                 \
     int64_t tr_scene_nprims_##S(const void *scene);                                           \

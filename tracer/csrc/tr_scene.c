@@ -24,21 +24,72 @@ static int64_t geom_nprims(const tr_geom_desc *g) {
     return g->kind == TR_GEOM_MESH ? g->nfaces : 1;
 }
 
-/* Marks the mesh's triangles whose edges are exactly parallel in `real` (triangle_degenerate):
- * they read as a point, which the watertight test never reports (issue 11.19). The bit array
- * is made only if some triangle needs it. */
-static tr_status mesh_mark_flat(tr_geom *G) {
-    for (int32_t f = 0; f < G->nprims; f++) {
-        real v[9];
-        scene_triangle(G, f, v);
-        if (!triangle_degenerate(v)) continue;
-        if (!G->flat && !(G->flat = calloc(((size_t)G->nprims + 7) / 8, 1))) return TR_ERR_NOMEM;
-        G->flat[f >> 3] |= (uint8_t)(1 << (f & 7));
+/* The scene's one pass over its primitives, on the threads: marks the mesh triangles whose
+ * edges are exactly parallel in `real` (triangle_degenerate: they read as a point, which the
+ * watertight test never reports, issue 11.19) and bounds the primitives (after the mark: a
+ * marked triangle's box is its point). A task is a range of primitives that starts a mesh's
+ * range or lies SCENE_CHUNK faces (a multiple of 8) into it, so that no byte of a mesh's bit
+ * array is written by two tasks. */
+#define SCENE_CHUNK 65536
+typedef struct { int32_t p0, p1; } scene_task;
+typedef struct { tr_scene *s; const scene_task *tasks; tr_box *boxes; } scene_pass;
+
+static void scene_pass_range(void *ctx, int64_t t0, int64_t t1, int tid) {
+    scene_pass *P = ctx;
+    tr_scene *s = P->s;
+    for (int64_t t = t0; t < t1; t++) {
+        tr_box w;
+        box_empty(&w);
+        for (int32_t i = P->tasks[t].p0; i < P->tasks[t].p1; i++) {
+            tr_geom *G = &s->geoms[scene_geom_of(s, i)];
+            if (G->kind == TR_GEOM_MESH) {
+                const int32_t f = i - G->prim0;
+                real v[9];
+                scene_triangle(G, f, v);
+                if (triangle_degenerate(v)) G->flat[f >> 3] |= (uint8_t)(1 << (f & 7));
+            }
+            tr_box b;
+            prim_bounds(s, i, &b);
+            box_grow(&w, &b);
+        }
+        P->boxes[t] = w;
     }
-    return TR_OK;
 }
 
-tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err) {
+/* The tasks of scene_pass_range, into *tasks (malloc'd); returns their count, -1 if out of
+ * memory. Consecutive analytic shapes share tasks of up to SCENE_CHUNK. */
+static int64_t scene_tasks(const tr_scene *s, scene_task **tasks) {
+    int64_t n = 0, cap = 0;
+    *tasks = NULL;
+    for (int g = 0; g < s->ngeoms; g++) {
+        const tr_geom *G = &s->geoms[g];
+        for (int32_t f = 0; f < G->nprims; f += SCENE_CHUNK) {
+            const int32_t p0 = G->prim0 + f, p1 = G->prim0 + (G->nprims - f < SCENE_CHUNK ? G->nprims : f + SCENE_CHUNK);
+            const int join = n > 0 && G->kind != TR_GEOM_MESH && s->geoms[scene_geom_of(s, (*tasks)[n - 1].p0)].kind != TR_GEOM_MESH
+                             && (*tasks)[n - 1].p1 == p0 && p1 - (*tasks)[n - 1].p0 <= SCENE_CHUNK;
+            if (join) { (*tasks)[n - 1].p1 = p1; continue; }
+            if (n == cap) {
+                cap = cap ? 2 * cap : 64;
+                scene_task *grown = realloc(*tasks, (size_t)cap * sizeof **tasks);
+                if (!grown) { free(*tasks); *tasks = NULL; return -1; }
+                *tasks = grown;
+            }
+            (*tasks)[n++] = (scene_task){ p0, p1 };
+        }
+    }
+    return n;
+}
+
+/* A mesh's bit array is kept only if some triangle is marked. */
+static void mesh_drop_unmarked(tr_geom *G) {
+    const size_t bytes = ((size_t)G->nprims + 7) / 8;
+    for (size_t k = 0; k < bytes; k++)
+        if (G->flat[k]) return;
+    free(G->flat);
+    G->flat = NULL;
+}
+
+tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, int nthreads, void **out, char *err) {
     *out = NULL;
     int64_t nprims = 0, nreals = 0;
     for (int g = 0; g < desc->ngeoms; g++) {
@@ -82,19 +133,24 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, void **out, char *err)
             G->verts = gd->verts;
             G->faces = gd->faces;
             G->vnormals = gd->smooth ? gd->vnormals : NULL;
-            if (mesh_mark_flat(G) != TR_OK) goto nomem;
+            if (!(G->flat = calloc(((size_t)G->nprims + 7) / 8 + 1, 1))) goto nomem;
         } else {
             real *p = s->data + off;
             for (int64_t k = 0; k < prim_kind_nreals(gd->kind); k++) s->data[off++] = (real)gd->params[k];
             G->data = p;
         }
     }
+    scene_task *tasks;
+    const int64_t ntasks = scene_tasks(s, &tasks);
+    tr_box *boxes = ntasks > 0 ? malloc((size_t)ntasks * sizeof *boxes) : NULL;
+    if (ntasks < 0 || (ntasks > 0 && !boxes)) { free(tasks); free(boxes); goto nomem; }
+    scene_pass P = { s, tasks, boxes };
+    tr_parallel_for(ntasks, 1, nthreads, 0, scene_pass_range, &P, NULL);
     box_empty(&s->world);
-    for (int32_t i = 0; i < s->nprims; i++) {
-        tr_box b;
-        prim_bounds(s, i, &b);
-        box_grow(&s->world, &b);
-    }
+    for (int64_t k = 0; k < ntasks; k++) box_grow(&s->world, &boxes[k]);
+    free(tasks); free(boxes);
+    for (int g = 0; g < s->ngeoms; g++)
+        if (s->geoms[g].flat) mesh_drop_unmarked(&s->geoms[g]);
     *out = s;
     return TR_OK;
 nomem:
