@@ -135,3 +135,27 @@ def test_the_memory_stats_count_what_the_bvh_keeps(isa, monkeypatch):
         nodes = st["inner_nodes"] * st["simd_lanes"] * 32
         assert nodes + n * per_triangle <= st["memory"] <= nodes + 1.25 * n * (per_triangle + 8), st
         assert st["memory"] < st["build_memory"] < st["memory"] + n * 100, st
+
+
+@pytest.mark.parametrize("isa", ISAS)
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_empty_lanes_reject_rays_on_the_float_limit(isa, precision, monkeypatch):
+    # An empty lane's box is lo = +inf, hi = -inf, with no mask of its own (its child is 0,
+    # the root: visited, it would loop). Rays whose origin lies on +-FLT_MAX with a zero
+    # direction component there (1/d infinite, the slab products at their limits) must visit
+    # no empty lane, and find what brute force finds.
+    monkeypatch.setenv("TR_ISA", isa)
+    fmax = float(np.finfo(np.float32).max)
+    scene = tr.Scene()
+    V, F = icosphere(level=1)                    # 80 triangles: a root with empty lanes
+    scene.add_mesh(V, F)
+    scene.add_sphere((fmax * 0.5, 0, 0), 1.0)
+    O = np.array([(0, fmax, 0), (0, -fmax, 0), (-5, 0, fmax), (fmax, 0.1, 0.1), (-fmax, 0.1, 0.1), (-5, 0.1, 0.2)])
+    D = np.array([(1, 0, 0), (1, 0, 0), (1, 0, 0), (-1, 0, 0), (1, 0, 0), (1, 0, 0)], float)
+    h = scene.intersect(O, D, precision=precision, stats=True)
+    ref = scene.intersect(O, D, accel="brute", precision=precision)
+    np.testing.assert_array_equal(h.prim_id, ref.prim_id)
+    np.testing.assert_array_equal(h.geom_id, ref.geom_id)
+    np.testing.assert_array_equal(h.t, ref.t)
+    assert (h.geom_id[-1], h.geom_id[0]) == (0, -1) and h.nodes_visited.max() < 40
+    np.testing.assert_array_equal(scene.occluded(O, D, precision=precision), ref.geom_id >= 0)

@@ -27,12 +27,12 @@
  *   first and first + 1.
  * Wide node (accel_bvh_lanes.inc; 128 bytes at W = 4, 256 at W = 8, in both precisions):
  * box[6][W] as floats (float64 boxes rounded outward, so the slab test stays conservative and
- * the leaves' test in double is exact), then child[W], each a reference: >= 0 an inner child (a wide node index), < 0 a
- * leaf, ~(byte offset << 8 | count): a leaf of `count` primitives packed by tr_prims.c
- * (triangles W to a SIMD group) starting at that byte of `prims`. An empty lane has an empty
- * box and child 0 (the root, never anyone's child); the traversal masks such lanes out,
- * because a slab test with NaN operands does not reject even an empty box. The node array and
- * the leaves start on a cache line.
+ * the leaves' test in double is exact), then child[W], each a reference: >= 0 an inner child
+ * (a wide node index), < 0 a leaf, ~(byte offset << 8 | count): a leaf of `count` primitives
+ * packed by tr_prims.c (triangles W to a SIMD group) starting at that byte of `prims`. An empty
+ * lane has the box lo = +inf, hi = -inf, which no ray's slab test accepts (bvh_wide_hit), and
+ * child 0 (the root, never anyone's child). The node array and the leaves start on a cache
+ * line.
  *
  * Traversal stack: a wide node pushes at most W - 1 entries more than it pops (W lanes hit,
  * one followed), and each node is visited at most once per ray, so a tree whose inner wide
@@ -147,7 +147,7 @@ static int64_t *wide_child(const bvh *b, int32_t wi) { return (int64_t *)(bvh_wi
 static void bvh_wide_init(const bvh *b, int32_t wi) {
     float *box = bvh_wide_box(b, wi);
     for (int i = 0; i < b->width; i++) {
-        for (int k = 0; k < 3; k++) { box[k * b->width + i] = FLT_MAX; box[(3 + k) * b->width + i] = -FLT_MAX; }
+        for (int k = 0; k < 3; k++) { box[k * b->width + i] = INFINITY; box[(3 + k) * b->width + i] = -INFINITY; }
         wide_child(b, wi)[i] = 0;
     }
 }

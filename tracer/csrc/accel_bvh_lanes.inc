@@ -6,9 +6,10 @@
  *
  * Wide node of VL_W lanes (accel_bvh.c builds them): box[6][VL_W] = lo x, y, z, hi x, y, z of
  * each child lane, floats in both precisions (in float64 rounded outward: the slab test, in
- * double on the float box, is conservative, and the leaves' exact test decides), then child[VL_W], each a reference: >= 0 an inner child (a node index),
- * < 0 a leaf ~(byte offset << 8 | count) into the packed leaves; an empty lane has an empty box
- * and child 0 (the root, never anyone's child).
+ * double on the float box, is conservative, and the leaves' exact test decides), then
+ * child[VL_W], each a reference: >= 0 an inner child (a node index), < 0 a leaf ~(byte offset
+ * << 8 | count) into the packed leaves; an empty lane has the box lo = +inf, hi = -inf and
+ * child 0 (the root, never anyone's child).
  *
  * Triangle group of VL_W lanes (tr_prims.c packs them): v[i][k][lane] is axis k of vertex i,
  * then the primitive index of each lane; unused lanes repeat lane 0 and are masked off. Each
@@ -119,9 +120,12 @@ static inline void VL_FN(wide_ray_init)(VL_FN(bvh_wide_ray) *wr, const tr_ray *r
 
 /* Slab tests of the ray against a wide node's lanes, with the arithmetic and NaN rule of
  * box_hit (tr_kernel.h). Returns the mask of lanes hit and their entry distances. An empty
- * lane (lo = FLT_MAX, hi = -FLT_MAX) fails the slab test of any ray with finite operands;
- * it is masked out as well (child 0), so that a ray with NaN operands, for which every slab
- * test passes, still only visits real children. */
+ * lane (lo = +inf, hi = -inf) fails every ray's slab test without a mask of its own: a
+ * query's or the renderer's ray has a finite origin and a finite, nonzero direction, so inv
+ * (1/d) is nonzero and not NaN, and (+-inf - o) * inv is an infinity, never NaN. (Every
+ * node test used to load the children too, to mask out lanes of child 0 against rays with
+ * NaN operands, which ray_init and the renderer's ray_make never let through: 3-6 % of a
+ * ray's time.) */
 TR_HOT int VL_FN(bvh_wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(bvh_wide_ray) *wr, real tfar,
                            real tentry[VL_W]) {
     vl t0 = wr->tnear, t1 = vl_set1(tfar);
@@ -132,7 +136,7 @@ TR_HOT int VL_FN(bvh_wide_hit)(const VL_FN(bvh_wnode) *w, const VL_FN(bvh_wide_r
         t1 = vl_min(tf, t1);
     }
     vl_store(tentry, t0);
-    return vl_le(t0, t1) & vl_nonzero64(w->child);
+    return vl_le(t0, t1);
 }
 
 /* Starts loading a child the ray will visit (now or from the stack), so that the loads of a

@@ -3,7 +3,7 @@
  * with TR_LANES set to one of TR_ISA_PORTABLE, TR_ISA_SSE, TR_ISA_AVX2, TR_ISA_AVX512 (tr_core.h).
  *   VL_W        lanes (4 or 8)
  *   vl          the lane type; vl_load, vl_loadf, vl_set1, vl_store, vl_add, vl_sub, vl_mul, vl_div,
- *               vl_max, vl_min, vl_lt, vl_le, vl_eq, vl_abs, vl_nonzero64 as in tr_simd.h
+ *               vl_max, vl_min, vl_lt, vl_le, vl_eq, vl_abs as in tr_simd.h
  *   VL_FN(f)    f with the set's suffix (f_portable, f_sse, f_avx2, f_avx512), for the
  *               kernel's own names */
 #undef VL_W
@@ -48,5 +48,4 @@
 #define vl_le(a, b) VL_P(le)(a, b)
 #define vl_eq(a, b) VL_P(eq)(a, b)
 #define vl_abs(a) VL_P(abs)(a)
-#define vl_nonzero64(p) VL_P(nonzero64)(p)
 #endif

@@ -11,8 +11,7 @@
  * (the rest of the core stays baseline x86-64), so only code that runs after the CPUID check
  * uses them. Every operation rounds exactly as the scalar one (the build has -ffp-contract=off
  * and no FMA is used), so a lane computes bit for bit what the scalar code computes, on every
- * path. Comparisons return a mask of the lanes, lane i in bit i; abs clears the sign bits;
- * nonzero64(p) is the mask of the lanes whose int64 p[lane] is not 0 (a wide node's children).
+ * path. Comparisons return a mask of the lanes, lane i in bit i; abs clears the sign bits.
  * loadf loads floats into the lanes (exactly: every float is a double), for the BVH's float
  * node boxes in float64.
  *
@@ -49,7 +48,6 @@ static inline int p4_lt(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] < b.x[i_
 static inline int p4_le(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] <= b.x[i_]) << i_); return m; }
 static inline int p4_eq(p4 a, p4 b) { int m = 0; P4_LANES(m |= (a.x[i_] == b.x[i_]) << i_); return m; }
 static inline p4 p4_abs(p4 a) { P4_LANES(a.x[i_] = fabs(a.x[i_])); return a; }
-static inline int p4_nonzero64(const int64_t *p) { int m = 0; P4_LANES(m |= (p[i_] != 0) << i_); return m; }
 
 #if TR_HAVE_X86
 #include <immintrin.h>
@@ -93,13 +91,6 @@ static inline int s4_le(s4 a, s4 b) { return S4_PD_MASK(_mm_cmple_pd, a, b); }
 static inline int s4_eq(s4 a, s4 b) { return S4_PD_MASK(_mm_cmpeq_pd, a, b); }
 static inline s4 s4_abs(s4 a) { const __m128d m = _mm_set1_pd(-0.0); return (s4){ _mm_andnot_pd(m, a.lo), _mm_andnot_pd(m, a.hi) }; }
 #endif
-/* SSE2 has no 64-bit compare: each lane's halves are ORed together first. */
-static inline int s4_zero64_pair(const int64_t *p) {
-    __m128i v = _mm_loadu_si128((const __m128i *)p);
-    v = _mm_or_si128(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
-    return _mm_movemask_pd(_mm_castsi128_pd(_mm_cmpeq_epi32(v, _mm_setzero_si128())));
-}
-static inline int s4_nonzero64(const int64_t *p) { return ~(s4_zero64_pair(p) | s4_zero64_pair(p + 2) << 2) & 15; }
 
 /* ---- avx2: 8 lanes --------------------------------------------------------------------------- */
 #pragma GCC push_options
@@ -140,12 +131,6 @@ static inline int a8_le(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_LE_OQ); }
 static inline int a8_eq(a8 a, a8 b) { return A8_PD_MASK(a, b, _CMP_EQ_OQ); }
 static inline a8 a8_abs(a8 a) { const __m256d m = _mm256_set1_pd(-0.0); return (a8){ _mm256_andnot_pd(m, a.lo), _mm256_andnot_pd(m, a.hi) }; }
 #endif
-static inline int a8_nonzero64(const int64_t *p) {
-    const __m256i z = _mm256_setzero_si256();
-    const int lo = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_loadu_si256((const __m256i *)p), z)));
-    const int hi = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_loadu_si256((const __m256i *)(p + 4)), z)));
-    return ~(lo | hi << 4) & 255;
-}
 #pragma GCC pop_options
 
 /* ---- avx512: 8 lanes, compares into mask registers -------------------------------------------- */
@@ -184,12 +169,6 @@ static inline int x8_le(x8 a, x8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_LE_OQ
 static inline int x8_eq(x8 a, x8 b) { return _mm512_cmp_pd_mask(a, b, _CMP_EQ_OQ); }
 static inline x8 x8_abs(x8 a) { return _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(a), _mm512_set1_epi64(INT64_MAX))); }
 #endif
-/* Two 256-bit tests, not one 512-bit: in float32 the kernel uses no zmm register otherwise
- * (one would lower the clock on some CPUs). */
-static inline int x8_nonzero64(const int64_t *p) {
-    const __m256i lo = _mm256_loadu_si256((const __m256i *)p), hi = _mm256_loadu_si256((const __m256i *)(p + 4));
-    return _mm256_test_epi64_mask(lo, lo) | _mm256_test_epi64_mask(hi, hi) << 4;
-}
 #pragma GCC pop_options
 #endif   /* TR_HAVE_X86 */
 
