@@ -5,7 +5,15 @@
  * Three ways to run (tr_core.h): on the caller plus nthreads - 1 workers (the default); on
  * nthreads workers with a given stack size while the caller waits (the renderer, whose
  * recursion depth the caller's stack may not hold); on nthreads workers while the caller
- * waits and polls for an interruption (Ctrl-C), which cancels the chunks not yet started. */
+ * waits and polls for an interruption (Ctrl-C), which cancels the chunks not yet started.
+ *
+ * The workers are kept between calls (the pool below): started once, with stacks of
+ * POOL_STACK, they wait for the next job. Starting and joining a thread per call cost about
+ * 40 us, which a query of 5000 rays through a BVH (0.2-1 ms) paid on every call (8 ns a ray;
+ * a polled single-thread query always had one worker). A call that finds the pool busy
+ * (another thread's job, or a job started from inside a job) or needs a larger stack starts
+ * its own threads as before. After fork(), the child starts with an empty pool. */
+#define _POSIX_C_SOURCE 200809L     /* clock_gettime under -std=c11 */
 #include <errno.h>
 #include <pthread.h>
 #include <stdlib.h>
@@ -36,13 +44,106 @@ static void run_chunks(pool_job *job, int tid) {
     }
 }
 
+/* A worker's part of a job is done: the last one wakes the caller. Signalled before the
+ * unlock, after which the worker no longer touches the job (the caller's, on its stack). */
+static void job_leave(pool_job *job) {
+    pthread_mutex_lock(&job->lock);
+    if (--job->running == 0) pthread_cond_signal(&job->done);
+    pthread_mutex_unlock(&job->lock);
+}
+
 static void *worker(void *varg) {
     pool_arg *a = varg;
     run_chunks(a->job, a->tid);
-    pthread_mutex_lock(&a->job->lock);
-    if (--a->job->running == 0) pthread_cond_signal(&a->job->done);
-    pthread_mutex_unlock(&a->job->lock);
+    job_leave(a->job);
     return NULL;
+}
+
+/* ---- the kept workers ---------------------------------------------------------------------- */
+#define POOL_STACK ((size_t)16 << 20)   /* the renderer asks for 1 MiB + 4 KiB a bounce: 5 MiB */
+#define POOL_MAX 256                    /* more workers than this start their own threads */
+
+static struct {
+    pthread_mutex_t lock;      /* guards the fields below */
+    pthread_cond_t work;       /* a new job (generation changed) */
+    pthread_mutex_t busy;      /* held by the caller whose job the pool runs */
+    int started;               /* workers alive */
+    uint64_t generation;       /* one per job */
+    pool_job *job;
+    int wanted, tid0;          /* workers 0..wanted-1 take part, as tid0 + their index */
+    uint64_t born[POOL_MAX];   /* the generation when each worker was started: it waits for the next */
+} pool = { PTHREAD_MUTEX_INITIALIZER, PTHREAD_COND_INITIALIZER, PTHREAD_MUTEX_INITIALIZER };
+
+static void *pool_worker(void *varg) {
+    const int id = (int)(intptr_t)varg;
+    pthread_mutex_lock(&pool.lock);
+    uint64_t seen = pool.born[id];      /* not pool.generation: the job it was started for may */
+    for (;;) {                          /* have been posted before this thread first ran */
+        while (pool.generation == seen) pthread_cond_wait(&pool.work, &pool.lock);
+        seen = pool.generation;
+        if (id >= pool.wanted) continue;
+        pool_job *job = pool.job;
+        const int tid = pool.tid0 + id;
+        pthread_mutex_unlock(&pool.lock);
+        run_chunks(job, tid);
+        job_leave(job);
+        pthread_mutex_lock(&pool.lock);
+    }
+    return NULL;
+}
+
+/* In a forked child only the forking thread exists: no worker, nothing busy. */
+static void pool_after_fork(void) {
+    pthread_mutex_init(&pool.lock, NULL);
+    pthread_cond_init(&pool.work, NULL);
+    pthread_mutex_init(&pool.busy, NULL);
+    pool.started = 0;
+    pool.job = NULL;
+}
+static pthread_once_t pool_once = PTHREAD_ONCE_INIT;
+static void pool_init(void) { pthread_atfork(NULL, NULL, pool_after_fork); }
+
+/* Hands `job` to `nworkers` kept workers (tids tid0...), starting the missing ones. Returns
+ * the number of workers given the job (the caller then holds pool.busy until they are done),
+ * or 0 if the pool cannot take it: then the caller starts threads of its own. */
+static int pool_start(pool_job *job, int nworkers, int tid0) {
+    if (nworkers < 1 || nworkers > POOL_MAX) return 0;
+    pthread_once(&pool_once, pool_init);
+    if (pthread_mutex_trylock(&pool.busy) != 0) return 0;
+    pthread_mutex_lock(&pool.lock);
+    if (pool.started < nworkers) {
+        pthread_attr_t attr;
+        pthread_attr_init(&attr);
+        pthread_attr_setstacksize(&attr, POOL_STACK);
+        pthread_attr_setdetachstate(&attr, PTHREAD_CREATE_DETACHED);
+        while (pool.started < nworkers) {
+            pthread_t th;
+            pool.born[pool.started] = pool.generation;
+            if (pthread_create(&th, &attr, pool_worker, (void *)(intptr_t)pool.started) != 0) break;
+            pool.started++;
+        }
+        pthread_attr_destroy(&attr);
+    }
+    if (pool.started < nworkers) {            /* could not start them all: not through the pool */
+        pthread_mutex_unlock(&pool.lock);
+        pthread_mutex_unlock(&pool.busy);
+        return 0;
+    }
+    pthread_mutex_lock(&job->lock);
+    job->running = nworkers;
+    pthread_mutex_unlock(&job->lock);
+    pool.job = job; pool.wanted = nworkers; pool.tid0 = tid0;
+    pool.generation++;
+    pthread_cond_broadcast(&pool.work);
+    pthread_mutex_unlock(&pool.lock);
+    return nworkers;
+}
+
+/* The caller's wait for the workers of its job (not polled). */
+static void wait_done(pool_job *job) {
+    pthread_mutex_lock(&job->lock);
+    while (job->running > 0) pthread_cond_wait(&job->done, &job->lock);
+    pthread_mutex_unlock(&job->lock);
 }
 
 /* The caller's wait while `polled` workers run: every TR_POLL_MS, intr->poll. */
@@ -63,6 +164,26 @@ static void wait_polling(pool_job *job, tr_interrupt *intr) {
     pthread_mutex_unlock(&job->lock);
 }
 
+/* The caller's share of the chunks. With a poll function, it runs the poll between chunks,
+ * every TR_POLL_MS (before a chunk, so a call of one chunk never polls): chunks are also the
+ * unit of cancellation for the workers, so polling from a waiting caller stopped no sooner. */
+static void run_chunks_caller(pool_job *job, tr_interrupt *intr) {
+    if (!intr || !intr->poll) { run_chunks(job, 0); return; }
+    struct timespec last, now;
+    clock_gettime(CLOCK_MONOTONIC, &last);
+    for (;;) {
+        const int64_t begin = atomic_fetch_add(&job->next, job->grain);
+        if (begin >= job->n) break;
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        if ((now.tv_sec - last.tv_sec) * 1000.0 + (now.tv_nsec - last.tv_nsec) * 1e-6 >= TR_POLL_MS) {
+            last = now;
+            if (intr->poll(intr->ctx)) atomic_store(&intr->cancel, 1);
+        }
+        if (atomic_load(&intr->cancel)) break;
+        job->fn(job->ctx, begin, begin + job->grain < job->n ? begin + job->grain : job->n, 0);
+    }
+}
+
 tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
                           void *ctx, tr_interrupt *intr) {
     if (n <= 0) return TR_OK;
@@ -70,43 +191,61 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
     int64_t chunks = (n + grain - 1) / grain;
     if (nthreads < 1) nthreads = 1;
     if (nthreads > chunks) nthreads = (int)chunks;
-    const int polled = intr && intr->poll && (chunks > 1 || stack > 0);
     pool_job job = { n, grain, 0, fn, ctx, intr ? &intr->cancel : NULL };
-    if (!polled && stack == 0 && nthreads <= 1) { run_chunks(&job, 0); return TR_OK; }
-    /* The caller works itself unless it must wait (for a stack size or to poll). */
-    const int caller_works = !polled && stack == 0;
+    const int polls = intr && intr->poll;
+    /* The caller works too, unless the work needs a stack of its own: then it waits. */
+    const int caller_works = stack == 0;
     const int nworkers = caller_works ? nthreads - 1 : nthreads;
+    tr_status rc = TR_OK;
+    if (nworkers == 0) {
+        run_chunks_caller(&job, intr);
+        return intr && atomic_load(&intr->cancel) ? TR_CANCELLED : TR_OK;
+    }
     pthread_mutex_init(&job.lock, NULL);
     pthread_cond_init(&job.done, NULL);
-    pthread_t *th = malloc(nworkers * sizeof *th);
-    pool_arg *args = malloc(nworkers * sizeof *args);
-    pthread_attr_t attr;
-    pthread_attr_init(&attr);
-    if (stack > 0) pthread_attr_setstacksize(&attr, stack);
+    pthread_t *th = NULL;
     int started = 0;
-    if (th && args) {
-        for (int t = 0; t < nworkers; t++) {
-            args[t] = (pool_arg){ &job, caller_works ? t + 1 : t };
-            pthread_mutex_lock(&job.lock);
-            job.running++;
-            pthread_mutex_unlock(&job.lock);
-            if (pthread_create(&th[t], &attr, worker, &args[t]) != 0) {
+    const int pooled = stack <= POOL_STACK && pool_start(&job, nworkers, caller_works);
+    if (pooled) started = nworkers;
+    else {                                      /* threads of its own, joined at the end */
+        th = malloc(nworkers * sizeof *th);
+        pool_arg *args = malloc(nworkers * sizeof *args);
+        pthread_attr_t attr;
+        pthread_attr_init(&attr);
+        if (stack > 0) pthread_attr_setstacksize(&attr, stack);
+        if (th && args) {
+            for (int t = 0; t < nworkers; t++) {
+                args[t] = (pool_arg){ &job, caller_works ? t + 1 : t };
                 pthread_mutex_lock(&job.lock);
-                job.running--;
+                job.running++;
                 pthread_mutex_unlock(&job.lock);
-                break;
+                if (pthread_create(&th[t], &attr, worker, &args[t]) != 0) {
+                    pthread_mutex_lock(&job.lock);
+                    job.running--;
+                    pthread_mutex_unlock(&job.lock);
+                    break;
+                }
+                started++;
             }
-            started++;
+        }
+        pthread_attr_destroy(&attr);
+        if (started > 0) {
+            if (caller_works) run_chunks_caller(&job, intr);
+            if (polls) wait_polling(&job, intr); else wait_done(&job);
+        }
+        for (int t = 0; t < started; t++) pthread_join(th[t], NULL);
+        free(args);
+        if (started == 0) {
+            if (caller_works) run_chunks_caller(&job, intr);   /* no worker: the caller alone */
+            else rc = TR_ERR_NOMEM;                              /* the work needs a stack of its own */
         }
     }
-    pthread_attr_destroy(&attr);
-    tr_status rc = TR_OK;
-    if (caller_works) run_chunks(&job, 0);      /* the calling thread works too */
-    else if (started > 0) { if (polled) wait_polling(&job, intr); }
-    else if (stack > 0) rc = TR_ERR_NOMEM;      /* the work needs a stack of its own */
-    else run_chunks(&job, 0);                   /* no worker: the caller, unpolled */
-    for (int t = 0; t < started; t++) pthread_join(th[t], NULL);
-    free(th); free(args);
+    if (pooled) {
+        if (caller_works) run_chunks_caller(&job, intr);
+        if (polls) wait_polling(&job, intr); else wait_done(&job);
+        pthread_mutex_unlock(&pool.busy);
+    }
+    free(th);
     pthread_cond_destroy(&job.done);
     pthread_mutex_destroy(&job.lock);
     if (rc == TR_OK && intr && atomic_load(&intr->cancel)) rc = TR_CANCELLED;
