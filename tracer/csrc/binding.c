@@ -147,6 +147,14 @@ static PyObject *py_accelerators(PyObject *self, PyObject *noargs) {
     return list;
 }
 
+/* The heap's free top goes back to the system after a build or a C scene (PyInit__core):
+ * their temporaries below the mmap threshold would otherwise stay resident. */
+static void trim_after_build(void) {
+#if defined(__GLIBC__)
+    malloc_trim(0);
+#endif
+}
+
 /* ---- scene_new(bits, [(kind, id, smooth, verts, faces, vnormals, params), ...][, threads]) -- */
 static PyObject *py_scene_new(PyObject *self, PyObject *args) {
     int bits, nthreads = 1;
@@ -200,6 +208,7 @@ static PyObject *py_scene_new(PyObject *self, PyObject *args) {
     tr_status rc;
     Py_BEGIN_ALLOW_THREADS
     rc = bits == 32 ? tr_scene_new_f32(&sd, nthreads, &scene, err) : tr_scene_new_f64(&sd, nthreads, &scene, err);
+    trim_after_build();
     Py_END_ALLOW_THREADS
     if (rc != TR_OK) { raise_status(rc, err); goto done; }
     scene_obj *so = PyMem_Malloc(sizeof *so);
@@ -319,6 +328,7 @@ static PyObject *py_accel_build(PyObject *self, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS
     rc = s->bits == 32 ? tr_accel_build_f32(s->scene, index, &p, nthreads, &accel, &st, err)
                        : tr_accel_build_f64(s->scene, index, &p, nthreads, &accel, &st, err);
+    trim_after_build();
     Py_END_ALLOW_THREADS
     if (rc != TR_OK) return raise_status(rc, err);
     return accel_result(s, scap, accel, &st);
@@ -739,8 +749,13 @@ PyMODINIT_FUNC PyInit__core(void) {
      * their own. glibc's default threshold adapts upward to the largest block freed, after
      * which such blocks come from the heap, where freed ones stay resident under later ones:
      * the process would keep a float64 build's temporaries (and `build_memory` would not
-     * describe the peak). */
+     * describe the peak). Freed memory at the top of the heap goes back to the system only
+     * beyond 64 MiB: at the default (128 KiB once the threshold above is set), each query's
+     * output arrays (3 MB for 50,000 rays) were returned on free and faulted in again by the
+     * next call, 600 page faults a call, half its time. A build, whose temporaries should not
+     * stay, trims the heap after it (trim_after_build). */
     mallopt(M_MMAP_THRESHOLD, 4 << 20);
+    mallopt(M_TRIM_THRESHOLD, 64 << 20);
 #endif
     if (tr_registry_init(err) != TR_OK) {   /* a malformed built-in table: never a crash later */
         PyErr_Format(PyExc_ImportError, "tracer._core: %s", err);
