@@ -127,13 +127,16 @@ def _vec3(value, name):
 
 
 MAX_THREADS = 2**31 - 1   # the C core's int
+# Read once: os.cpu_count() reads /sys on every call, 6-7 us, a fifth of the fixed cost of a
+# query of a few thousand rays.
+CORES = os.cpu_count() or 1
 
 
 def _threads(threads):
     """Worker threads for one call: None -> os.cpu_count(); n in [1, MAX_THREADS] ->
     min(n, os.cpu_count()). More threads than cores only cost start-up and switching time
     (results never depend on the count), so such requests are capped rather than refused."""
-    cores = os.cpu_count() or 1
+    cores = CORES
     if threads is None:
         return cores
     ok = isinstance(threads, (int, np.integer)) and not isinstance(threads, bool)
