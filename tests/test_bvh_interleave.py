@@ -1,5 +1,5 @@
 """The BVH's interleaved traversals (accel_bvh_lanes.inc, bvh_intersect and bvh_occluded): on a tree
-whose wide nodes take at least BVH_INTERLEAVE_BYTES (accel_bvh.c, 512 KiB) a batch of
+whose wide nodes and leaves take at least BVH_INTERLEAVE_BYTES (accel_bvh.c, 2 MiB) a batch of
 incoherent rays is traversed several rays in turn. Each ray's traversal must stay exactly the
 one it has alone: the same hit (t, u, v, ids bit for bit) and the same counters, and the same
 occlusion, as the ray traced by itself (a batch of one ray always goes the one-ray-after-another
@@ -10,7 +10,7 @@ import pytest
 import tracer as tr
 from tracer import _core
 
-INTERLEAVE_BYTES = 512 * 1024
+INTERLEAVE_BYTES = 2 * 1024 * 1024
 
 
 def _soup(n, rng):
@@ -27,8 +27,8 @@ def test_interleaved_rays_hit_as_each_ray_alone(isa, precision, monkeypatch):
     scene = tr.Scene()
     scene.add_mesh(*_soup(80_000, rng))
     st = scene.build("bvh", precision=precision)
-    # the tree is large enough for the interleaved path (a wide node: 6 floats and a reference per lane)
-    assert st["inner_nodes"] * st["simd_lanes"] * (6 * 4 + 8) >= INTERLEAVE_BYTES
+    # the tree (its `memory`: wide nodes and leaves) is large enough for the interleaved path
+    assert st["memory"] >= INTERLEAVE_BYTES
     n = 600
     O = rng.uniform(-1, 1, (n, 3))
     D = rng.normal(size=(n, 3))

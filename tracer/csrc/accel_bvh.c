@@ -17,9 +17,12 @@
  * threads of the call, over compact per-primitive records, and gives the same tree bit for bit
  * for any thread count ("the build" below).
  *
- * Collapse: each wide node takes a binary node's children and keeps replacing its largest
- * inner child by that child's two children until it has W (the usual BVH2 -> BVH4/8 collapse).
- * Wide nodes store their children's boxes as structure-of-arrays, so the W slab tests are one
+ * Collapse: the binary tree's inner nodes that become wide nodes are chosen to give the least
+ * total area of wide nodes, each holding at most W children (a dynamic programme over the
+ * binary tree, collapse_costs; Ylitie et al. 2017). The greedy collapse it replaced (open the
+ * largest inner child until there are W) left the lowest wide nodes with 2-3 children: 3.4 on
+ * average at W = 8, now 6; random rays visit 4-6 % fewer nodes and coherent ones take 10-14 %
+ * less time, with the same leaves and hits. Wide nodes store their children's boxes as structure-of-arrays, so the W slab tests are one
  * SIMD operation per step.
  *
  * Binary node (build only): the box, then `first` and `count`.
@@ -62,6 +65,8 @@ typedef struct {
     unsigned char *prims;  /* the packed leaves, in node order (tr_prims.c) */
     int prefetch;          /* one ray at a time prefetches the children it will visit: the
                               tree (nodes and leaves) takes at least BVH_PREFETCH_BYTES */
+    int interleave;        /* incoherent batches go BVH_INTERLEAVE rays in turn: the tree
+                              takes at least BVH_INTERLEAVE_BYTES */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
@@ -77,6 +82,13 @@ typedef struct {
  * 1-8 % faster up to 100k triangles (5.5 MiB) and the same at 1M (54 MiB; AMD Zen 5, 2 MiB L2,
  * coherent and random rays, in-process A/B). */
 #define BVH_PREFETCH_BYTES (16.0 * 1024 * 1024)
+/* Closest hit and any hit traverse BVH_INTERLEAVE rays in turn (accel_bvh_lanes.inc) when the
+ * tree (wide nodes and leaves) takes at least BVH_INTERLEAVE_BYTES, beyond the L2 cache, and the
+ * batch is incoherent: consecutive directions differ by more than 0.25 on average (L1 norm; camera
+ * rays of neighbouring pixels: ~0.01, random directions: ~1.3). (The bound was 512 KiB of wide
+ * nodes alone, about 2 MiB with the leaves, until the collapse filled the nodes.) */
+#define BVH_INTERLEAVE 4
+#define BVH_INTERLEAVE_BYTES (2.0 * 1024 * 1024)
 
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
@@ -96,7 +108,7 @@ static void bvh_free(void *state) {
 static void *bvh_alloc_lines(size_t bytes) { return aligned_alloc(64, (bytes + 63) / 64 * 64); }
 
 /* The binary tree while it is built. */
-typedef struct { bvh_node *nodes; int32_t n; } bin2;
+typedef struct { bvh_node *nodes; int32_t n; int64_t extent; } bin2;   /* n nodes among extent entries */
 
 /* A wide node's boxes (box[a][lane] at a * width + lane, floats) and children. */
 static float *bvh_wide_box(const bvh *b, int32_t wi) { return (float *)((char *)b->nodes + wi * b->node_bytes); }
@@ -152,26 +164,68 @@ static void bvh_wide_init(const bvh *b, int32_t wi) {
     }
 }
 
-/* Fills wide node `wi`, on inner level `level` (the root: 1), from binary node `bi`
- * (recursively for its inner children). */
-static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t level) {
+/* The collapse's costs (Ylitie, Karras & Laine 2017, "Efficient incoherent ray traversal on
+ * GPUs through compressed wide BVHs", section 4, with the leaves kept as built): a wide node
+ * costs its box's area (the chance a random ray enters it), so the best collapse has the least
+ * total area of wide nodes. g[n][k - 1] is the least cost of binary node n's subtree when it
+ * may fill k of its parent's slots: a leaf fills one at no cost; an inner node either fills one
+ * as a wide node of its own (closed: its area plus its children's best arrangement in W
+ * slots), or lends its slots to its two children (open: the best split of the k slots).
+ * Filled children first, from the root down (the binary array has gaps: each build task has a
+ * range of its own, of which it uses about a seventh; g is indexed like the array, and only
+ * the entries of real nodes are ever touched). */
+typedef struct { double g[8]; } collapse_cost;
+
+/* The best split of k slots between the children a and b of a binary node: its cost, and the
+ * slots of a in *ka. */
+static double collapse_split(const collapse_cost *c, int32_t a, int k, int *ka) {
+    double best = DBL_MAX;
+    for (int i = 1; i < k; i++) {
+        const double v = c[a].g[i - 1] + c[a + 1].g[k - i - 1];
+        if (v < best) { best = v; *ka = i; }
+    }
+    return best;
+}
+
+static void collapse_costs(const bin2 *t, int width, collapse_cost *c, int32_t n) {
+    const bvh_node *nd = &t->nodes[n];
+    if (nd->count > 0) { for (int k = 0; k < width; k++) c[n].g[k] = 0; return; }
+    collapse_costs(t, width, c, nd->first);
+    collapse_costs(t, width, c, nd->first + 1);
+    int ka;
+    const double closed = fbox_area(&nd->box) + collapse_split(c, nd->first, width, &ka);
+    c[n].g[0] = closed;
+    for (int k = 2; k <= width; k++) {
+        const double open = collapse_split(c, nd->first, k, &ka);
+        c[n].g[k - 1] = open < closed ? open : closed;
+    }
+}
+
+/* The binary nodes that fill the k slots binary node n may fill, appended to kids. */
+static void collapse_slots(const bin2 *t, const collapse_cost *c, int width, int32_t n, int k,
+                           int32_t *kids, int *nk) {
+    const bvh_node *nd = &t->nodes[n];
+    int ka = 1;
+    if (nd->count > 0 || k == 1 || c[n].g[k - 1] == c[n].g[0]) { kids[(*nk)++] = n; return; }
+    collapse_split(c, nd->first, k, &ka);
+    collapse_slots(t, c, width, nd->first, ka, kids, nk);
+    collapse_slots(t, c, width, nd->first + 1, k - ka, kids, nk);
+}
+
+/* Fills wide node `wi`, on inner level `level` (the root: 1), with the binary nodes that fill
+ * the slots of binary node `bi` opened (recursively for its inner children). */
+static void bvh_collapse(bvh *b, const bin2 *t, const collapse_cost *c, int32_t bi, int32_t wi,
+                         int32_t level) {
     if (level > b->levels) b->levels = level;
     int32_t kids[8];
     int nk = 0;
     const bvh_node *root = &t->nodes[bi];
     if (root->count > 0) kids[nk++] = bi;           /* a tree that is a single leaf */
-    else { kids[nk++] = root->first; kids[nk++] = root->first + 1; }
-    while (nk < b->width) {                           /* open the largest inner child */
-        int best = -1;
-        double best_area = -1;
-        for (int i = 0; i < nk; i++) {
-            const bvh_node *k = &t->nodes[kids[i]];
-            if (k->count == 0 && fbox_area(&k->box) > best_area) { best = i; best_area = fbox_area(&k->box); }
-        }
-        if (best < 0) break;
-        const int32_t first = t->nodes[kids[best]].first;
-        kids[best] = first;
-        kids[nk++] = first + 1;
+    else {
+        int ka = 1;
+        collapse_split(c, root->first, b->width, &ka);
+        collapse_slots(t, c, b->width, root->first, ka, kids, &nk);
+        collapse_slots(t, c, b->width, root->first + 1, b->width - ka, kids, &nk);
     }
     bvh_wide_init(b, wi);
     float *box = bvh_wide_box(b, wi);
@@ -184,7 +238,7 @@ static void bvh_collapse(bvh *b, const bin2 *t, int32_t bi, int32_t wi, int32_t 
         else child[i] = b->nnodes++;
     }
     for (int i = 0; i < nk; i++)
-        if (t->nodes[kids[i]].count == 0) bvh_collapse(b, t, kids[i], (int32_t)child[i], level + 1);
+        if (t->nodes[kids[i]].count == 0) bvh_collapse(b, t, c, kids[i], (int32_t)child[i], level + 1);
 }
 
 /* ---- the build ------------------------------------------------------------------------------
@@ -742,6 +796,7 @@ static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, b
                         + 3.0 * ntasks * sizeof(int32_t));
     t->nodes = B->nodes; B->nodes = NULL;
     t->n = (int32_t)nbinary;
+    t->extent = cap;
     return TR_OK;
 }
 
@@ -771,20 +826,26 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
         bvh_free(b);
         return TR_ERR_NOMEM;
     }
-    /* Collapse into wide nodes: at most one per binary inner node, plus a root. */
+    /* Collapse into wide nodes (bvh_collapse): at most one per binary inner node, plus a root. */
     b->nodes = bvh_alloc_lines((t.n > 1 ? t.n : 2) * b->node_bytes);
     if (!b->nodes) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
     b->nnodes = 1;
     if (n == 0) bvh_wide_init(b, 0);
-    else bvh_collapse(b, &t, 0, 0, 1);
+    else {
+        collapse_cost *cost = malloc((size_t)t.extent * sizeof *cost);
+        if (!cost) { free(t.nodes); bvh_free(b); return TR_ERR_NOMEM; }
+        collapse_costs(&t, width, cost, 0);
+        bvh_collapse(b, &t, cost, 0, 0, 1);
+        free(cost);
+    }
     free(t.nodes);
     /* The build's arrays at their largest (the parts written: the rest of an allocation is
      * never touched, so never resident): the records and the binary tree (build_binary), the
-     * binary tree, idx and the wide nodes; then those wide nodes and their copy at the size
-     * used; then the kept arrays, idx and the leaves' offsets. */
+     * binary tree with its collapse costs, idx and the wide nodes; then those wide nodes and
+     * their copy at the size used; then the kept arrays, idx and the leaves' offsets. */
     const double idx_bytes = (double)(n > 0 ? n : 1) * sizeof *b->idx;
     const double wide_first = (double)b->nnodes * b->node_bytes;
-    peak = rmax(peak, (double)t.n * sizeof(bvh_node) + idx_bytes + wide_first);
+    peak = rmax(peak, (double)t.n * (sizeof(bvh_node) + sizeof(collapse_cost)) + idx_bytes + wide_first);
     void *used = bvh_alloc_lines((size_t)b->nnodes * b->node_bytes);
     if (!used) { bvh_free(b); return TR_ERR_NOMEM; }
     memcpy(used, b->nodes, (size_t)b->nnodes * b->node_bytes);
@@ -816,6 +877,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     free(node_at);
     free(b->idx); b->idx = NULL;
     b->prefetch = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_PREFETCH_BYTES;
+    b->interleave = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_INTERLEAVE_BYTES;
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);
@@ -842,12 +904,6 @@ static inline const unsigned char *bvh_leaf_records(const bvh *b, int64_t ref, i
     return b->prims + (code >> 8);
 }
 
-/* Closest hit and any hit traverse BVH_INTERLEAVE rays in turn (accel_bvh_lanes.inc) when the
- * wide nodes take at least BVH_INTERLEAVE_BYTES (beyond the L2 cache with their leaves) and the
- * batch is incoherent: consecutive directions differ by more than 0.25 on average (L1 norm; camera
- * rays of neighbouring pixels: ~0.01, random directions: ~1.3). */
-#define BVH_INTERLEAVE 4
-#define BVH_INTERLEAVE_BYTES (512 * 1024)
 static int bvh_rays_incoherent(const tr_ray *rays, int n) {
     if (n < 2) return 0;
     real sum = 0;

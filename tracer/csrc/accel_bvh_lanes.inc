@@ -291,7 +291,7 @@ static inline void VL_FN(trav_finish)(const VL_FN(bvh_trav) *s, tr_hit *hits, tr
  * branches repeat from ray to ray, and small trees go one ray after another: interleaved, the
  * branch history of the rays mixes (measured 0.7-0.9x there). */
 static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
-    if ((size_t)b->nnodes * b->node_bytes < BVH_INTERLEAVE_BYTES || !bvh_rays_incoherent(rays, n)) {
+    if (!b->interleave || !bvh_rays_incoherent(rays, n)) {
         VL_FN(bvh_intersect_one)(b, rays, n, hits, c);
         return;
     }
@@ -374,7 +374,7 @@ static inline int VL_FN(occ_step)(const bvh *b, VL_FN(bvh_trav) *s) {
 }
 
 static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
-    if ((size_t)b->nnodes * b->node_bytes < BVH_INTERLEAVE_BYTES || !bvh_rays_incoherent(rays, n)) {
+    if (!b->interleave || !bvh_rays_incoherent(rays, n)) {
         VL_FN(bvh_occluded_one)(b, rays, n, blocked, c);
         return;
     }
