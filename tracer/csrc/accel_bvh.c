@@ -66,7 +66,7 @@ typedef struct {
     int prefetch;          /* one ray at a time prefetches the children it will visit: the
                               tree (nodes and leaves) takes at least BVH_PREFETCH_BYTES */
     int interleave;        /* incoherent batches go BVH_INTERLEAVE rays in turn: the tree
-                              takes at least BVH_INTERLEAVE_BYTES */
+                              takes at least BVH_INTERLEAVE_BYTES (_AMD) */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
@@ -83,12 +83,17 @@ typedef struct {
  * coherent and random rays, in-process A/B). */
 #define BVH_PREFETCH_BYTES (16.0 * 1024 * 1024)
 /* Closest hit and any hit traverse BVH_INTERLEAVE rays in turn (accel_bvh_lanes.inc) when the
- * tree (wide nodes and leaves) takes at least BVH_INTERLEAVE_BYTES, beyond the L2 cache, and the
- * batch is incoherent: consecutive directions differ by more than 0.25 on average (L1 norm; camera
- * rays of neighbouring pixels: ~0.01, random directions: ~1.3). (The bound was 512 KiB of wide
- * nodes alone, about 2 MiB with the leaves, until the collapse filled the nodes.) */
+ * tree (wide nodes and leaves) takes at least BVH_INTERLEAVE_BYTES and the batch is incoherent:
+ * consecutive directions differ by more than 0.25 on average (L1 norm; camera rays of
+ * neighbouring pixels: ~0.01, random directions: ~1.3). The bound is where a node that misses
+ * the fast caches costs more than the interleaving: on the Xeon these were tuned on, beyond
+ * the L2 (512 KiB of wide nodes, about 2 MiB with their leaves, before the collapse filled the
+ * nodes); on an AMD Zen 5 (L2 1 MiB, L3 32 MiB), whose L3 answers sooner, interleaved random
+ * rays were 12-25 % slower on 100k-triangle trees (5 MiB), -4..+8 % at 300k (16 MiB) and up to
+ * 30 % faster at 1M (54 MiB): there the bound is BVH_INTERLEAVE_BYTES_AMD. */
 #define BVH_INTERLEAVE 4
 #define BVH_INTERLEAVE_BYTES (2.0 * 1024 * 1024)
+#define BVH_INTERLEAVE_BYTES_AMD (24.0 * 1024 * 1024)
 
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
@@ -877,7 +882,12 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     free(node_at);
     free(b->idx); b->idx = NULL;
     b->prefetch = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_PREFETCH_BYTES;
-    b->interleave = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_INTERLEAVE_BYTES;
+    /* TR_BVH_INTERLEAVE=1 or 0 forces it on or off (tests, benchmarks); the `interleave`
+     * statistic tells which a build has. */
+    const char *force = getenv("TR_BVH_INTERLEAVE");
+    b->interleave = force && (*force == '0' || *force == '1') ? *force == '1'
+                  : (double)b->nnodes * b->node_bytes + (double)bytes
+                    >= (tr_cpu_is_amd() ? BVH_INTERLEAVE_BYTES_AMD : BVH_INTERLEAVE_BYTES);
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);
@@ -887,6 +897,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     tr_stat(st, "build_memory", rmax(peak, (double)b->nnodes * (b->node_bytes + sizeof *node_at)
                                            + idx_bytes + (double)bytes));
     tr_stat(st, "simd_lanes", width);
+    tr_stat(st, "interleave", b->interleave);
     tr_stat(st, "isa", isa);         /* TR_ISA_*: 0 portable, 1 sse, 2 avx2, 3 avx512 */
     tr_stat(st, "digest", bvh_tree_digest(b, bytes, nthreads));
     *state = b;

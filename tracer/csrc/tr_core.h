@@ -31,6 +31,9 @@ int tr_isa_supported(int isa);           /* compiled in, and this CPU (and OS) r
 /* The set a new build uses: the one named by the environment variable TR_ISA if it is set, else
  * the widest supported. An unknown or unsupported TR_ISA: -1, with a message in err. */
 int tr_isa_select(char *err);
+/* 1 on an AMD CPU, whose L3 cache is fast enough that the BVH's interleaved traversal pays only
+ * on trees beyond it (accel_bvh.c, BVH_INTERLEAVE_BYTES). */
+int tr_cpu_is_amd(void);
 
 #define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */
 

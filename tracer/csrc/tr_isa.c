@@ -32,6 +32,14 @@ int tr_isa_supported(int isa) {
     }
 }
 
+int tr_cpu_is_amd(void) {
+#if TR_ISA_X86
+    return __builtin_cpu_is("amd");
+#else
+    return 0;
+#endif
+}
+
 int tr_isa_select(char *err) {
     const char *want = getenv("TR_ISA");
     if (!want || !*want) {
