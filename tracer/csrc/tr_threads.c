@@ -2,22 +2,32 @@
  * through an atomic counter; each item's result depends only on the item, so results are
  * bit-identical for any thread count.
  *
- * Three ways to run (tr_core.h): on the caller plus nthreads - 1 workers (the default); on
- * nthreads workers with a given stack size while the caller waits (the renderer, whose
- * recursion depth the caller's stack may not hold); on nthreads workers while the caller
- * waits and polls for an interruption (Ctrl-C), which cancels the chunks not yet started.
+ * Two ways to run (tr_core.h): on the caller plus nthreads - 1 workers (queries, builds), the
+ * caller polling for an interruption (Ctrl-C) between its chunks if asked to; or on nthreads
+ * workers with a given stack size while the caller waits and polls (the renderer, whose
+ * recursion depth the caller's stack may not hold, and one of whose chunks may never end: a
+ * pixel's ray tree of 2^80 rays). An interruption cancels the chunks not yet started (the
+ * renderer also checks it at every ray).
  *
  * The workers are kept between calls (the pool below): started once, with stacks of
- * POOL_STACK, they wait for the next job. Starting and joining a thread per call cost about
- * 40 us, which a query of 5000 rays through a BVH (0.2-1 ms) paid on every call (8 ns a ray;
- * a polled single-thread query always had one worker). A call that finds the pool busy
- * (another thread's job, or a job started from inside a job) or needs a larger stack starts
- * its own threads as before. After fork(), the child starts with an empty pool. */
+ * POOL_STACK, they wait for the next job, watching for it a short while before they sleep.
+ * Starting and joining a thread per call cost about 40 us, which a query of 5000 rays through
+ * a BVH (0.2-1 ms) paid on every call (8 ns a ray; a polled single-thread query always had one
+ * worker while the caller waited), and a render on every band of 16 rows. A call that finds
+ * the pool busy (another thread's call, or one started from inside a job) or needs a larger
+ * stack starts threads of its own. After fork(), the child starts with an empty pool. */
 #define _POSIX_C_SOURCE 200809L     /* clock_gettime under -std=c11 */
 #include <errno.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdlib.h>
 #include <time.h>
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>                /* _mm_pause */
+#define SPIN_PAUSE() _mm_pause()
+#else
+#define SPIN_PAUSE() ((void)0)
+#endif
 
 #include "tr_core.h"
 
@@ -29,7 +39,7 @@ typedef struct {
     atomic_int *cancel;          /* NULL, or checked before every chunk */
     pthread_mutex_t lock;        /* guards running; done signals running == 0 */
     pthread_cond_t done;
-    int running;
+    atomic_int running;
 } pool_job;
 
 typedef struct { pool_job *job; int tid; } pool_arg;
@@ -68,20 +78,49 @@ static struct {
     pthread_cond_t work;       /* a new job (generation changed) */
     pthread_mutex_t busy;      /* held by the caller whose job the pool runs */
     int started;               /* workers alive */
-    uint64_t generation;       /* one per job */
+    atomic_ullong generation;  /* one per job (read without the lock by spinning workers) */
     pool_job *job;
     int wanted, tid0;          /* workers 0..wanted-1 take part, as tid0 + their index */
-    uint64_t born[POOL_MAX];   /* the generation when each worker was started: it waits for the next */
+    unsigned long long born[POOL_MAX];   /* the generation each worker was started at: it waits for the next */
 } pool = { PTHREAD_MUTEX_INITIALIZER, PTHREAD_COND_INITIALIZER, PTHREAD_MUTEX_INITIALIZER };
+
+static double now_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
+}
+
+/* A worker that has just finished watches for the next job for POOL_SPIN_US before it sleeps:
+ * calls come in quick succession (a render's bands of rows, a loop of queries), and waking a
+ * sleeping thread, on a virtual machine whose idle core must be woken too, took long enough
+ * that a render of 192x144 on two threads was no faster than on one. */
+#define POOL_SPIN_US 300.0
+static void pool_spin(unsigned long long seen) {
+    const double until = now_us() + POOL_SPIN_US;
+    for (int i = 1; atomic_load_explicit(&pool.generation, memory_order_acquire) == seen; i++) {
+        SPIN_PAUSE();
+        if (i % 256 == 0) {
+            if (now_us() > until) return;
+            sched_yield();              /* a thread of another call may want this core */
+        }
+    }
+}
 
 static void *pool_worker(void *varg) {
     const int id = (int)(intptr_t)varg;
     pthread_mutex_lock(&pool.lock);
-    uint64_t seen = pool.born[id];      /* not pool.generation: the job it was started for may */
-    for (;;) {                          /* have been posted before this thread first ran */
-        while (pool.generation == seen) pthread_cond_wait(&pool.work, &pool.lock);
-        seen = pool.generation;
-        if (id >= pool.wanted) continue;
+    unsigned long long seen = pool.born[id];   /* not pool.generation: the job it was started */
+    int worked = 0;                            /* for may have been posted before it first ran */
+    for (;;) {
+        if (worked && atomic_load(&pool.generation) == seen) {   /* only a worker just used */
+            pthread_mutex_unlock(&pool.lock);
+            pool_spin(seen);
+            pthread_mutex_lock(&pool.lock);
+        }
+        while (atomic_load(&pool.generation) == seen) pthread_cond_wait(&pool.work, &pool.lock);
+        seen = atomic_load(&pool.generation);
+        worked = id < pool.wanted;
+        if (!worked) continue;
         pool_job *job = pool.job;
         const int tid = pool.tid0 + id;
         pthread_mutex_unlock(&pool.lock);
@@ -118,7 +157,7 @@ static int pool_start(pool_job *job, int nworkers, int tid0) {
         pthread_attr_setdetachstate(&attr, PTHREAD_CREATE_DETACHED);
         while (pool.started < nworkers) {
             pthread_t th;
-            pool.born[pool.started] = pool.generation;
+            pool.born[pool.started] = atomic_load(&pool.generation);
             if (pthread_create(&th, &attr, pool_worker, (void *)(intptr_t)pool.started) != 0) break;
             pool.started++;
         }
@@ -133,7 +172,7 @@ static int pool_start(pool_job *job, int nworkers, int tid0) {
     job->running = nworkers;
     pthread_mutex_unlock(&job->lock);
     pool.job = job; pool.wanted = nworkers; pool.tid0 = tid0;
-    pool.generation++;
+    atomic_fetch_add_explicit(&pool.generation, 1, memory_order_release);
     pthread_cond_broadcast(&pool.work);
     pthread_mutex_unlock(&pool.lock);
     return nworkers;
@@ -193,7 +232,8 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
     if (nthreads > chunks) nthreads = (int)chunks;
     pool_job job = { n, grain, 0, fn, ctx, intr ? &intr->cancel : NULL };
     const int polls = intr && intr->poll;
-    /* The caller works too, unless the work needs a stack of its own: then it waits. */
+    /* The caller works too, unless the work needs a stack of its own (the renderer's
+     * recursion): then it waits, and polls. */
     const int caller_works = stack == 0;
     const int nworkers = caller_works ? nthreads - 1 : nthreads;
     tr_status rc = TR_OK;
