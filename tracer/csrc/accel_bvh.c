@@ -22,7 +22,8 @@
  * binary tree, collapse_costs; Ylitie et al. 2017). The greedy collapse it replaced (open the
  * largest inner child until there are W) left the lowest wide nodes with 2-3 children: 3.4 on
  * average at W = 8, now 6; random rays visit 4-6 % fewer nodes and coherent ones take 10-14 %
- * less time, with the same leaves and hits. Wide nodes store their children's boxes as structure-of-arrays, so the W slab tests are one
+ * less time, with the same leaves and hits. Wide nodes store their children's boxes as
+ * structure-of-arrays, so the W slab tests are one
  * SIMD operation per step.
  *
  * Binary node (build only): the box, then `first` and `count`.
@@ -207,14 +208,14 @@ static void collapse_costs(const bin2 *t, int width, collapse_cost *c, int32_t n
 }
 
 /* The binary nodes that fill the k slots binary node n may fill, appended to kids. */
-static void collapse_slots(const bin2 *t, const collapse_cost *c, int width, int32_t n, int k,
-                           int32_t *kids, int *nk) {
+static void collapse_slots(const bin2 *t, const collapse_cost *c, int32_t n, int k, int32_t *kids,
+                           int *nk) {
     const bvh_node *nd = &t->nodes[n];
     int ka = 1;
     if (nd->count > 0 || k == 1 || c[n].g[k - 1] == c[n].g[0]) { kids[(*nk)++] = n; return; }
     collapse_split(c, nd->first, k, &ka);
-    collapse_slots(t, c, width, nd->first, ka, kids, nk);
-    collapse_slots(t, c, width, nd->first + 1, k - ka, kids, nk);
+    collapse_slots(t, c, nd->first, ka, kids, nk);
+    collapse_slots(t, c, nd->first + 1, k - ka, kids, nk);
 }
 
 /* Fills wide node `wi`, on inner level `level` (the root: 1), with the binary nodes that fill
@@ -229,8 +230,8 @@ static void bvh_collapse(bvh *b, const bin2 *t, const collapse_cost *c, int32_t 
     else {
         int ka = 1;
         collapse_split(c, root->first, b->width, &ka);
-        collapse_slots(t, c, b->width, root->first, ka, kids, &nk);
-        collapse_slots(t, c, b->width, root->first + 1, b->width - ka, kids, &nk);
+        collapse_slots(t, c, root->first, ka, kids, &nk);
+        collapse_slots(t, c, root->first + 1, b->width - ka, kids, &nk);
     }
     bvh_wide_init(b, wi);
     float *box = bvh_wide_box(b, wi);
@@ -881,19 +882,19 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     tr_parallel_for(b->nnodes, 256, nthreads, 0, pack_range, &P, NULL);
     free(node_at);
     free(b->idx); b->idx = NULL;
-    b->prefetch = (double)b->nnodes * b->node_bytes + (double)bytes >= BVH_PREFETCH_BYTES;
+    const double tree_bytes = (double)b->nnodes * b->node_bytes + (double)bytes;   /* `memory` */
+    b->prefetch = tree_bytes >= BVH_PREFETCH_BYTES;
     /* TR_BVH_INTERLEAVE=1 or 0 forces it on or off (tests, benchmarks); the `interleave`
      * statistic tells which a build has. */
     const char *force = getenv("TR_BVH_INTERLEAVE");
     b->interleave = force && (*force == '0' || *force == '1') ? *force == '1'
-                  : (double)b->nnodes * b->node_bytes + (double)bytes
-                    >= (tr_cpu_is_amd() ? BVH_INTERLEAVE_BYTES_AMD : BVH_INTERLEAVE_BYTES);
+                  : tree_bytes >= (tr_cpu_is_amd() ? BVH_INTERLEAVE_BYTES_AMD : BVH_INTERLEAVE_BYTES);
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);
     tr_stat(st, "max_depth", max_depth);
     /* What the BVH keeps (the scene's own arrays are not counted), and the build's peak. */
-    tr_stat(st, "memory", (double)b->nnodes * b->node_bytes + (double)bytes);
+    tr_stat(st, "memory", tree_bytes);
     tr_stat(st, "build_memory", rmax(peak, (double)b->nnodes * (b->node_bytes + sizeof *node_at)
                                            + idx_bytes + (double)bytes));
     tr_stat(st, "simd_lanes", width);

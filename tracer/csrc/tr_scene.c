@@ -80,9 +80,12 @@ static int64_t scene_tasks(const tr_scene *s, scene_task **tasks) {
     return n;
 }
 
+/* Bytes of a mesh's bit array (one bit a triangle). */
+static size_t mesh_flat_bytes(const tr_geom *G) { return ((size_t)G->nprims + 7) / 8; }
+
 /* A mesh's bit array is kept only if some triangle is marked. */
 static void mesh_drop_unmarked(tr_geom *G) {
-    const size_t bytes = ((size_t)G->nprims + 7) / 8;
+    const size_t bytes = mesh_flat_bytes(G);
     for (size_t k = 0; k < bytes; k++)
         if (G->flat[k]) return;
     free(G->flat);
@@ -133,7 +136,7 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, int nthreads, void **o
             G->verts = gd->verts;
             G->faces = gd->faces;
             G->vnormals = gd->smooth ? gd->vnormals : NULL;
-            if (!(G->flat = calloc(((size_t)G->nprims + 7) / 8 + 1, 1))) goto nomem;
+            if (!(G->flat = calloc(mesh_flat_bytes(G) + 1, 1))) goto nomem;   /* + 1: never 0 */
         } else {
             real *p = s->data + off;
             for (int64_t k = 0; k < prim_kind_nreals(gd->kind); k++) s->data[off++] = (real)gd->params[k];

@@ -39,7 +39,7 @@ typedef struct {
     atomic_int *cancel;          /* NULL, or checked before every chunk */
     pthread_mutex_t lock;        /* guards running; done signals running == 0 */
     pthread_cond_t done;
-    atomic_int running;
+    int running;
 } pool_job;
 
 typedef struct { pool_job *job; int tid; } pool_arg;
@@ -81,7 +81,8 @@ static struct {
     atomic_ullong generation;  /* one per job (read without the lock by spinning workers) */
     pool_job *job;
     int wanted, tid0;          /* workers 0..wanted-1 take part, as tid0 + their index */
-    unsigned long long born[POOL_MAX];   /* the generation each worker was started at: it waits for the next */
+    unsigned long long born[POOL_MAX];   /* the generation each worker was started at: it
+                                            waits for the next */
 } pool = { PTHREAD_MUTEX_INITIALIZER, PTHREAD_COND_INITIALIZER, PTHREAD_MUTEX_INITIALIZER };
 
 static double now_us(void) {
@@ -208,13 +209,12 @@ static void wait_polling(pool_job *job, tr_interrupt *intr) {
  * unit of cancellation for the workers, so polling from a waiting caller stopped no sooner. */
 static void run_chunks_caller(pool_job *job, tr_interrupt *intr) {
     if (!intr || !intr->poll) { run_chunks(job, 0); return; }
-    struct timespec last, now;
-    clock_gettime(CLOCK_MONOTONIC, &last);
+    double last = now_us();
     for (;;) {
         const int64_t begin = atomic_fetch_add(&job->next, job->grain);
         if (begin >= job->n) break;
-        clock_gettime(CLOCK_MONOTONIC, &now);
-        if ((now.tv_sec - last.tv_sec) * 1000.0 + (now.tv_nsec - last.tv_nsec) * 1e-6 >= TR_POLL_MS) {
+        const double now = now_us();
+        if (now - last >= 1e3 * TR_POLL_MS) {
             last = now;
             if (intr->poll(intr->ctx)) atomic_store(&intr->cancel, 1);
         }
@@ -244,12 +244,13 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
     pthread_mutex_init(&job.lock, NULL);
     pthread_cond_init(&job.done, NULL);
     pthread_t *th = NULL;
+    pool_arg *args = NULL;
     int started = 0;
     const int pooled = stack <= POOL_STACK && pool_start(&job, nworkers, caller_works);
     if (pooled) started = nworkers;
     else {                                      /* threads of its own, joined at the end */
         th = malloc(nworkers * sizeof *th);
-        pool_arg *args = malloc(nworkers * sizeof *args);
+        args = malloc(nworkers * sizeof *args);
         pthread_attr_t attr;
         pthread_attr_init(&attr);
         if (stack > 0) pthread_attr_setstacksize(&attr, stack);
@@ -269,22 +270,13 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
             }
         }
         pthread_attr_destroy(&attr);
-        if (started > 0) {
-            if (caller_works) run_chunks_caller(&job, intr);
-            if (polls) wait_polling(&job, intr); else wait_done(&job);
-        }
-        for (int t = 0; t < started; t++) pthread_join(th[t], NULL);
-        free(args);
-        if (started == 0) {
-            if (caller_works) run_chunks_caller(&job, intr);   /* no worker: the caller alone */
-            else rc = TR_ERR_NOMEM;                              /* the work needs a stack of its own */
-        }
     }
-    if (pooled) {
-        if (caller_works) run_chunks_caller(&job, intr);
-        if (polls) wait_polling(&job, intr); else wait_done(&job);
-        pthread_mutex_unlock(&pool.busy);
-    }
+    if (caller_works) run_chunks_caller(&job, intr);   /* alone if no worker started */
+    else if (started == 0) rc = TR_ERR_NOMEM;           /* the work needs a stack of its own */
+    if (started > 0) { if (polls) wait_polling(&job, intr); else wait_done(&job); }
+    if (pooled) pthread_mutex_unlock(&pool.busy);
+    else for (int t = 0; t < started; t++) pthread_join(th[t], NULL);
+    free(args);
     free(th);
     pthread_cond_destroy(&job.done);
     pthread_mutex_destroy(&job.lock);
