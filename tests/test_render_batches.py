@@ -54,3 +54,23 @@ def test_each_sample_of_a_batch_lands_in_its_pixel(precision, spp):
     tol = 1e-4 if precision == "float32" else 1e-6       # the image is float32
     assert np.count_nonzero(want) > 0.3 * want.size
     np.testing.assert_allclose(img, want, rtol=tol, atol=tol)
+
+
+def test_a_geometry_given_another_material_renders_with_it():
+    """tr.render keeps the scene's material table between renders (tracer/render.py); a
+    geometry whose material is replaced, a geometry added, or a light added must show."""
+    s = _scene()
+    cam = tr.Camera((0, 1, 6), (0, 0, 0), (0, 1, 0), 40)
+    first = tr.render(s, cam, 24, 18, max_depth=0, progress=False)
+    assert np.array_equal(first, tr.render(s, cam, 24, 18, max_depth=0, progress=False))
+    s.geometries[0].material = tr.Diffuse((0.1, 0.9, 0.1))
+    green = tr.render(s, cam, 24, 18, max_depth=0, progress=False)
+    centre = green[9, 12]
+    assert centre[1] > 2 * centre[0] and not np.array_equal(first, green)
+    s.add_point_light((-3.0, 4.0, 3.0), intensity=(30, 30, 30))
+    assert tr.render(s, cam, 24, 18, max_depth=0, progress=False).sum() > green.sum()
+    s.add_sphere((0, 0, 2), 0.5, material=tr.Diffuse((0.9, 0.1, 0.1)))
+    red = tr.render(s, cam, 24, 18, max_depth=0, progress=False)[9, 12]
+    assert red[0] > 2 * red[1]
+    import pickle
+    assert "_material_table" not in pickle.loads(pickle.dumps(s)).__dict__

@@ -75,13 +75,21 @@ class Camera:
 
     def frame(self):
         """(forward, right, up) unit vectors, as Mitsuba's look_at builds them. Every vector
-        is scaled before it is normalised, so huge or tiny origins and up vectors work."""
+        is scaled before it is normalised, so huge or tiny origins and up vectors work. The
+        camera is frozen, so the frame is computed once (read-only arrays): every tr.render asks
+        for it, and its checks took 0.15 ms."""
+        kept = self.__dict__.get("_frame")
+        if kept is not None:
+            return kept
         f = unit(np.subtract(self.target, self.origin), "Camera target - origin")
         r = np.cross(f, unit(self.up, "Camera up"))
         if np.max(np.abs(r)) < 1e-12:
             raise ValueError("Camera up must not be parallel to the viewing direction")
         r = unit(r, "Camera right")
         u = np.cross(r, f)
+        for v in (f, r, u):
+            v.setflags(write=False)
+        self.__dict__["_frame"] = (f, r, u)      # not a field: equality and repr ignore it
         return f, r, u
 
     @classmethod

@@ -31,10 +31,20 @@ def check_max_depth(max_depth) -> int:
 
 
 def _scene_tables(scene: Scene):
-    mats = np.array([[code, *rgb, ior] for code, rgb, ior in
-                     (pack(g.material) for g in scene.geometries)], dtype=np.float64).reshape(-1, 5)
+    """The C core's material table (one row per geometry: code, r, g, b, ior) and light table
+    (px, py, pz, Ir, Ig, Ib). The material table is kept on the scene while its geometries
+    hold the same material objects (materials are frozen; a geometry given another one makes a
+    new table): packing it in Python took 0.9 ms a render at 1000 geometries, more than the
+    whole of a small render."""
+    materials = [g.material for g in scene._geoms]
+    kept = scene.__dict__.get("_material_table")
+    if kept is None or len(kept[0]) != len(materials) or any(a is not b for a, b in zip(kept[0], materials)):
+        mats = np.array([[code, *rgb, ior] for code, rgb, ior in map(pack, materials)],
+                        dtype=np.float64).reshape(-1, 5)
+        kept = (materials, np.ascontiguousarray(mats))
+        scene.__dict__["_material_table"] = kept
     lights = np.array([[*p, *i] for p, i in scene.lights], dtype=np.float64).reshape(-1, 6)
-    return np.ascontiguousarray(mats), np.ascontiguousarray(lights)
+    return kept[1], np.ascontiguousarray(lights)
 
 
 def render(scene: Scene, camera: Camera, width: int, height: int, spp: int = 1, max_depth: int = 5,

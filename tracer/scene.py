@@ -187,6 +187,7 @@ class Scene:
         state = dict(self.__dict__, _geoms=list(self._geoms), _lights=list(self._lights),
                      _cores={}, _accels={})
         del state["_lock"]
+        state.pop("_material_table", None)      # tracer/render.py's cache
         return state
 
     def __setstate__(self, state):
