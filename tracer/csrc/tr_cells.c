@@ -77,27 +77,61 @@ static void cells_test_extra(const tr_scene *s, const int32_t *extra, int32_t ne
 }
 
 /* Per-ray mailbox: an open-addressing set of the primitives tested so far (Amanatides & Woo's
- * mailboxing without a shared per-primitive stamp, so queries stay thread-safe). When it is
- * full, primitives are simply tested again, which costs time but never changes a result. */
+ * mailboxing without a shared per-primitive stamp, so queries stay thread-safe). The table
+ * starts at 2^CELLS_MB_BITS0 slots and grows by 4x, up to 2^CELLS_MB_BITS, when it is half
+ * full: only the slots in use are filled with -1 when a query starts (the renderer starts one
+ * per secondary ray, and filling all 4 KiB took 5-10 % of an octree's or grid's render). When
+ * the largest table is half full, primitives are simply tested again, which costs time but
+ * never changes a result. */
+#define CELLS_MB_BITS0 6
 #define CELLS_MB_BITS 10
 #define CELLS_MB_SIZE (1 << CELLS_MB_BITS)
 #define CELLS_MB_MAX (CELLS_MB_SIZE / 2)
-typedef struct { int32_t slot[CELLS_MB_SIZE]; int16_t used[CELLS_MB_MAX]; int n; } cells_mailbox;
+typedef struct { int32_t slot[CELLS_MB_SIZE]; int16_t used[CELLS_MB_MAX]; int n, bits; } cells_mailbox;
 
-static void cells_mb_init(cells_mailbox *m) { memset(m->slot, 0xff, sizeof m->slot); m->n = 0; }
+static void cells_mb_init(cells_mailbox *m) {
+    m->bits = CELLS_MB_BITS0;
+    memset(m->slot, 0xff, sizeof(int32_t) << m->bits);
+    m->n = 0;
+}
 static void cells_mb_clear(cells_mailbox *m) {
     for (int i = 0; i < m->n; i++) m->slot[m->used[i]] = -1;
     m->n = 0;
 }
+/* Records i in the table (it is not there, and the table has room). */
+static void cells_mb_insert(cells_mailbox *m, int32_t i) {
+    const uint32_t mask = (1u << m->bits) - 1;
+    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - m->bits);
+    while (m->slot[h] >= 0) h = (h + 1) & mask;
+    m->slot[h] = i;
+    m->used[m->n++] = (int16_t)h;
+}
+/* The table 4x larger, with the primitives it held. */
+static void cells_mb_grow(cells_mailbox *m) {
+    int32_t held[CELLS_MB_MAX];
+    const int n = m->n;
+    for (int k = 0; k < n; k++) held[k] = m->slot[m->used[k]];
+    m->bits += 2;
+    memset(m->slot, 0xff, sizeof(int32_t) << m->bits);
+    m->n = 0;
+    for (int k = 0; k < n; k++) cells_mb_insert(m, held[k]);
+}
 /* 1 if i was tested already; otherwise records it (if there is room) and returns 0. */
 static inline int cells_mb_seen(cells_mailbox *m, int32_t i) {
-    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - CELLS_MB_BITS);
+    const uint32_t mask = (1u << m->bits) - 1;
+    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - m->bits);
     for (;;) {
         const int32_t v = m->slot[h];
         if (v == i) return 1;
         if (v < 0) break;
-        h = (h + 1) & (CELLS_MB_SIZE - 1);
+        h = (h + 1) & mask;
     }
-    if (m->n < CELLS_MB_MAX) { m->slot[h] = i; m->used[m->n++] = (int16_t)h; }
+    if (2 * m->n < (1 << m->bits)) {
+        m->slot[h] = i;
+        m->used[m->n++] = (int16_t)h;
+    } else if (m->bits < CELLS_MB_BITS) {
+        cells_mb_grow(m);
+        cells_mb_insert(m, i);
+    }
     return 0;
 }
