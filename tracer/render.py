@@ -33,12 +33,12 @@ def check_max_depth(max_depth) -> int:
 def _scene_tables(scene: Scene):
     """The C core's material table (one row per geometry: code, r, g, b, ior) and light table
     (px, py, pz, Ir, Ig, Ib). The material table is kept on the scene while its geometries
-    hold the same material objects (materials are frozen; a geometry given another one makes a
-    new table): packing it in Python took 0.9 ms a render at 1000 geometries, more than the
+    hold the same materials (frozen values; a geometry given another material makes a new
+    table): packing it in Python took 0.9 ms a render at 1000 geometries, more than the
     whole of a small render."""
     materials = [g.material for g in scene._geoms]
     kept = scene.__dict__.get("_material_table")
-    if kept is None or len(kept[0]) != len(materials) or any(a is not b for a, b in zip(kept[0], materials)):
+    if kept is None or kept[0] != materials:       # item by item: `is`, then the frozen values
         mats = np.array([[code, *rgb, ior] for code, rgb, ior in map(pack, materials)],
                         dtype=np.float64).reshape(-1, 5)
         kept = (materials, np.ascontiguousarray(mats))
