@@ -122,6 +122,36 @@ def test_every_set_gives_the_same_hits_on_edges_vertices_and_a_big_mesh(precisio
 
 
 @pytest.mark.parametrize("isa", ISAS)
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_indexed_leaves_give_the_packed_leaves_hits(isa, precision, monkeypatch):
+    # leaves="indexed" keeps each triangle group's primitive indices and gathers the vertices
+    # from the scene at the test (accel_bvh_lanes.inc, tri_group_gather): the same reals, so
+    # the same hits bit for bit as the packed groups, in mixed leaves and meshes of several
+    # geometries (a primitive index maps to its own geometry's vertices), on edges too.
+    def mixed():
+        scene = random_scene(5, n_spheres=40, n_meshes=3)
+        V, F = icosphere(level=3)
+        scene.add_mesh(0.5 * V + 0.2, F)
+        return scene
+    O, D = random_rays(5, 4000)
+    V, F = icosphere(level=3)
+    O2, D2 = edge_vertex_rays(0.5 * V + 0.2, F, (0.21, 0.18, 0.22))
+    O, D = np.concatenate([O, O2]), np.concatenate([D, D2])
+    packed = _scene_hits(mixed, O, D, precision, isa, monkeypatch, leaves="packed")
+    indexed = _scene_hits(mixed, O, D, precision, isa, monkeypatch, leaves="indexed")
+    for (h0, o0), (h1, o1) in ((packed, indexed),):
+        np.testing.assert_array_equal(o1, o0)
+        for name in ("t", "u", "v", "prim_id", "geom_id", "ng"):
+            np.testing.assert_array_equal(getattr(h1, name), getattr(h0, name), err_msg=name)
+    assert np.count_nonzero(packed[0].geom_id >= 0) > 2000
+    scene = mixed()
+    st = {k: scene.build("bvh", precision=precision, leaves=k) for k in ("packed", "indexed")}
+    assert (st["packed"]["indexed_leaves"], st["indexed"]["indexed_leaves"]) == (0, 1)
+    assert st["indexed"]["inner_nodes"] == st["packed"]["inner_nodes"]
+    assert st["indexed"]["memory"] < 0.5 * st["packed"]["memory"], st
+
+
+@pytest.mark.parametrize("isa", ISAS)
 def test_the_memory_stats_count_what_the_bvh_keeps(isa, monkeypatch):
     # Nodes (32 bytes per lane, float boxes in both precisions) allocated at the size used,
     # plus leaves of triangle groups (9 coordinates and an index per triangle, one header per

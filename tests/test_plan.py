@@ -212,7 +212,7 @@ def test_scene_file_min_weight_and_accel_params(tmp_path):
     bad = write_scene(tmp_path, SPHERE.format("red"), name="bad.toml",
                       render="accel_params = { leaf = 8 }\n")
     with pytest.raises(ValueError, match=r"render.accel_params.leaf: not a parameter of 'bvh'; "
-                                         r"valid: leaf_size, bins"):
+                                         r"valid: leaf_size, bins, leaves"):
         load_scene(bad)
 
 

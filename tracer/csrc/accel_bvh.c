@@ -68,6 +68,8 @@ typedef struct {
                               tree (nodes and leaves) takes at least BVH_PREFETCH_BYTES */
     int interleave;        /* incoherent batches go BVH_INTERLEAVE rays in turn: the tree
                               takes at least BVH_INTERLEAVE_BYTES (_AMD) */
+    int indexed;           /* triangle leaves hold primitive indices (tr_prims.c), and the
+                              queries read the vertices from the scene they are given */
 } bvh;
 
 #define BVH_MAX_DEPTH 40   /* SAH splits; median splits below add at most 31 levels */
@@ -676,7 +678,7 @@ static void leaf_bytes_range(void *ctx, int64_t w0, int64_t w1, int tid) {
         int64_t bytes = 0;
         for (int lane = 0; lane < b->width; lane++) {
             const int64_t ref = wide_child(b, (int32_t)w)[lane];
-            if (ref < 0) bytes += (int64_t)prim_leaf_size(P->s, b->idx + (~ref >> 8), (int)(~ref & 255), b->width);
+            if (ref < 0) bytes += (int64_t)prim_leaf_size(P->s, b->idx + (~ref >> 8), (int)(~ref & 255), b->width, b->indexed);
         }
         P->node_at[w] = bytes;
     }
@@ -688,7 +690,7 @@ static void leaf_bytes_range(void *ctx, int64_t w0, int64_t w1, int tid) {
  * and their leaf references no longer point into idx. */
 static void pack_prefetch(const bvh_packer *P, int64_t w, int64_t end, int far) {
     const bvh *b = P->b;
-    if (w >= end) return;
+    if (w >= end || b->indexed) return;
     const int64_t *child = wide_child(b, (int32_t)w);
     for (int lane = 0; lane < b->width; lane++) {
         if (child[lane] >= 0) continue;
@@ -717,9 +719,9 @@ static void pack_range(void *ctx, int64_t w0, int64_t w1, int tid) {
             if (child[lane] >= 0) continue;
             const int32_t *first = b->idx + (~child[lane] >> 8);
             const int count = (int)(~child[lane] & 255);
-            prim_leaf_pack(P->s, first, count, b->width, b->prims + at);
+            prim_leaf_pack(P->s, first, count, b->width, b->indexed, b->prims + at);
             child[lane] = ~(at << 8 | count);
-            at += (int64_t)prim_leaf_size(P->s, first, count, b->width);
+            at += (int64_t)prim_leaf_size(P->s, first, count, b->width, b->indexed);
         }
     }
 }
@@ -816,6 +818,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     b->isa = isa;
     b->width = isa == TR_ISA_AVX2 || isa == TR_ISA_AVX512 ? 8 : 4;
     b->node_bytes = (size_t)b->width * (6 * sizeof(float) + sizeof(int64_t));
+    b->indexed = (int)tr_param(p, "leaves") == 1;
     const int width = b->width;
     bvh_builder B = { 0 };
     B.leaf_size = (int)tr_param(p, "leaf_size");
@@ -899,6 +902,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
                                            + idx_bytes + (double)bytes));
     tr_stat(st, "simd_lanes", width);
     tr_stat(st, "interleave", b->interleave);
+    tr_stat(st, "indexed_leaves", b->indexed);
     tr_stat(st, "isa", isa);         /* TR_ISA_*: 0 portable, 1 sse, 2 avx2, 3 avx512 */
     tr_stat(st, "digest", bvh_tree_digest(b, bytes, nthreads));
     *state = b;
@@ -954,11 +958,11 @@ static void bvh_intersect(const void *state, const tr_scene *s, const tr_ray *ra
     const bvh *b = state;
     switch (b->isa) {
 #if TR_HAVE_X86
-    case TR_ISA_SSE: bvh_intersect_sse(b, rays, n, hits, c); return;
-    case TR_ISA_AVX2: bvh_intersect_avx2(b, rays, n, hits, c); return;
-    case TR_ISA_AVX512: bvh_intersect_avx512(b, rays, n, hits, c); return;
+    case TR_ISA_SSE: bvh_intersect_sse(b, s, rays, n, hits, c); return;
+    case TR_ISA_AVX2: bvh_intersect_avx2(b, s, rays, n, hits, c); return;
+    case TR_ISA_AVX512: bvh_intersect_avx512(b, s, rays, n, hits, c); return;
 #endif
-    default: bvh_intersect_portable(b, rays, n, hits, c); return;
+    default: bvh_intersect_portable(b, s, rays, n, hits, c); return;
     }
 }
 
@@ -967,11 +971,11 @@ static void bvh_occluded(const void *state, const tr_scene *s, const tr_ray *ray
     const bvh *b = state;
     switch (b->isa) {
 #if TR_HAVE_X86
-    case TR_ISA_SSE: bvh_occluded_sse(b, rays, n, blocked, c); return;
-    case TR_ISA_AVX2: bvh_occluded_avx2(b, rays, n, blocked, c); return;
-    case TR_ISA_AVX512: bvh_occluded_avx512(b, rays, n, blocked, c); return;
+    case TR_ISA_SSE: bvh_occluded_sse(b, s, rays, n, blocked, c); return;
+    case TR_ISA_AVX2: bvh_occluded_avx2(b, s, rays, n, blocked, c); return;
+    case TR_ISA_AVX512: bvh_occluded_avx512(b, s, rays, n, blocked, c); return;
 #endif
-    default: bvh_occluded_portable(b, rays, n, blocked, c); return;
+    default: bvh_occluded_portable(b, s, rays, n, blocked, c); return;
     }
 }
 
@@ -979,6 +983,13 @@ static const tr_param_def bvh_params[] = {
     { "leaf_size", TR_PARAM_INT, 8, 1, 255, NULL,
       "most primitives in a leaf (smaller leaves are made when the SAH says so)" },
     { "bins", TR_PARAM_INT, 16, 2, BVH_MAX_BINS, NULL, "SAH bins per axis" },
+    /* indexed, measured on 100k-1M triangles (AMD Zen 5, one thread): float64 13 bytes a
+     * triangle instead of 93 (float32 13 instead of 53), 1.2-2.0x the time of a ray on a
+     * UV sphere or terrain, 2.6-5.3x on a soup, whose vertices lie anywhere in memory. */
+    { "leaves", TR_PARAM_CHOICE, 0, 0, 0, "packed|indexed",
+      "triangle leaves: packed (copies of the vertices, fastest) or indexed (primitive "
+      "indices, the vertices read from the scene's meshes: about 1/7 of the memory in "
+      "float64, 1.2-5x the time of a ray)" },
     TR_PARAM_END
 };
 

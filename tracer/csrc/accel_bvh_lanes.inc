@@ -85,15 +85,38 @@ TR_HOT int VL_FN(tri_group_intersect)(const VL_FN(tri_group) *g, int n, const tr
     return 1;
 }
 
+/* The group of an indexed leaf (tr_prims.c, LEAF_TRIANGLE_REFS), its vertices gathered from
+ * the scene: the same reals as a packed group holds (prim_data), so the same hits. */
+static void VL_FN(tri_group_gather)(const tr_scene *s, const int32_t *prim, VL_FN(tri_group) *g) {
+    for (int lane = 0; lane < VL_W; lane++) {
+        real buf[9];
+        int kind;
+        const real *v = prim_data(s, prim[lane], &kind, buf);
+        for (int i = 0; i < 9; i++) g->v[i / 3][i % 3][lane] = v[i];
+        g->prim[lane] = prim[lane];
+    }
+}
+
 /* Intersects the leaf record at *rec (tr_prims.c), advances *rec past it, and returns the
- * number of primitives it holds; *hit is 1 if one of them was accepted into h. */
-TR_HOT int VL_FN(leaf_record)(const unsigned char **rec, const tr_ray *r, tr_hit *h, int *hit) {
+ * number of primitives it holds; *hit is 1 if one of them was accepted into h. s: the scene,
+ * whose meshes an indexed leaf reads. */
+TR_HOT int VL_FN(leaf_record)(const tr_scene *s, const unsigned char **rec, const tr_ray *r, tr_hit *h,
+                              int *hit) {
     prim_header hd;
     memcpy(&hd, *rec, sizeof hd);
     const unsigned char *p = *rec + sizeof hd;
     if (hd.kind == LEAF_TRIANGLES) {
         *rec = p + sizeof(VL_FN(tri_group));
         *hit = VL_FN(tri_group_intersect)((const VL_FN(tri_group) *)p, hd.prim, r, h);
+        return hd.prim;
+    }
+    if (hd.kind == LEAF_TRIANGLE_REFS) {
+        int32_t prim[VL_W];
+        memcpy(prim, p, sizeof prim);
+        *rec = p + sizeof prim;
+        VL_FN(tri_group) g;
+        VL_FN(tri_group_gather)(s, prim, &g);
+        *hit = VL_FN(tri_group_intersect)(&g, hd.prim, r, h);
         return hd.prim;
     }
     *rec = p + prim_kind_nreals(hd.kind) * sizeof(real);
@@ -171,7 +194,8 @@ static inline int VL_FN(push_sorted)(bvh_entry *stack, int sp, const VL_FN(bvh_w
  * far. A single hit lane is followed without touching the stack, two are ordered by one
  * comparison. One ray after another; the same traversal, stepped, for interleaved rays below
  * (kept apart: through the step state, one ray at a time measured 5-8 % slower). */
-static void VL_FN(bvh_intersect_one)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
+static void VL_FN(bvh_intersect_one)(const bvh *b, const tr_scene *scene, const tr_ray *rays, int n,
+                                     tr_hit *hits, tr_counters *c) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
@@ -189,7 +213,7 @@ static void VL_FN(bvh_intersect_one)(const bvh *b, const tr_ray *rays, int n, tr
                 cells_j++;
                 prims_j += count;
                 int hit;
-                while (count > 0) count -= VL_FN(leaf_record)(&rec, r, h, &hit);
+                while (count > 0) count -= VL_FN(leaf_record)(scene, &rec, r, h, &hit);
             } else {
                 const VL_FN(bvh_wnode) *w = &nodes[cur];
                 nodes_j++;
@@ -242,7 +266,7 @@ static inline void VL_FN(trav_start)(VL_FN(bvh_trav) *s, const tr_ray *rays, con
 }
 
 /* One step: the node or leaf s->cur; 0 when the ray is done. */
-static inline int VL_FN(trav_step)(const bvh *b, VL_FN(bvh_trav) *s) {
+static inline int VL_FN(trav_step)(const bvh *b, const tr_scene *scene, VL_FN(bvh_trav) *s) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     if (s->cur < 0) {
         int32_t count;
@@ -250,7 +274,7 @@ static inline int VL_FN(trav_step)(const bvh *b, VL_FN(bvh_trav) *s) {
         s->cells++;
         s->prims += count;
         int hit;
-        while (count > 0) count -= VL_FN(leaf_record)(&rec, s->r, &s->h, &hit);
+        while (count > 0) count -= VL_FN(leaf_record)(scene, &rec, s->r, &s->h, &hit);
     } else {
         const VL_FN(bvh_wnode) *w = &nodes[s->cur];
         s->nodes++;
@@ -290,9 +314,10 @@ static inline void VL_FN(trav_finish)(const VL_FN(bvh_trav) *s, tr_hit *hits, tr
  * exactly that of one ray alone. Coherent rays, which find their nodes in cache and whose
  * branches repeat from ray to ray, and small trees go one ray after another: interleaved, the
  * branch history of the rays mixes (measured 0.7-0.9x there). */
-static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit *hits, tr_counters *c) {
+static void VL_FN(bvh_intersect)(const bvh *b, const tr_scene *scene, const tr_ray *rays, int n, tr_hit *hits,
+                                 tr_counters *c) {
     if (!b->interleave || !bvh_rays_incoherent(rays, n)) {
-        VL_FN(bvh_intersect_one)(b, rays, n, hits, c);
+        VL_FN(bvh_intersect_one)(b, scene, rays, n, hits, c);
         return;
     }
     VL_FN(bvh_trav) S[BVH_INTERLEAVE];
@@ -302,7 +327,7 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
     while (active > 0) {
         for (int k = 0; k < active; k++) {
             VL_FN(bvh_trav) *s = &S[live[k]];
-            if (VL_FN(trav_step)(b, s)) continue;
+            if (VL_FN(trav_step)(b, scene, s)) continue;
             VL_FN(trav_finish)(s, hits, c);
             if (next < n) VL_FN(trav_start)(s, rays, hits, next++);
             else { live[k] = live[--active]; k--; }
@@ -313,7 +338,8 @@ static void VL_FN(bvh_intersect)(const bvh *b, const tr_ray *rays, int n, tr_hit
 /* Any hit: children in lane order (the last lane first), stopping at the first hit. Visiting
  * them nearest first, as closest hit does, was measured slower (issue 15: 0.7-0.9x on the 80k
  * sphere and a 200k soup, interleaved against Embree): the sort costs more than it saves. */
-static void VL_FN(bvh_occluded_one)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
+static void VL_FN(bvh_occluded_one)(const bvh *b, const tr_scene *scene, const tr_ray *rays, int n,
+                                    uint8_t *blocked, tr_counters *c) {
     const VL_FN(bvh_wnode) *nodes = b->nodes;
     for (int j = 0; j < n; j++) {
         const tr_ray *r = &rays[j];
@@ -330,7 +356,7 @@ static void VL_FN(bvh_occluded_one)(const bvh *b, const tr_ray *rays, int n, uin
                 const unsigned char *rec = bvh_leaf_records(b, cur, &count);
                 cells_j++;
                 int tested = 0, hit = 0;
-                while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, r, &h, &hit);
+                while (tested < count && !hit) tested += VL_FN(leaf_record)(scene, &rec, r, &h, &hit);
                 prims_j += tested;
                 if (hit) break;
             } else {
@@ -351,13 +377,13 @@ static void VL_FN(bvh_occluded_one)(const bvh *b, const tr_ray *rays, int n, uin
 /* The same any-hit traversal stepped, for rays in turn as in closest hit: a step ends by
  * prefetching the node or leaf the ray visits next, which the other rays' steps give time to
  * arrive. */
-static inline int VL_FN(occ_step)(const bvh *b, VL_FN(bvh_trav) *s) {
+static inline int VL_FN(occ_step)(const bvh *b, const tr_scene *scene, VL_FN(bvh_trav) *s) {
     if (s->cur < 0) {
         int32_t count;
         const unsigned char *rec = bvh_leaf_records(b, s->cur, &count);
         s->cells++;
         int tested = 0, hit = 0;
-        while (tested < count && !hit) tested += VL_FN(leaf_record)(&rec, s->r, &s->h, &hit);
+        while (tested < count && !hit) tested += VL_FN(leaf_record)(scene, &rec, s->r, &s->h, &hit);
         s->prims += tested;
         if (hit) return 0;
     } else {
@@ -373,9 +399,10 @@ static inline int VL_FN(occ_step)(const bvh *b, VL_FN(bvh_trav) *s) {
     return 1;
 }
 
-static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t *blocked, tr_counters *c) {
+static void VL_FN(bvh_occluded)(const bvh *b, const tr_scene *scene, const tr_ray *rays, int n,
+                                uint8_t *blocked, tr_counters *c) {
     if (!b->interleave || !bvh_rays_incoherent(rays, n)) {
-        VL_FN(bvh_occluded_one)(b, rays, n, blocked, c);
+        VL_FN(bvh_occluded_one)(b, scene, rays, n, blocked, c);
         return;
     }
     VL_FN(bvh_trav) S[BVH_INTERLEAVE];
@@ -388,7 +415,7 @@ static void VL_FN(bvh_occluded)(const bvh *b, const tr_ray *rays, int n, uint8_t
     while (active > 0) {
         for (int k = 0; k < active; k++) {
             VL_FN(bvh_trav) *s = &S[live[k]];
-            if (VL_FN(occ_step)(b, s)) continue;
+            if (VL_FN(occ_step)(b, scene, s)) continue;
             blocked[s->j] = s->h.prim >= 0;
             c[s->j].nodes += s->nodes; c[s->j].cells += s->cells; c[s->j].prims += s->prims;
             if (next < n) VL_FN(trav_start)(s, rays, NULL, next++);

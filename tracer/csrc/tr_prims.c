@@ -48,39 +48,51 @@ TR_HOT int prim_intersect(const tr_scene *s, int32_t i, const tr_ray *r, tr_hit 
  * the leaf's triangles first, `width` (4 or 8, the SIMD lanes) to a group (tr_triangle.c;
  * header: lanes used, LEAF_TRIANGLES), then each other primitive alone (header: primitive
  * index, kind; then its reals as the scene stores them). The BVH's kernels read them
- * (accel_bvh_lanes.inc, leaf_record). */
+ * (accel_bvh_lanes.inc, leaf_record). Indexed leaves keep each group's primitive indices only
+ * (header: lanes used, LEAF_TRIANGLE_REFS; then `width` indices, unused lanes repeating lane
+ * 0), and the test gathers the vertices from the scene's meshes: 4 + 8 / width bytes a
+ * triangle instead of 9 reals and 4 + 8 / width. */
 typedef struct { int32_t prim, kind; } prim_header;
 #define LEAF_TRIANGLES (-1)
+#define LEAF_TRIANGLE_REFS (-2)
 
 static size_t prim_record_size(const tr_scene *s, int32_t i) {
     return sizeof(prim_header) + (size_t)prim_kind_nreals(prim_kind(s, i)) * sizeof(real);
 }
 
-static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count, int width) {
+static size_t prim_group_size(int width, int indexed) {
+    return sizeof(prim_header) + (indexed ? (size_t)width * sizeof(int32_t) : triangle_group_size(width));
+}
+
+static size_t prim_leaf_size(const tr_scene *s, const int32_t *idx, int count, int width, int indexed) {
     size_t bytes = 0;
     int ntri = 0;
     for (int i = 0; i < count; i++) {
         if (prim_kind(s, idx[i]) == TR_GEOM_MESH) ntri++;
         else bytes += prim_record_size(s, idx[i]);
     }
-    return bytes + (size_t)(ntri + width - 1) / width * (sizeof(prim_header) + triangle_group_size(width));
+    return bytes + (size_t)(ntri + width - 1) / width * prim_group_size(width, indexed);
 }
 
-static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, int width, unsigned char *out) {
+static void prim_leaf_pack(const tr_scene *s, const int32_t *idx, int count, int width, int indexed,
+                           unsigned char *out) {
     const real *tri[TRIANGLE_GROUP_MAX];
     real buf[TRIANGLE_GROUP_MAX][9];
     int32_t prim[TRIANGLE_GROUP_MAX];
     int n = 0, kind;
     for (int i = 0; i <= count; i++) {
         if (i < count && prim_kind(s, idx[i]) == TR_GEOM_MESH) {
-            tri[n] = prim_data(s, idx[i], &kind, buf[n]);
+            if (!indexed) tri[n] = prim_data(s, idx[i], &kind, buf[n]);
             prim[n++] = idx[i];
         }
         if (n == width || (i == count && n > 0)) {
-            const prim_header h = { n, LEAF_TRIANGLES };
+            const prim_header h = { n, indexed ? LEAF_TRIANGLE_REFS : LEAF_TRIANGLES };
             memcpy(out, &h, sizeof h);
-            triangle_group_pack(out + sizeof h, width, tri, prim, n);
-            out += sizeof h + triangle_group_size(width);
+            if (indexed)
+                for (int lane = 0; lane < width; lane++) memcpy(out + sizeof h + lane * sizeof(int32_t),
+                                                                &prim[lane < n ? lane : 0], sizeof(int32_t));
+            else triangle_group_pack(out + sizeof h, width, tri, prim, n);
+            out += prim_group_size(width, indexed);
             n = 0;
         }
     }
