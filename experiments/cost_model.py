@@ -67,7 +67,10 @@ def _random_shapes(kind: str, n: int):
 # node falls with the image size (coherent neighbouring rays: 35 -> 24 ns from 48x36 to 192x144
 # on the paper scene, which no counter records), so scenes fitted at one size predicted another
 # scene's renders at a larger one 23 % high (the 400-polygon scenes had been rendered at half
-# the sides).
+# the sides). The model's d assumes a render's fixed cost does not depend on the scene: it did,
+# until tr.render kept the material table (packing it in Python took 0.9 ms a render at 1000
+# geometries, so a 48x36 render of 1000 spheres was predicted 16-36 % low); a 4x3 render now
+# costs 0.09-0.2 ms on every scene here (render.py, _scene_tables).
 SCENES = {
     "paper scene, 50 triangles a shape": ("triangle", lambda: paper_scene(50)[:2]),
     "six spheres, 100 polygons each": ("triangle", lambda: six_spheres(100)[:2]),
