@@ -18,6 +18,12 @@ error under 10 % on them.
 The time a row is fitted on is the quietest of its interleaved rounds (render_min_s): on this
 shared machine another job's load slows a round (by up to 1.8x, measured, in CPU time too: the
 cores and caches are shared), never speeds it up; the median and the spread are in the table.
+The machine's speed also drifts between tasks, which interleaving within a task cannot undo
+(in one full run every accelerator of the first two tasks measured 8-21 % slower than the
+model, brute force included). Tried and dropped: fitting on times scaled by a reference render
+that every task timed in its rounds (brute force, 30 spheres, 32x24, 0.3 ms): its own spread
+between tasks (0.82-1.24) was larger than the drift, and one run's worst held-out error went
+from 7.7 % unscaled to 14.7 %.
 
 b_kind of brute force is the cost of one intersection test of that kind on this machine.
 Beside every time speedup over brute force stands its machine-independent twin, the speedup in
@@ -48,17 +54,27 @@ TARGET = 0.10       # held-out prediction error the model should stay under
 SCALAR_TESTS = ("octree", "grid", "quadrant")
 
 
+# The exponents (e1, e2) the superellipsoid scenes cycle through. A superellipsoid's test costs
+# what its root finder needs, which its exponents set: brute force 21-44 ns a test on 50 equal
+# shapes, from (2, 0.3) to (0.3, 0.3); the octree's time per test 73-181 ns. With exponents
+# drawn at random per shape, each scene's visible shapes made another mix, so "a
+# superellipsoid test" cost another amount in each (the held-out scene 20-25 % off under the
+# octree); with one cycle of pairs in every scene, b_superellipsoid is the cost of that mix.
+SE_EXPONENTS = ((0.3, 0.3), (0.6, 1.4), (1.0, 1.0), (2.0, 2.0), (0.3, 2.0), (2.0, 0.3))
+
+
 def _random_shapes(kind: str, n: int):
-    """n random spheres or superellipsoids in a 4-unit cube, no floor (one kind only)."""
+    """n random spheres or superellipsoids (exponents from SE_EXPONENTS in turn) in a 4-unit
+    cube, no floor (one kind only)."""
     rng = np.random.default_rng(n)
     scene = tr.Scene()
     r = 0.6 / n ** (1 / 3)
-    for c in rng.uniform(-2, 2, (n, 3)):
+    for i, c in enumerate(rng.uniform(-2, 2, (n, 3))):
         if kind == "sphere":
             scene.add_sphere(c, r * rng.uniform(0.5, 1.5))
         else:
-            scene.add_superellipsoid(c, r * rng.uniform(0.5, 1.5, 3), e1=float(rng.uniform(0.3, 2.0)),
-                                     e2=float(rng.uniform(0.3, 2.0)))
+            e1, e2 = SE_EXPONENTS[i % len(SE_EXPONENTS)]
+            scene.add_superellipsoid(c, r * rng.uniform(0.5, 1.5, 3), e1=e1, e2=e2)
     scene.add_point_light((4, 6, 5), 110)
     return scene, tr.Camera((0, 1, 8), (0, 0, 0), (0, 1, 0), 40)
 
