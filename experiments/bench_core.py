@@ -31,7 +31,8 @@ import tracer as tr
 from tracer import _core
 
 from .common import (MIN_SAMPLE_S, BruteCheck, config, configurations, host, interleaved_medians, log_axes,
-                     pyplot, rate_spread, round_ratios, run_tasks, save_figure, special, write_results)
+                     paper_scene, pyplot, rate_spread, round_ratios, run_tasks, save_figure, six_spheres, special,
+                     whitted_rays, write_results)
 
 
 def embree_run(V, F, O, D):
@@ -60,7 +61,9 @@ def sizes(quick: bool) -> dict:
                 n_brute=250 if quick else 2000,
                 # the mesh set: triangle counts, rays per set, rounds
                 mesh_sizes=(1_000, 10_000, 100_000) if quick else (1_000, 10_000, 100_000, 1_000_000),
-                mesh_rays=5_000 if quick else 100_000, mesh_repeats=5, mesh_min_time=0.0 if quick else 0.05)
+                mesh_rays=5_000 if quick else 100_000, mesh_repeats=5, mesh_min_time=0.0 if quick else 0.05,
+                # the render against the raw queries on its ray mix
+                render_size=(96, 72) if quick else (320, 240), render_min_time=0.05 if quick else MIN_SAMPLE_S)
 
 
 class isa_env:
@@ -324,6 +327,48 @@ def memory_child(mesh, n, engine, precision):
     print(json.dumps({"kept": _status("VmRSS") - before, "peak": _status("VmHWM") - before, "triangles": len(F)}))
 
 
+# The scenes of the render-vs-raw rows: the paper's own two, their shapes as meshes (the BVH's
+# triangle path), Whitted to depth 5.
+RENDER_SCENES = {"paper scene, 400 triangles a shape": lambda: paper_scene(400)[:2],
+                 "six spheres, 400 polygons each": lambda: six_spheres(400)[:2]}
+
+
+def render_task(cfg, name):
+    """A Whitted render's rays per second against the same BVH's raw queries on the render's
+    own ray mix (issue 15: at least 0.8x). The raw cost of a ray of each type is timed on the
+    first two generations of the render's rays (whitted_rays: camera rays and their reflections
+    by scene.intersect, shadow rays by scene.occluded to the light), interleaved with the
+    render, one thread, float64 (the render's precision); the raw time of the render's mix is
+    the sum over its ray types of its count times that cost (refracted rays cost what
+    reflected ones do). ratio = raw time / render time: the share of the render that is the
+    queries; the rest is ray generation, shading and the spawning of secondary rays."""
+    scene, camera = RENDER_SCENES[name]()
+    w, h = cfg["render_size"]
+    scene.build("bvh", threads=1)
+    O, D, kinds = whitted_rays(scene, camera, w, h)
+    stats = {}
+    tr.render(scene, camera, w, h, max_depth=5, threads=1, stats=stats, progress=False)
+    sets = {k: (O[kinds == k], D[kinds == k]) for k in ("primary", "shadow", "reflected")}
+    fns = {"render": lambda: tr.render(scene, camera, w, h, max_depth=5, threads=1, progress=False),
+           "primary": lambda: scene.intersect(*sets["primary"], threads=1),
+           "shadow": lambda: scene.occluded(*sets["shadow"], tfar=1.0, threads=1),
+           "reflected": lambda: scene.intersect(*sets["reflected"], threads=1)}
+    times = interleaved_medians(fns, repeats=cfg["mesh_repeats"], desc=f"render {name}",
+                                min_time=cfg["render_min_time"])
+    count = {"primary": stats["primary"], "shadow": stats["shadow"],
+             "reflected": stats["reflected"] + stats["refracted"]}
+    per_ray = {k: np.asarray(times.samples[k]) / len(sets[k][0]) for k in count}
+    raw = sum(count[k] * per_ray[k] for k in count)           # per round
+    ratio = raw / np.asarray(times.samples["render"])
+    rays = sum(count.values())
+    return [dict(scene=name, size=f"{w}x{h}", rays=rays, **{f"{k}_rays": v for k, v in count.items()},
+                 render_Mrays_s=rays / times["render"] / 1e6,
+                 raw_Mrays_s=rays / float(np.median(raw)) / 1e6,
+                 render_over_raw=float(np.median(ratio)), render_over_raw_lo=float(ratio.min()),
+                 render_over_raw_hi=float(ratio.max()), rounds=len(ratio),
+                 sample_s=float(min(np.min(times.samples[k]) * times.loops[k] for k in fns)), host=host())]
+
+
 def memory_rows(mesh, n):
     """memory_child for the BVH (float32, float64) and Embree, each in its own process."""
     import json
@@ -472,10 +517,13 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     tasks = ([(timing_task, (cfg, kind, accels)) for kind in ("coherent", "random")]
              + [(check_task, (cfg, precision, accels)) for precision in PRECISIONS]
              + [(mesh_task, (cfg, mesh, n)) for mesh, n in mesh_jobs])
+    tasks += [(render_task, (cfg, name)) for name in RENDER_SCENES]
     if sys.platform.startswith("linux"):     # /proc/self: the memory at the largest size
         tasks += [(memory_rows, (mesh, max(cfg["mesh_sizes"]))) for mesh in MESHES]
     out = run_tasks(ex, tasks, desc="bench_core")
-    mem_rows = [r for rows in out[4 + len(mesh_jobs):] for r in rows]
+    first_mem = 4 + len(mesh_jobs) + len(RENDER_SCENES)
+    render_rows = [r for rows in out[4 + len(mesh_jobs):first_mem] for r in rows]
+    mem_rows = [r for rows in out[first_mem:] for r in rows]
     out = out[:4 + len(mesh_jobs)]
     mesh_rows = [r for rows, _ in out[4:] for r in rows]
     mesh_builds = [b for _, builds in out[4:] for b in builds]
@@ -521,7 +569,16 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
             "resident set growth over making the scene and its accelerator (tracer: Scene, add_mesh, "
             "build; Embree: scene, mesh, commit) from arrays that already exist, kept and at its peak, "
             "per triangle. Growth: the exponent b of ns per ray "
-            "~ N^b over the sizes (widest float32 BVH, Embree). Plot: bench_core_meshes.png.")
+            "~ N^b over the sizes (widest float32 BVH, Embree). Plot: bench_core_meshes.png.\n\n"
+            f"Render against raw queries ({', '.join(RENDER_SCENES)}; {cfg['render_size'][0]}x"
+            f"{cfg['render_size'][1]}, Whitted to depth 5, the BVH in float64, one thread): a render's rays "
+            "of every type per second (`render_Mrays_s`) against the same BVH's scene.intersect and "
+            "scene.occluded on the render's own mix of ray types (`raw_Mrays_s`: each type's cost per ray "
+            "timed on the render's first two generations, camera rays, their shadow rays and their "
+            "reflections, interleaved with the render; refracted rays at the reflected rays' cost). "
+            "`render_over_raw` = raw time / render time, round by round: the share of the render that "
+            "is the queries (ray generation, shading and spawning are the rest); the issue's target is "
+            f"0.8. Samples of at least {cfg['render_min_time']} s.")
     if not has_embree:
         text += "\n\nEmbree: embreex is not installed, so its row is missing (over_embree is nan)."
     r0 = next((r for r in rows if r["accel"] == "bvh" and r["rays"] == "coherent" and r["isa"] == _core.isa()
@@ -542,5 +599,6 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
                    ("Mesh set: rays per second", mesh_rows, list(mesh_rows[0])),
                    ("Mesh set: build", mesh_builds, list(mesh_builds[0])),
                    *([("Mesh set: memory", mem_rows, list(mem_rows[0]))] if mem_rows else []),
+                   ("Render against raw queries", render_rows, list(render_rows[0])),
                    ("Mesh set: growth of the per-ray cost", growth, list(growth[0]))],
                   text=text, out_dir=out_dir, headline=headline)

@@ -511,7 +511,7 @@ def test_configurations_cover_the_registry_with_the_special_sweeps(monkeypatch):
 
 def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
     bench_core.run(True, tmp_path, side=12, n_random=100, repeats=2, min_time=0.0, n_brute=10,
-                   mesh_sizes=(300, 1000), mesh_rays=100, mesh_repeats=1)
+                   mesh_sizes=(300, 1000), mesh_rays=100, mesh_repeats=1, render_size=(16, 12), render_min_time=0.0)
     rows = read_csv(tmp_path / "bench_core.csv")
     rates = section(rows, "Rays per second")
     want = {(k, a, p) for k in ("coherent", "random") for a in tr.accelerators() for p in ("float32", "float64")}
@@ -548,6 +548,14 @@ def test_bench_core_has_a_row_per_accelerator_and_precision(tmp_path):
     assert all(int(r["rays_timed"]) == 10 for r in rates if r["accel"] in ("brute", "quadrant"))
     builds = section(rows, "Build")
     assert {(r["accel"], r["precision"]) for r in builds} == {(a, p) for _, a, p in want}
+    # The render against the raw queries on its own ray mix: a row per scene, the counts of its
+    # ray types adding up to its rays, the ratio within its rounds' spread.
+    render = section(rows, "Render against raw queries")
+    assert {r["scene"] for r in render} == set(bench_core.RENDER_SCENES)
+    for r in render:
+        assert int(r["rays"]) == sum(int(r[f"{k}_rays"]) for k in ("primary", "shadow", "reflected")) > 0, r
+        assert float(r["render_over_raw_lo"]) <= float(r["render_over_raw"]) <= float(r["render_over_raw_hi"]), r
+        assert float(r["render_Mrays_s"]) > 0 and float(r["raw_Mrays_s"]) > 0, r
     assert common.HEADLINE in (tmp_path / "bench_core.md").read_text()
 
 
