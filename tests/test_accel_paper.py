@@ -465,6 +465,25 @@ def test_no_primitive_is_tested_twice_for_one_ray(accel, params):
     assert_agrees_with_brute(s, O, D, "float64", "big triangles", accel, **params)
 
 
+@pytest.mark.parametrize("accel,params", [("octree", {"max_objects": 1, "max_depth": 4}),
+                                          ("octree", {"max_objects": 1, "max_depth": 4, "traversal": "parametric"}),
+                                          ("grid", {"resolution": 12})])
+def test_the_mailbox_grows_without_losing_a_primitive(accel, params):
+    # tr_cells.c's mailbox starts at 64 slots and grows by 4x when half full (to 1024): rays
+    # that meet more than 128 of these 400 big triangles, each in many cells, make it grow
+    # twice, and none may be tested twice (400 stays under the 512 it records).
+    rng = np.random.default_rng(15)
+    s = tr.Scene()
+    s.add_mesh(rng.uniform(-2, 2, (1200, 3)), np.arange(1200).reshape(400, 3))
+    O = rng.uniform(-3, 3, (2000, 3))
+    D = rng.normal(size=(2000, 3))
+    h = s.intersect(O, D, accel=accel, stats=True, **params)
+    assert h.prims_tested.max() <= 400, f"{accel}: some primitive tested twice"
+    assert np.count_nonzero(h.prims_tested > 128) > 20 and h.cells_visited.max() > 4
+    assert_agrees_with_brute(s, O, D, "float64", "400 big triangles", accel, **params)
+    assert_agrees_with_brute(s, O, D, "float32", "400 big triangles", accel, **params)
+
+
 def test_octree_probe_finds_four_siblings_crossed():
     # "At most three octants are crossed" (paper 2.2): a line crosses each of the three
     # mid-planes at most once, so up to four children of one parent.
