@@ -340,8 +340,11 @@ def render_task(cfg, name):
     by scene.intersect, shadow rays by scene.occluded to the light), interleaved with the
     render, one thread, float64 (the render's precision); the raw time of the render's mix is
     the sum over its ray types of its count times that cost (refracted rays cost what
-    reflected ones do). ratio = raw time / render time: the share of the render that is the
-    queries; the rest is ray generation, shading and the spawning of secondary rays."""
+    reflected ones do; whitted_rays reflects at every hit, the render at mirrors and glass
+    only, so this is each type's cost per ray, not the very rays; a type the first two
+    generations lack costs what a camera ray does). ratio = raw time / render time: the share
+    of the render that is the queries; the rest is ray generation, shading and the spawning
+    of secondary rays."""
     scene, camera = RENDER_SCENES[name]()
     w, h = cfg["render_size"]
     scene.build("bvh", threads=1)
@@ -349,15 +352,18 @@ def render_task(cfg, name):
     stats = {}
     tr.render(scene, camera, w, h, max_depth=5, threads=1, stats=stats, progress=False)
     sets = {k: (O[kinds == k], D[kinds == k]) for k in ("primary", "shadow", "reflected")}
+    sets = {k: v for k, v in sets.items() if len(v[0])}
+    query = {"primary": lambda o, d: scene.intersect(o, d, threads=1),
+             "shadow": lambda o, d: scene.occluded(o, d, tfar=1.0, threads=1),
+             "reflected": lambda o, d: scene.intersect(o, d, threads=1)}
     fns = {"render": lambda: tr.render(scene, camera, w, h, max_depth=5, threads=1, progress=False),
-           "primary": lambda: scene.intersect(*sets["primary"], threads=1),
-           "shadow": lambda: scene.occluded(*sets["shadow"], tfar=1.0, threads=1),
-           "reflected": lambda: scene.intersect(*sets["reflected"], threads=1)}
+           **{k: (lambda k=k: query[k](*sets[k])) for k in sets}}
     times = interleaved_medians(fns, repeats=cfg["mesh_repeats"], desc=f"render {name}",
                                 min_time=cfg["render_min_time"])
     count = {"primary": stats["primary"], "shadow": stats["shadow"],
              "reflected": stats["reflected"] + stats["refracted"]}
-    per_ray = {k: np.asarray(times.samples[k]) / len(sets[k][0]) for k in count}
+    timed = {k: k if k in sets else "primary" for k in count}
+    per_ray = {k: np.asarray(times.samples[timed[k]]) / len(sets[timed[k]][0]) for k in count}
     raw = sum(count[k] * per_ray[k] for k in count)           # per round
     ratio = raw / np.asarray(times.samples["render"])
     rays = sum(count.values())
@@ -366,7 +372,7 @@ def render_task(cfg, name):
                  raw_Mrays_s=rays / float(np.median(raw)) / 1e6,
                  render_over_raw=float(np.median(ratio)), render_over_raw_lo=float(ratio.min()),
                  render_over_raw_hi=float(ratio.max()), rounds=len(ratio),
-                 sample_s=float(min(np.min(times.samples[k]) * times.loops[k] for k in fns)), host=host())]
+                 sample_s=float(times.shortest), host=host())]
 
 
 def memory_rows(mesh, n):

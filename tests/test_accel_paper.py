@@ -465,23 +465,23 @@ def test_no_primitive_is_tested_twice_for_one_ray(accel, params):
     assert_agrees_with_brute(s, O, D, "float64", "big triangles", accel, **params)
 
 
-@pytest.mark.parametrize("accel,params", [("octree", {"max_objects": 1, "max_depth": 4}),
-                                          ("octree", {"max_objects": 1, "max_depth": 4, "traversal": "parametric"}),
-                                          ("grid", {"resolution": 12})])
-def test_the_mailbox_grows_without_losing_a_primitive(accel, params):
-    # tr_cells.c's mailbox starts at 64 slots and grows by 4x when half full (to 1024): rays
-    # that meet more than 128 of these 400 big triangles, each in many cells, make it grow
-    # twice, and none may be tested twice (400 stays under the 512 it records).
-    rng = np.random.default_rng(15)
+@pytest.mark.parametrize("resolution", [4, 6, 12])
+def test_the_mailbox_grows_without_losing_a_primitive(resolution):
+    # tr_cells.c's mailbox (the grid's and the octree's) starts at 64 slots and grows by 4x
+    # when half full, to 1024. 400 equal spheres lie in every cell, so a ray's first cell tests
+    # all 400 (the table grows twice) and every later cell must find them all recorded: exactly
+    # 400 tests for every ray, however many cells it crosses (a primitive lost when the table
+    # grew would be tested again).
     s = tr.Scene()
-    s.add_mesh(rng.uniform(-2, 2, (1200, 3)), np.arange(1200).reshape(400, 3))
-    O = rng.uniform(-3, 3, (2000, 3))
+    for _ in range(400):
+        s.add_sphere((0.1, 0.2, 0.3), 1.5)
+    rng = np.random.default_rng(15)
+    O = np.array([0.1, 0.2, 0.3]) + rng.uniform(-0.5, 0.5, (2000, 3))
     D = rng.normal(size=(2000, 3))
-    h = s.intersect(O, D, accel=accel, stats=True, **params)
-    assert h.prims_tested.max() <= 400, f"{accel}: some primitive tested twice"
-    assert np.count_nonzero(h.prims_tested > 128) > 20 and h.cells_visited.max() > 4
-    assert_agrees_with_brute(s, O, D, "float64", "400 big triangles", accel, **params)
-    assert_agrees_with_brute(s, O, D, "float32", "400 big triangles", accel, **params)
+    h = s.intersect(O, D, accel="grid", resolution=resolution, stats=True)
+    assert np.all(h.prims_tested == 400), np.unique(h.prims_tested)
+    assert h.cells_visited.max() >= 3 and np.all(h.geom_id >= 0)
+    assert_agrees_with_brute(s, O, D, "float64", "400 equal spheres", "grid", resolution=resolution)
 
 
 def test_octree_probe_finds_four_siblings_crossed():

@@ -74,3 +74,14 @@ def test_a_geometry_given_another_material_renders_with_it():
     assert red[0] > 2 * red[1]
     import pickle
     assert "_material_table" not in pickle.loads(pickle.dumps(s)).__dict__
+
+
+def test_a_camera_keeps_its_frame_read_only_through_pickle_and_copy():
+    import copy
+    import pickle
+    cam = tr.Camera((1, 2, 6), (0, 0, 0), (0, 1, 0), 35)
+    f, r, u = cam.frame()
+    for other in (pickle.loads(pickle.dumps(cam)), copy.deepcopy(cam), copy.copy(cam)):
+        assert other == cam and "_frame" not in other.__getstate__()
+        for a, b in zip(other.frame(), (f, r, u)):
+            assert np.array_equal(a, b) and not a.flags.writeable

@@ -73,6 +73,10 @@ class Camera:
         unit(self.up, "Camera up")
         self.frame()
 
+    def __getstate__(self):
+        """For pickle and copy: the fields only (an unpickled frame would be writeable)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_frame"}
+
     def frame(self):
         """(forward, right, up) unit vectors, as Mitsuba's look_at builds them. Every vector
         is scaled before it is normalised, so huge or tiny origins and up vectors work. The

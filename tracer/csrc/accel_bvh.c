@@ -886,12 +886,20 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     free(node_at);
     free(b->idx); b->idx = NULL;
     const double tree_bytes = (double)b->nnodes * b->node_bytes + (double)bytes;   /* `memory` */
-    b->prefetch = tree_bytes >= BVH_PREFETCH_BYTES;
+    /* What a traversal reads: the tree, and with indexed leaves the meshes' faces and vertices
+     * too (for the prefetch and interleave bounds, not the `memory` statistic). */
+    double read_bytes = tree_bytes;
+    for (int g = 0; b->indexed && g < s->ngeoms; g++) {
+        const tr_geom *G = &s->geoms[g];
+        if (G->kind == TR_GEOM_MESH)
+            read_bytes += (double)G->nprims * 3 * sizeof(int32_t) + (double)G->nverts * 3 * sizeof(double);
+    }
+    b->prefetch = read_bytes >= BVH_PREFETCH_BYTES;
     /* TR_BVH_INTERLEAVE=1 or 0 forces it on or off (tests, benchmarks); the `interleave`
      * statistic tells which a build has. */
     const char *force = getenv("TR_BVH_INTERLEAVE");
     b->interleave = force && (*force == '0' || *force == '1') ? *force == '1'
-                  : tree_bytes >= (tr_cpu_is_amd() ? BVH_INTERLEAVE_BYTES_AMD : BVH_INTERLEAVE_BYTES);
+                  : read_bytes >= (tr_cpu_is_amd() ? BVH_INTERLEAVE_BYTES_AMD : BVH_INTERLEAVE_BYTES);
     tr_stat(st, "nodes", b->nnodes + leaves);     /* every node, leaves included */
     tr_stat(st, "inner_nodes", b->nnodes);
     tr_stat(st, "leaves", leaves);

@@ -168,7 +168,8 @@ static inline void VL_FN(prefetch_ref)(const bvh *b, int64_t ref) {
 #if defined(__GNUC__)
     const char *p = ref >= 0 ? (const char *)b->nodes + ref * (int64_t)sizeof(VL_FN(bvh_wnode))
                              : (const char *)b->prims + (~ref >> 8);
-    const size_t bytes = ref >= 0 ? sizeof(VL_FN(bvh_wnode)) : sizeof(prim_header) + sizeof(VL_FN(tri_group));
+    const size_t bytes = ref >= 0 ? sizeof(VL_FN(bvh_wnode))
+                       : sizeof(prim_header) + (b->indexed ? VL_W * sizeof(int32_t) : sizeof(VL_FN(tri_group)));
     for (size_t at = 0; at < bytes; at += 64) __builtin_prefetch(p + at);
 #endif
 }

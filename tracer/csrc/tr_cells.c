@@ -87,6 +87,7 @@ static void cells_test_extra(const tr_scene *s, const int32_t *extra, int32_t ne
 #define CELLS_MB_BITS 10
 #define CELLS_MB_SIZE (1 << CELLS_MB_BITS)
 #define CELLS_MB_MAX (CELLS_MB_SIZE / 2)
+_Static_assert((CELLS_MB_BITS - CELLS_MB_BITS0) % 2 == 0, "the mailbox grows by 4x up to its size exactly");
 typedef struct { int32_t slot[CELLS_MB_SIZE]; int16_t used[CELLS_MB_MAX]; int n, bits; } cells_mailbox;
 
 static void cells_mb_init(cells_mailbox *m) {
