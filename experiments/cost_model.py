@@ -105,7 +105,10 @@ QUICK = dict(scenes=["paper scene, 50 triangles a shape", "six spheres, 100 poly
                      "six spheres, 400 polygons each", "30 spheres", "100 spheres", "300 spheres",
                      "20 superellipsoids", "50 superellipsoids", "100 superellipsoids"],
              sizes=[(48, 36), (96, 72)], max_depth=5, repeats=5, min_time=0.04, check_rays=300)
-FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_depth=5, repeats=5,
+# Full runs take the quietest of 9 rounds: with 5, a task whose rounds lay 45-56 % apart left
+# the worst accelerator's held-out error at 10.2-12.2 % in two of four runs (7.7-8.7 % in the
+# other two); with 9, 9.0 % and 6.3 % in two runs (about 9 min each instead of 5).
+FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_depth=5, repeats=9,
             min_time=1.1 * MIN_SAMPLE_S, check_rays=1000)     # 1.1: a quiet round's sample stays over 0.2 s
 
 
