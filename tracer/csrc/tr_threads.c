@@ -44,11 +44,30 @@ typedef struct {
 
 typedef struct { pool_job *job; int tid; } pool_arg;
 
-static void run_chunks(pool_job *job, int tid) {
+static double now_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
+}
+
+/* Takes chunks until none is left or the job is cancelled. poll: NULL, or the interruption
+ * whose poll function this thread (the caller, working) runs between its chunks, every
+ * TR_POLL_MS (before a chunk, so a call of one chunk never polls): chunks are also the unit
+ * of cancellation for the workers, so polling from a waiting caller stopped no sooner. */
+static void run_chunks(pool_job *job, int tid, tr_interrupt *poll) {
+    double last = poll ? now_us() : 0;
     for (;;) {
         if (job->cancel && atomic_load_explicit(job->cancel, memory_order_relaxed)) break;
         int64_t begin = atomic_fetch_add(&job->next, job->grain);
         if (begin >= job->n) break;
+        if (poll) {
+            const double now = now_us();
+            if (now - last >= 1e3 * TR_POLL_MS) {
+                last = now;
+                if (poll->poll(poll->ctx)) atomic_store(&poll->cancel, 1);
+            }
+            if (atomic_load(&poll->cancel)) break;
+        }
         int64_t end = begin + job->grain < job->n ? begin + job->grain : job->n;
         job->fn(job->ctx, begin, end, tid);
     }
@@ -64,7 +83,7 @@ static void job_leave(pool_job *job) {
 
 static void *worker(void *varg) {
     pool_arg *a = varg;
-    run_chunks(a->job, a->tid);
+    run_chunks(a->job, a->tid, NULL);
     job_leave(a->job);
     return NULL;
 }
@@ -84,12 +103,6 @@ static struct {
     unsigned long long born[POOL_MAX];   /* the generation each worker was started at: it
                                             waits for the next */
 } pool = { PTHREAD_MUTEX_INITIALIZER, PTHREAD_COND_INITIALIZER, PTHREAD_MUTEX_INITIALIZER };
-
-static double now_us(void) {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
-}
 
 /* A worker that has just finished watches for the next job for POOL_SPIN_US before it sleeps:
  * calls come in quick succession (a render's bands of rows, a loop of queries), and waking a
@@ -125,7 +138,7 @@ static void *pool_worker(void *varg) {
         pool_job *job = pool.job;
         const int tid = pool.tid0 + id;
         pthread_mutex_unlock(&pool.lock);
-        run_chunks(job, tid);
+        run_chunks(job, tid, NULL);
         job_leave(job);
         pthread_mutex_lock(&pool.lock);
     }
@@ -204,25 +217,6 @@ static void wait_polling(pool_job *job, tr_interrupt *intr) {
     pthread_mutex_unlock(&job->lock);
 }
 
-/* The caller's share of the chunks. With a poll function, it runs the poll between chunks,
- * every TR_POLL_MS (before a chunk, so a call of one chunk never polls): chunks are also the
- * unit of cancellation for the workers, so polling from a waiting caller stopped no sooner. */
-static void run_chunks_caller(pool_job *job, tr_interrupt *intr) {
-    if (!intr || !intr->poll) { run_chunks(job, 0); return; }
-    double last = now_us();
-    for (;;) {
-        const int64_t begin = atomic_fetch_add(&job->next, job->grain);
-        if (begin >= job->n) break;
-        const double now = now_us();
-        if (now - last >= 1e3 * TR_POLL_MS) {
-            last = now;
-            if (intr->poll(intr->ctx)) atomic_store(&intr->cancel, 1);
-        }
-        if (atomic_load(&intr->cancel)) break;
-        job->fn(job->ctx, begin, begin + job->grain < job->n ? begin + job->grain : job->n, 0);
-    }
-}
-
 tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
                           void *ctx, tr_interrupt *intr) {
     if (n <= 0) return TR_OK;
@@ -231,14 +225,14 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
     if (nthreads < 1) nthreads = 1;
     if (nthreads > chunks) nthreads = (int)chunks;
     pool_job job = { n, grain, 0, fn, ctx, intr ? &intr->cancel : NULL };
-    const int polls = intr && intr->poll;
+    tr_interrupt *polls = intr && intr->poll ? intr : NULL;
     /* The caller works too, unless the work needs a stack of its own (the renderer's
      * recursion): then it waits, and polls. */
     const int caller_works = stack == 0;
     const int nworkers = caller_works ? nthreads - 1 : nthreads;
     tr_status rc = TR_OK;
     if (nworkers == 0) {
-        run_chunks_caller(&job, intr);
+        run_chunks(&job, 0, polls);
         return intr && atomic_load(&intr->cancel) ? TR_CANCELLED : TR_OK;
     }
     pthread_mutex_init(&job.lock, NULL);
@@ -271,7 +265,7 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
         }
         pthread_attr_destroy(&attr);
     }
-    if (caller_works) run_chunks_caller(&job, intr);   /* alone if no worker started */
+    if (caller_works) run_chunks(&job, 0, polls);      /* alone if no worker started */
     else if (started == 0) rc = TR_ERR_NOMEM;           /* the work needs a stack of its own */
     if (started > 0) { if (polls) wait_polling(&job, intr); else wait_done(&job); }
     if (pooled) pthread_mutex_unlock(&pool.busy);
