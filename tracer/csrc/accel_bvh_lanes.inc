@@ -85,16 +85,15 @@ TR_HOT int VL_FN(tri_group_intersect)(const VL_FN(tri_group) *g, int n, const tr
     return 1;
 }
 
-/* The group of an indexed leaf (tr_prims.c, LEAF_TRIANGLE_REFS), its vertices gathered from
- * the scene: the same reals as a packed group holds (prim_data), so the same hits. */
-static void VL_FN(tri_group_gather)(const tr_scene *s, const int32_t *prim, VL_FN(tri_group) *g) {
-    for (int lane = 0; lane < VL_W; lane++) {
-        real buf[9];
-        int kind;
-        const real *v = prim_data(s, prim[lane], &kind, buf);
-        for (int i = 0; i < 9; i++) g->v[i / 3][i % 3][lane] = v[i];
-        g->prim[lane] = prim[lane];
-    }
+/* The group of the first n lanes of an indexed leaf (tr_prims.c, LEAF_TRIANGLE_REFS), its
+ * vertices gathered from the scene and packed as the packed leaves are (triangle_group_pack,
+ * from the same reals, prim_data): the same group, so the same hits. */
+static void VL_FN(tri_group_gather)(const tr_scene *s, const int32_t *prim, int n, VL_FN(tri_group) *g) {
+    const real *tri[VL_W];
+    real buf[VL_W][9];
+    int kind;
+    for (int lane = 0; lane < n; lane++) tri[lane] = prim_data(s, prim[lane], &kind, buf[lane]);
+    triangle_group_pack((unsigned char *)g, VL_W, tri, prim, n);
 }
 
 /* Intersects the leaf record at *rec (tr_prims.c), advances *rec past it, and returns the
@@ -115,7 +114,7 @@ TR_HOT int VL_FN(leaf_record)(const tr_scene *s, const unsigned char **rec, cons
         memcpy(prim, p, sizeof prim);
         *rec = p + sizeof prim;
         VL_FN(tri_group) g;
-        VL_FN(tri_group_gather)(s, prim, &g);
+        VL_FN(tri_group_gather)(s, prim, hd.prim, &g);
         *hit = VL_FN(tri_group_intersect)(&g, hd.prim, r, h);
         return hd.prim;
     }

@@ -226,13 +226,9 @@ static size_t triangle_group_size(int width) { return (size_t)width * (9 * sizeo
 
 /* Writes the group of the n triangles tri[0 .. n) (primitive indices prim) to out. */
 static void triangle_group_pack(unsigned char *out, int width, const real *const *tri, const int32_t *prim, int n) {
-    real v[9 * TRIANGLE_GROUP_MAX];
-    int32_t id[TRIANGLE_GROUP_MAX];
     for (int lane = 0; lane < width; lane++) {
         const int src = lane < n ? lane : 0;
-        for (int i = 0; i < 9; i++) v[i * width + lane] = tri[src][i];
-        id[lane] = prim[src];
+        for (int i = 0; i < 9; i++) memcpy(out + (i * width + lane) * sizeof(real), &tri[src][i], sizeof(real));
+        memcpy(out + 9 * width * sizeof(real) + lane * sizeof(int32_t), &prim[src], sizeof(int32_t));
     }
-    memcpy(out, v, 9 * width * sizeof(real));
-    memcpy(out + 9 * width * sizeof(real), id, width * sizeof(int32_t));
 }
