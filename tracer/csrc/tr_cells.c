@@ -99,13 +99,21 @@ static void cells_mb_clear(cells_mailbox *m) {
     for (int i = 0; i < m->n; i++) m->slot[m->used[i]] = -1;
     m->n = 0;
 }
+/* Primitive i's first slot in the table. */
+static inline uint32_t cells_mb_hash(const cells_mailbox *m, int32_t i) {
+    return ((uint32_t)i * 2654435761u) >> (32 - m->bits);
+}
+/* Puts i in the empty slot h. */
+static inline void cells_mb_put(cells_mailbox *m, uint32_t h, int32_t i) {
+    m->slot[h] = i;
+    m->used[m->n++] = (int16_t)h;
+}
 /* Records i in the table (it is not there, and the table has room). */
 static void cells_mb_insert(cells_mailbox *m, int32_t i) {
     const uint32_t mask = (1u << m->bits) - 1;
-    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - m->bits);
+    uint32_t h = cells_mb_hash(m, i);
     while (m->slot[h] >= 0) h = (h + 1) & mask;
-    m->slot[h] = i;
-    m->used[m->n++] = (int16_t)h;
+    cells_mb_put(m, h, i);
 }
 /* The table 4x larger, with the primitives it held. */
 static void cells_mb_grow(cells_mailbox *m) {
@@ -120,17 +128,15 @@ static void cells_mb_grow(cells_mailbox *m) {
 /* 1 if i was tested already; otherwise records it (if there is room) and returns 0. */
 static inline int cells_mb_seen(cells_mailbox *m, int32_t i) {
     const uint32_t mask = (1u << m->bits) - 1;
-    uint32_t h = ((uint32_t)i * 2654435761u) >> (32 - m->bits);
+    uint32_t h = cells_mb_hash(m, i);
     for (;;) {
         const int32_t v = m->slot[h];
         if (v == i) return 1;
         if (v < 0) break;
         h = (h + 1) & mask;
     }
-    if (2 * m->n < (1 << m->bits)) {
-        m->slot[h] = i;
-        m->used[m->n++] = (int16_t)h;
-    } else if (m->bits < CELLS_MB_BITS) {
+    if (2 * m->n < (1 << m->bits)) cells_mb_put(m, h, i);
+    else if (m->bits < CELLS_MB_BITS) {
         cells_mb_grow(m);
         cells_mb_insert(m, i);
     }
