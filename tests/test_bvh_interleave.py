@@ -1,15 +1,14 @@
-"""The BVH's interleaved traversals (accel_bvh_lanes.inc, bvh_intersect and bvh_occluded): on a tree
-whose wide nodes and leaves take at least BVH_INTERLEAVE_BYTES (accel_bvh.c: 2 MiB, 24 MiB on an
-AMD CPU), or with TR_BVH_INTERLEAVE=1, a batch of incoherent rays is traversed several rays in turn. Each ray's traversal must stay exactly the
-one it has alone: the same hit (t, u, v, ids bit for bit) and the same counters, and the same
-occlusion, as the ray traced by itself (a batch of one ray always goes the one-ray-after-another
-way)."""
+"""The BVH's interleaved traversals (accel_bvh_lanes.inc, bvh_intersect and bvh_occluded): on a
+tree whose wide nodes and leaves take at least BVH_INTERLEAVE_BYTES (accel_bvh.c: 2 MiB, 24 MiB
+on an AMD CPU), or with TR_BVH_INTERLEAVE=1, a batch of incoherent rays is traversed several
+rays in turn. Each ray's traversal must stay exactly the one it has alone: the same hit (t, u,
+v, ids bit for bit) and the same counters, and the same occlusion, as the ray traced by itself
+(a batch of one ray always goes the one-ray-after-another way)."""
 import numpy as np
 import pytest
 
 import tracer as tr
 from tracer import _core
-
 
 
 def _soup(n, rng):

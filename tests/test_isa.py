@@ -139,10 +139,10 @@ def test_indexed_leaves_give_the_packed_leaves_hits(isa, precision, monkeypatch)
     O, D = np.concatenate([O, O2]), np.concatenate([D, D2])
     packed = _scene_hits(mixed, O, D, precision, isa, monkeypatch, leaves="packed")
     indexed = _scene_hits(mixed, O, D, precision, isa, monkeypatch, leaves="indexed")
-    for (h0, o0), (h1, o1) in ((packed, indexed),):
-        np.testing.assert_array_equal(o1, o0)
-        for name in ("t", "u", "v", "prim_id", "geom_id", "ng"):
-            np.testing.assert_array_equal(getattr(h1, name), getattr(h0, name), err_msg=name)
+    (h0, o0), (h1, o1) = packed, indexed
+    np.testing.assert_array_equal(o1, o0)
+    for name in ("t", "u", "v", "prim_id", "geom_id", "ng"):
+        np.testing.assert_array_equal(getattr(h1, name), getattr(h0, name), err_msg=name)
     assert np.count_nonzero(packed[0].geom_id >= 0) > 2000
     scene = mixed()
     st = {k: scene.build("bvh", precision=precision, leaves=k) for k in ("packed", "indexed")}
