@@ -101,9 +101,8 @@ typedef struct {
 /* The SAH's intersection cost of n primitives: blocks of `width` (tested at once). */
 static int32_t blocks(int32_t n, int width) { return (n + width - 1) / width; }
 
-/* A node to build: its primitives' range, box and centroid bounds; in_tmp: its records are
- * in the top's second array (bvh_builder). */
-typedef struct { int32_t node, begin, end, depth; bvh_fbox box, cb; int32_t in_tmp; } bvh_job;
+/* A node to build: its primitives' range, box and centroid bounds. */
+typedef struct { int32_t node, begin, end, depth; bvh_fbox box, cb; } bvh_job;
 typedef struct { int64_t ref; real t; } bvh_entry;
 
 static void bvh_free(void *state) {
@@ -403,9 +402,9 @@ static int32_t partition_refs(bvh_ref *r, int32_t n, const bvh_binning *g, const
 }
 
 typedef struct {
-    bvh_ref *refs, *tmp;           /* the top's partitions go from one to the other */
-    const bvh_ref *src;            /* the top node's records (refs or tmp), and where they go */
-    bvh_ref *dst;
+    bvh_ref *refs;                 /* the records, partitioned in place with the tree */
+    bvh_ref *tmp;                  /* a top node's smaller side while its larger one moves */
+    int64_t tmp_cap, tmp_used;     /* tmp_used: the most records it held (pages touched) */
     bvh_node *nodes;               /* the binary tree (during the tasks) */
     int leaf_size, nbins, width;
     int32_t top;                   /* nodes of the top of the tree: a task's nodes start after */
@@ -414,9 +413,15 @@ typedef struct {
     /* the top node being split, in chunks: */
     const tr_scene *s;
     int32_t begin, end;
+    int64_t nchunks;
     bvh_binning g;
     bvh_split sp;
     bvh_bins *chunk_bins, total;
+    int32_t *chunk_nl;             /* each chunk's records on the left side of the split */
+    /* the range of chunks being partitioned (partition_chunks): */
+    int64_t part_c0;
+    int32_t part_begin, part_end, part_left;
+    int keep_left;                 /* its left side is the larger: it stays in refs */
     int32_t *chunk_left, *chunk_right;    /* where each chunk's left and right records go */
     bvh_fbox (*chunk_box)[2], (*chunk_cb)[2];
 } bvh_builder;
@@ -454,35 +459,129 @@ static void chunk_bin(void *ctx, int64_t c0, int64_t c1, int tid) {
     for (int64_t c = c0; c < c1; c++) {
         const int32_t b = B->begin + (int32_t)c * BVH_CHUNK;
         bins_clear(&B->chunk_bins[c], B->nbins);
-        bins_add(&B->chunk_bins[c], &B->g, B->src + b, chunk_end(B, c) - b);
+        bins_add(&B->chunk_bins[c], &B->g, B->refs + b, chunk_end(B, c) - b);
     }
 }
 
-/* Chunk c's records from src to dst: its left ones from chunk_left[c] on, its right ones from
- * chunk_right[c] on, in their order. */
-static void chunk_scatter(void *ctx, int64_t c0, int64_t c1, int tid) {
+/* Grows a malloc'd array to hold at least `need` items of `size` bytes. */
+static int grow_array(void **a, int64_t *cap, int64_t need, size_t size) {
+    if (need <= *cap) return 0;
+    int64_t c = *cap > 0 ? 2 * *cap : 64;
+    while (c < need) c *= 2;
+    void *p = realloc(*a, (size_t)c * size);
+    if (!p) return -1;
+    *a = p; *cap = c;
+    return 0;
+}
+
+/* The first pass of the partition of a range of a top node's chunks, on chunk c: the records
+ * of the range's larger side close up in place at the chunk's start (left side) or end (right
+ * side), in their order; those of the smaller side go to their places in tmp (tmp[0] is that
+ * side's first record in the range). */
+static void chunk_split(void *ctx, int64_t k0, int64_t k1, int tid) {
     bvh_builder *B = ctx;
-    for (int64_t c = c0; c < c1; c++) {
-        int32_t at[2] = { B->chunk_left[c], B->chunk_right[c] };
+    for (int64_t c = B->part_c0 + k0; c < B->part_c0 + k1; c++) {
+        const int32_t c_begin = B->begin + (int32_t)c * BVH_CHUNK, c_end = chunk_end(B, c);
         bvh_fbox box[2], cb[2];         /* locals, stored once, as in chunk_init */
         for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
-        for (int32_t i = B->begin + (int32_t)c * BVH_CHUNK; i < chunk_end(B, c); i++) {
-            const bvh_ref *r = &B->src[i];
-            const int side = bin_of(&B->g, r, B->sp.axis) > B->sp.bin;
-            ref_grow(&box[side], &cb[side], r);
-            B->dst[at[side]++] = *r;
+        if (B->keep_left) {             /* forward: a left record's place is never after it */
+            int32_t at = c_begin;
+            bvh_ref *out = B->tmp + (B->chunk_right[c] - (B->part_begin + B->part_left));
+            for (int32_t i = c_begin; i < c_end; i++) {
+                const bvh_ref r = B->refs[i];
+                const int side = bin_of(&B->g, &r, B->sp.axis) > B->sp.bin;
+                ref_grow(&box[side], &cb[side], &r);
+                if (side) *out++ = r;
+                else B->refs[at++] = r;
+            }
+        } else {                        /* backward: a right record's place is never before it */
+            int32_t at = c_end;
+            bvh_ref *out = B->tmp + (B->chunk_left[c] - B->part_begin) + B->chunk_nl[c];
+            for (int32_t i = c_end - 1; i >= c_begin; i--) {
+                const bvh_ref r = B->refs[i];
+                const int side = bin_of(&B->g, &r, B->sp.axis) > B->sp.bin;
+                ref_grow(&box[side], &cb[side], &r);
+                if (side) B->refs[--at] = r;
+                else *--out = r;
+            }
         }
         for (int s = 0; s < 2; s++) { B->chunk_box[c][s] = box[s]; B->chunk_cb[c][s] = cb[s]; }
     }
 }
 
-/* The records of the tasks [t0, t1) that lie in tmp back to refs. */
-static void tasks_to_refs(void *ctx, int64_t t0, int64_t t1, int tid) {
+/* The last pass: the range's smaller side from tmp to its place in refs, in chunks of its own. */
+static void chunk_unbuffer(void *ctx, int64_t c0, int64_t c1, int tid) {
     bvh_builder *B = ctx;
-    for (int64_t t = t0; t < t1; t++) {
-        const bvh_job *J = &B->tasks[t];
-        if (J->in_tmp) memcpy(B->refs + J->begin, B->tmp + J->begin, (size_t)(J->end - J->begin) * sizeof *B->refs);
+    const int32_t first = B->keep_left ? B->part_begin + B->part_left : B->part_begin;
+    const int32_t count = B->keep_left ? B->part_end - first : B->part_left;
+    for (int64_t c = c0; c < c1; c++) {
+        const int64_t i0 = c * BVH_CHUNK, i1 = i0 + BVH_CHUNK < count ? i0 + BVH_CHUNK : count;
+        memcpy(B->refs + first + i0, B->tmp + i0, (size_t)(i1 - i0) * sizeof *B->refs);
     }
+}
+
+/* Partitions the records of chunks [c0, c1) of the top node in place: the range's left records
+ * first, then its right ones, each in their order. chunk_split on the threads; then the larger
+ * side's runs close up, one chunk after another (each moves towards its side's end of the
+ * range, over runs already moved or held in tmp); then chunk_unbuffer. tmp holds the smaller
+ * side (partition_top makes room for it). */
+static void partition_chunks(bvh_builder *B, int64_t c0, int64_t c1, int nthreads) {
+    B->part_c0 = c0;
+    B->part_begin = B->begin + (int32_t)c0 * BVH_CHUNK;
+    B->part_end = chunk_end(B, c1 - 1);
+    int32_t left = B->part_begin;
+    for (int64_t c = c0; c < c1; c++) { B->chunk_left[c] = left; left += B->chunk_nl[c]; }
+    int32_t right = left;
+    for (int64_t c = c0; c < c1; c++) {
+        B->chunk_right[c] = right;
+        right += chunk_end(B, c) - (B->begin + (int32_t)c * BVH_CHUNK) - B->chunk_nl[c];
+    }
+    B->part_left = left - B->part_begin;
+    const int32_t nright = B->part_end - left;
+    B->keep_left = B->part_left >= nright;
+    tr_parallel_for(c1 - c0, 1, nthreads, 0, chunk_split, B, NULL);
+    for (int64_t k = c0; k < c1; k++) {
+        const int64_t c = B->keep_left ? k : c0 + c1 - 1 - k;
+        const int32_t c_begin = B->begin + (int32_t)c * BVH_CHUNK, c_end = chunk_end(B, c);
+        const int32_t nl = B->chunk_nl[c], nr = (c_end - c_begin) - nl;
+        if (B->keep_left) memmove(B->refs + B->chunk_left[c], B->refs + c_begin, (size_t)nl * sizeof *B->refs);
+        else memmove(B->refs + B->chunk_right[c], B->refs + c_end - nr, (size_t)nr * sizeof *B->refs);
+    }
+    const int32_t small = B->keep_left ? nright : B->part_left;
+    tr_parallel_for((small + BVH_CHUNK - 1) / BVH_CHUNK, 1, nthreads, 0, chunk_unbuffer, B, NULL);
+}
+
+static void refs_reverse(bvh_ref *r, int64_t n) {
+    for (int64_t i = 0, j = n - 1; i < j; i++, j--) { const bvh_ref t = r[i]; r[i] = r[j]; r[j] = t; }
+}
+
+/* Partitions the top node [begin, end) in place, with the result of a scatter of every chunk's
+ * left records to the node's left side and its right ones to the right side, in chunk order:
+ * each half of the chunks is partitioned (partition_chunks), then the first half's right run
+ * and the second half's left run swap places (a rotation, by three reversals). tmp then holds
+ * at most a quarter of the node. Returns -1 if out of memory. */
+static int partition_top(bvh_builder *B, int64_t nchunks, int nthreads) {
+    const int64_t h = (nchunks + 1) / 2;
+    const int32_t mid = chunk_end(B, h - 1);
+    int32_t nl[2] = { 0, 0 };
+    for (int64_t c = 0; c < nchunks; c++) nl[c >= h] += B->chunk_nl[c];
+    const int32_t cnt[2] = { mid - B->begin, B->end - mid };
+    int64_t need = 0;                  /* the larger of the two halves' smaller sides */
+    for (int k = 0; k < 2; k++) {
+        const int32_t small = nl[k] < cnt[k] - nl[k] ? nl[k] : cnt[k] - nl[k];
+        if (small > need) need = small;
+    }
+    if (grow_array((void **)&B->tmp, &B->tmp_cap, need, sizeof *B->tmp)) return -1;
+    if (need > B->tmp_used) B->tmp_used = need;
+    partition_chunks(B, 0, h, nthreads);
+    if (h == nchunks) return 0;
+    partition_chunks(B, h, nchunks, nthreads);
+    bvh_ref *ra = B->refs + B->begin + nl[0];          /* [ra, lb) the first half's right run, */
+    bvh_ref *lb = B->refs + mid;                        /* [lb, lb + nl[1]) the second's left run */
+    refs_reverse(ra, lb - ra);
+    refs_reverse(lb, nl[1]);
+    refs_reverse(ra, (lb - ra) + nl[1]);
+    return 0;
 }
 
 /* Builds the subtree of job J on this thread; its nodes below J.node are taken from `next` on.
@@ -524,8 +623,8 @@ static int32_t build_subtree(const bvh_builder *B, bvh_job root, int32_t next, i
             refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
         }
         node->first = next; node->count = 0;
-        jobs[njobs++] = (bvh_job){ next + 1, mid, J.end, J.depth + 1, box[1], cb[1], 0 };
-        jobs[njobs++] = (bvh_job){ next, J.begin, mid, J.depth + 1, box[0], cb[0], 0 };
+        jobs[njobs++] = (bvh_job){ next + 1, mid, J.end, J.depth + 1, box[1], cb[1] };
+        jobs[njobs++] = (bvh_job){ next, J.begin, mid, J.depth + 1, box[0], cb[0] };
         next += 2;
     }
     return next - next0;
@@ -546,17 +645,6 @@ static int task_order(const void *a, const void *b) {
     const int32_t nx = x->end - x->begin, ny = y->end - y->begin;
     if (nx != ny) return nx > ny ? -1 : 1;
     return (x->begin > y->begin) - (x->begin < y->begin);
-}
-
-/* Grows a malloc'd array to hold at least `need` items of `size` bytes. */
-static int grow_array(void **a, int64_t *cap, int64_t need, size_t size) {
-    if (need <= *cap) return 0;
-    int64_t c = *cap > 0 ? 2 * *cap : 64;
-    while (c < need) c *= 2;
-    void *p = realloc(*a, (size_t)c * size);
-    if (!p) return -1;
-    *a = p; *cap = c;
-    return 0;
 }
 
 /* The top of the tree (nodes of at least BVH_TASK primitives) with chunked parallel passes:
@@ -580,9 +668,6 @@ static int build_top(bvh_builder *B, bvh_job root, int nthreads, bvh_node **top_
         bvh_node *node = &(*top_nodes)[J.node];
         node->box = J.box;
         B->begin = J.begin; B->end = J.end;
-        B->src = J.in_tmp ? B->tmp : B->refs;
-        B->dst = J.in_tmp ? B->refs : B->tmp;
-        int in_tmp = J.in_tmp;
         binning_init(&B->g, &J.cb, B->nbins);
         tr_parallel_for(nchunks, 1, nthreads, 0, chunk_bin, B, NULL);
         bins_clear(&B->total, B->nbins);
@@ -592,35 +677,28 @@ static int build_top(bvh_builder *B, bvh_job root, int nthreads, bvh_node **top_
         for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
         int32_t mid = J.begin;
         if (B->sp.axis >= 0 && J.depth < BVH_MAX_DEPTH) {
-            /* Each chunk's left count from its bins: where its records go. */
-            int32_t left = J.begin, right = J.begin + B->sp.left;
-            for (int64_t c = 0; c < nchunks; c++) {
-                int32_t nl = 0;
-                for (int i = 0; i <= B->sp.bin; i++) nl += B->chunk_bins[c].count[B->sp.axis][i];
-                B->chunk_left[c] = left; B->chunk_right[c] = right;
-                left += nl;
-                right += (chunk_end(B, c) - (J.begin + (int32_t)c * BVH_CHUNK)) - nl;
+            for (int64_t c = 0; c < nchunks; c++) {      /* each chunk's left count, from its bins */
+                B->chunk_nl[c] = 0;
+                for (int i = 0; i <= B->sp.bin; i++) B->chunk_nl[c] += B->chunk_bins[c].count[B->sp.axis][i];
             }
-            tr_parallel_for(nchunks, 1, nthreads, 0, chunk_scatter, B, NULL);
-            in_tmp = !in_tmp;
+            if (partition_top(B, nchunks, nthreads)) return -1;
             for (int64_t c = 0; c < nchunks; c++)
                 for (int s = 0; s < 2; s++) { fbox_union(&box[s], &B->chunk_box[c][s]); fbox_union(&cb[s], &B->chunk_cb[c][s]); }
             mid = J.begin + B->sp.left;
         }
         if (mid == J.begin || mid == J.end) {   /* no usable split: halve the range */
             mid = J.begin + cnt / 2;
-            const bvh_ref *r = in_tmp ? B->tmp : B->refs;
             for (int s = 0; s < 2; s++) { fbox_empty(&box[s]); fbox_empty(&cb[s]); }
-            refs_bounds(r + J.begin, mid - J.begin, &box[0], &cb[0]);
-            refs_bounds(r + mid, J.end - mid, &box[1], &cb[1]);
+            refs_bounds(B->refs + J.begin, mid - J.begin, &box[0], &cb[0]);
+            refs_bounds(B->refs + mid, J.end - mid, &box[1], &cb[1]);
         }
         const int32_t first = B->top;
         B->top += 2;
         if (grow_array((void **)top_nodes, top_cap, B->top, sizeof **top_nodes)) return -1;
         node = &(*top_nodes)[J.node];
         node->first = first; node->count = 0;
-        const bvh_job kid[2] = { { first, J.begin, mid, J.depth + 1, box[0], cb[0], in_tmp },
-                                 { first + 1, mid, J.end, J.depth + 1, box[1], cb[1], in_tmp } };
+        const bvh_job kid[2] = { { first, J.begin, mid, J.depth + 1, box[0], cb[0] },
+                                 { first + 1, mid, J.end, J.depth + 1, box[1], cb[1] } };
         for (int s = 1; s >= 0; s--) {
             if (kid[s].end - kid[s].begin >= BVH_TASK) { stack[nstack++] = kid[s]; continue; }
             if (grow_array((void **)&B->tasks, task_cap, *ntasks + 1, sizeof *B->tasks)) return -1;
@@ -728,7 +806,7 @@ static void pack_range(void *ctx, int64_t w0, int64_t w1, int tid) {
 
 static void builder_free(bvh_builder *B) {
     free(B->refs); free(B->tmp); free(B->nodes); free(B->tasks); free(B->task_nodes);
-    free(B->task_leaves); free(B->task_depth); free(B->chunk_bins); free(B->chunk_left);
+    free(B->task_leaves); free(B->task_depth); free(B->chunk_bins); free(B->chunk_nl); free(B->chunk_left);
     free(B->chunk_right); free(B->chunk_box); free(B->chunk_cb);
 }
 
@@ -742,13 +820,13 @@ static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, b
     B->chunk_box = malloc(nchunks * sizeof *B->chunk_box);
     B->chunk_cb = malloc(nchunks * sizeof *B->chunk_cb);
     if (top) {
-        B->tmp = malloc((size_t)n * sizeof *B->tmp);
         B->chunk_bins = malloc(nchunks * sizeof *B->chunk_bins);
+        B->chunk_nl = malloc(nchunks * sizeof *B->chunk_nl);
         B->chunk_left = malloc(nchunks * sizeof *B->chunk_left);
         B->chunk_right = malloc(nchunks * sizeof *B->chunk_right);
     }
     if (!B->refs || !B->chunk_box || !B->chunk_cb
-        || (top && (!B->tmp || !B->chunk_bins || !B->chunk_left || !B->chunk_right))) return TR_ERR_NOMEM;
+        || (top && (!B->chunk_bins || !B->chunk_nl || !B->chunk_left || !B->chunk_right))) return TR_ERR_NOMEM;
     B->s = s; B->begin = 0; B->end = n;
     tr_parallel_for(nchunks, 1, nthreads, 0, chunk_init, B, NULL);
     bvh_job root = { 0, 0, n, 0 };
@@ -765,10 +843,11 @@ static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, b
     }
     const double ref_bytes = (double)n * sizeof *B->refs;
     const double chunk_bytes = (double)nchunks * (2 * sizeof *B->chunk_box
-                               + (top ? sizeof *B->chunk_bins + 2 * sizeof *B->chunk_left : 0));
+                               + (top ? sizeof *B->chunk_bins + 3 * sizeof *B->chunk_left : 0));
     const double task_bytes = (double)task_cap * sizeof *B->tasks;
-    *peak = ref_bytes * (top ? 2 : 1) + chunk_bytes + (double)top_cap * sizeof *top_nodes + task_bytes;
-    if (top) tr_parallel_for(ntasks, 1, nthreads, 0, tasks_to_refs, B, NULL);
+    /* tmp: the largest smaller side of a top node's split (partition_top), at most n / 2. */
+    *peak = ref_bytes + (double)B->tmp_used * sizeof *B->tmp + chunk_bytes + (double)top_cap * sizeof *top_nodes
+            + task_bytes;
     free(B->tmp); B->tmp = NULL;
     free(B->chunk_bins); B->chunk_bins = NULL;
 
@@ -795,13 +874,15 @@ static tr_status build_binary(const tr_scene *s, bvh_builder *B, int nthreads, b
         *leaves += B->task_leaves[i];
         if (B->task_depth[i] > *max_depth) *max_depth = B->task_depth[i];
     }
-    /* The records give idx, then go. */
-    b->idx = malloc((size_t)n * sizeof *b->idx);
-    if (!b->idx) return TR_ERR_NOMEM;
-    for (int32_t i = 0; i < n; i++) b->idx[i] = B->refs[i].prim;
+    /* The records become idx in their own memory (idx[i] lies before refs[i].prim, and after
+     * every record read before it), which then shrinks to idx's size. */
+    int32_t *idx = (int32_t *)(void *)B->refs;
+    for (int32_t i = 0; i < n; i++) idx[i] = B->refs[i].prim;
+    b->idx = realloc(B->refs, (size_t)n * sizeof *b->idx);
+    if (!b->idx) return TR_ERR_NOMEM;       /* refs is still B's: builder_free frees it */
+    B->refs = NULL;
     const double tree_bytes = (double)nbinary * sizeof *B->nodes;
-    *peak = rmax(*peak, ref_bytes + tree_bytes + (double)n * sizeof *b->idx + chunk_bytes + task_bytes
-                        + 3.0 * ntasks * sizeof(int32_t));
+    *peak = rmax(*peak, ref_bytes + tree_bytes + chunk_bytes + task_bytes + 3.0 * ntasks * sizeof(int32_t));
     t->nodes = B->nodes; B->nodes = NULL;
     t->n = (int32_t)nbinary;
     t->extent = cap;
