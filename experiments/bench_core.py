@@ -301,12 +301,16 @@ def _heap_trim():
 def memory_child(mesh, n, engine, precision):
     """In a fresh process (python -c): the resident set growth over setting up one engine's
     scene and accelerator for the mesh, kept and peak, printed as JSON. The mesh arrays exist
-    before the measurement; /proc/self/clear_refs restarts the peak there."""
+    before the measurement, in the precision of the query (float32 for Embree and a float32
+    BVH, which keeps a float32 mesh in float32: Scene.add_mesh); /proc/self/clear_refs
+    restarts the peak there."""
     import json
     parts = MESHES[mesh](n, np.random.default_rng(n))
     V = np.concatenate([p[0] for p in parts])
     F = np.concatenate([p[1] + off for p, off in zip(parts, np.cumsum([0] + [len(p[0]) for p in parts[:-1]]))])
     V32, F32 = V.astype(np.float32), F.astype(np.int32)
+    if precision == "float32":
+        parts = [(pv.astype(np.float32), pf) for pv, pf in parts]
     # Memory freed while making the mesh (an OBJ's parse) goes back first, not during the
     # build, where it would count as negative growth (the obj_file row once said -51 B/tri).
     _heap_trim()

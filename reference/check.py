@@ -125,8 +125,9 @@ def probe_rays(scene, camera, width, height, n_secondary=4096, seed=0):
             sel = np.flatnonzero(which == k)
             f = g.faces[rng.integers(0, len(g.faces), size=len(sel))]
             a = rng.integers(0, 3, size=len(sel))
-            va = g.vertices[f[np.arange(len(sel)), a]]
-            vb = g.vertices[f[np.arange(len(sel)), (a + 1) % 3]]
+            V = np.asarray(g.vertices, np.float64)          # a float32 mesh too
+            va = V[f[np.arange(len(sel)), a]]
+            vb = V[f[np.arange(len(sel)), (a + 1) % 3]]
             s = rng.uniform(size=(len(sel), 1))
             s[rng.uniform(size=len(sel)) < 0.25] = 0.0          # a quarter aimed at vertices
             targets[sel] = va + s * (vb - va)

@@ -238,7 +238,7 @@ def _triangles(scene, geom, prim):
         G = scene.geometries[int(g)]
         if G.kind != "mesh":
             continue
-        tri = G.vertices[G.faces[prim[sel]]]
+        tri = np.asarray(G.vertices, np.float64)[G.faces[prim[sel]]]
         for c in range(3):
             out[c][sel] = tri[:, c]
     return out
@@ -275,7 +275,7 @@ def _crosses_surface(scene, gid, P, d, tol, edge_cache):
     crosses the surface there: every face within tol of P is met from the same side, none
     edge-on, and no border edge of the mesh is within tol (a closed neighbourhood)."""
     G = scene.geometries[gid]
-    V, F = G.vertices, G.faces
+    V, F = np.asarray(G.vertices, np.float64), G.faces     # a float32 mesh too
     k = len(F)
     near = triangle_distance(np.broadcast_to(P, (k, 3)), V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]) <= tol
     idx = np.flatnonzero(near)
@@ -310,7 +310,7 @@ def _graze_tie(scene, g, p, P, o, d, tol, pos_rtol, edge_cache):
         return bool(abs(reach - G.radius) <= max(tol, pos_rtol * G.radius) * 10), False
     if G.kind != "mesh":
         return False, False
-    v = G.vertices[G.faces[p]]
+    v = np.asarray(G.vertices, np.float64)[G.faces[p]]
     # Where the ray line meets the face's plane, in float64 from the geometry (either side's t
     # is uncertain by tol along a grazing ray); then its distance to the face's border.
     n = np.cross(v[1] - v[0], v[2] - v[0])

@@ -123,3 +123,63 @@ def test_the_c_scene_copies_no_mesh_and_keeps_no_boxes(precision):
     m = json.loads(run.stdout)
     assert m["core"] < 1.0 * m["triangles"], m
     assert m["kept"] < m["memory"] + 4 * m["triangles"] + 4 * 2**20, m
+
+
+def _sphere_mesh(n=3000):
+    m = tr.Scene()
+    m.add_sphere((0, 0, 0), 1.0, tessellate=n)
+    return m.mesh(0)
+
+
+def test_a_float32_mesh_is_kept_in_float32_and_traced_as_its_float64_twin():
+    """Vertices given as float32 stay float32 (half the bytes; issue 15: a float32 query needs
+    no float64 copy of the mesh). Both C scenes read them exactly, so every accelerator gives
+    the very hits of the same vertices given in float64, in both precisions, packed and
+    indexed BVH leaves included; smooth normals are computed in float64 as before."""
+    V, F = _sphere_mesh()
+    V32 = (V * 1.7 + 0.3).astype(np.float32)
+    s32, s64 = tr.Scene(), tr.Scene()
+    s32.add_mesh(V32, F, smooth=True)
+    s64.add_mesh(V32.astype(np.float64), F, smooth=True)
+    g32, g64 = s32.geometries[0], s64.geometries[0]
+    assert g32.vertices.dtype == np.float32 and g64.vertices.dtype == np.float64
+    assert g32.normals.dtype == np.float64
+    np.testing.assert_array_equal(g32.normals, g64.normals)
+    assert not np.shares_memory(g32.vertices, V32) and not g32.vertices.flags.writeable
+    rng = np.random.default_rng(3)
+    O = rng.uniform(-3, 3, (3000, 3))
+    D = rng.normal(size=(3000, 3))
+    configs = [("bvh", {"leaves": "packed"}), ("bvh", {"leaves": "indexed"}), ("brute", {}),
+               ("octree", {}), ("grid", {}), ("quadrant", {})]
+    for precision in ("float32", "float64"):
+        for accel, kw in configs:
+            a = s32.intersect(O, D, accel=accel, precision=precision, **kw)
+            b = s64.intersect(O, D, accel=accel, precision=precision, **kw)
+            assert (a.prim_id >= 0).sum() > 300
+            for name in ("t", "u", "v", "prim_id", "geom_id", "ng"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{accel} {precision} {name}")
+            np.testing.assert_array_equal(s32.occluded(O, D, tfar=2.0, accel=accel, precision=precision, **kw),
+                                          s64.occluded(O, D, tfar=2.0, accel=accel, precision=precision, **kw))
+    np.testing.assert_array_equal(s32.bounds()[0], s64.bounds()[0])
+    cam = tr.Camera((0, 0, 6), (0, 0, 0), (0, 1, 0), 40)
+    s32.add_point_light((3, 4, 5), 50)
+    s64.add_point_light((3, 4, 5), 50)
+    np.testing.assert_array_equal(tr.render(s32, cam, 32, 24, progress=False, precision="float32"),
+                                  tr.render(s64, cam, 32, 24, progress=False, precision="float32"))
+
+
+def test_other_vertex_types_are_kept_in_float64():
+    V, F = _quad(0.0)
+    for dtype in (np.float16, np.int64, np.float64):
+        s = tr.Scene()
+        s.add_mesh(V.astype(dtype), F)
+        assert s.geometries[0].vertices.dtype == np.float64
+    s = tr.Scene()
+    s.add_mesh(V.tolist(), F)
+    assert s.geometries[0].vertices.dtype == np.float64
+    bad = V.astype(np.float32)
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        tr.Scene().add_mesh(bad, F)
+    with pytest.raises(ValueError, match="shape"):
+        tr.Scene().add_mesh(np.zeros((4, 2), np.float32), F)

@@ -1,7 +1,8 @@
 """The scene: geometry, materials and lights, and the queries of DESIGN.md section 3.
 
 A Scene keeps its geometry in float64 numpy arrays (meshes: one copy of what add_mesh was
-given, read-only). The first query in a precision makes a C scene of that precision, which
+given, read-only; vertices given as a float32 array stay float32, so that a float32 scene of a
+large mesh holds no float64 copy of it). The first query in a precision makes a C scene of that precision, which
 reads the mesh arrays in place rather than copying them; the first query with an accelerator,
 its parameters and a precision builds that structure. Both are cached until the scene changes.
 """
@@ -30,7 +31,7 @@ class Geometry:
     `params` (for a sphere: center x, y, z, radius); meshes keep vertices and faces."""
     kind: str
     material: object
-    vertices: np.ndarray | None = None      # (V, 3) float64
+    vertices: np.ndarray | None = None      # (V, 3) float64, or float32 as add_mesh was given
     faces: np.ndarray | None = None         # (F, 3) int32
     normals: np.ndarray | None = None       # (V, 3) float64 vertex normals, for smooth shading
     smooth: bool = False
@@ -77,9 +78,13 @@ class Hits:
         return f"Hits(n={n}, hit={int(np.count_nonzero(self.geom_id >= 0))})"
 
 
-def _array(value, name, cols=3, copy=True):
-    """A float64 (N, cols) array of `value` (real numbers only; see validate.real_array)."""
-    a = real_array(value, name, copy=copy)
+def _array(value, name, cols=3, copy=True, float32=False):
+    """A float64 (N, cols) array of `value` (real numbers only; see validate.real_array);
+    with float32=True, a float32 numpy array stays float32."""
+    if float32 and isinstance(value, np.ndarray) and value.dtype == np.float32:
+        a = np.array(value, order="C", copy=True) if copy else np.ascontiguousarray(value)
+    else:
+        a = real_array(value, name, copy=copy)
     if a.ndim != 2 or a.shape[1] != cols:
         raise ValueError(f"{name} must have shape (N, {cols}), got {a.shape}")
     return a
@@ -269,10 +274,12 @@ class Scene:
 
     def add_mesh(self, vertices, faces, material=None, smooth=False, normals=None) -> int:
         """Triangle mesh: vertices (V, 3) float, faces (F, 3) int (counter-clockwise = front).
-        smooth=True interpolates vertex normals (given, or area-weighted from the faces)."""
+        smooth=True interpolates vertex normals (given, or area-weighted from the faces).
+        A float32 vertex array is kept in float32 (both precisions read it exactly; a float32
+        scene then needs 12 bytes a vertex, not 24); any other is kept in float64."""
         smooth = flag("smooth", smooth)
-        V = _array(vertices, "vertices")        # copies: later changes to the caller's
-        if not np.all(np.isfinite(V)):          # arrays do not reach the scene
+        V = _array(vertices, "vertices", float32=True)   # copies: later changes to the
+        if not np.all(np.isfinite(V)):                    # caller's arrays do not reach the scene
             raise ValueError("vertices must be finite (found NaN or inf)")
         F = _faces(faces, len(V))
         N = None
@@ -283,7 +290,7 @@ class Scene:
             if not np.all(np.isfinite(N)):
                 raise ValueError("normals must be finite")
         elif smooth:
-            N = vertex_normals(V, F)
+            N = vertex_normals(V.astype(np.float64, copy=False), F)
         return self._add(Geometry("mesh", as_material(material), vertices=_frozen(V),
                                   faces=_frozen(F), normals=None if N is None else _frozen(N),
                                   smooth=smooth))

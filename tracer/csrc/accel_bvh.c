@@ -779,7 +779,7 @@ static void pack_prefetch(const bvh_packer *P, int64_t w, int64_t end, int far) 
             if (g->kind != TR_GEOM_MESH) continue;
             const int32_t *f = g->faces + 3 * (int64_t)(first[i] - g->prim0);
             if (far) __builtin_prefetch(f);
-            else for (int c = 0; c < 3; c++) __builtin_prefetch(g->verts + 3 * (int64_t)f[c]);
+            else for (int c = 0; c < 3; c++) scene_prefetch_vertex(g, f[c]);
 #endif
         }
     }
@@ -973,7 +973,7 @@ static tr_status bvh_build_threads(const tr_scene *s, const tr_params *p, int nt
     for (int g = 0; b->indexed && g < s->ngeoms; g++) {
         const tr_geom *G = &s->geoms[g];
         if (G->kind == TR_GEOM_MESH)
-            read_bytes += (double)G->nprims * 3 * sizeof(int32_t) + (double)G->nverts * 3 * sizeof(double);
+            read_bytes += (double)G->nprims * 3 * sizeof(int32_t) + scene_vertex_bytes(G);
     }
     b->prefetch = read_bytes >= BVH_PREFETCH_BYTES;
     /* TR_BVH_INTERLEAVE=1 or 0 forces it on or off (tests, benchmarks); the `interleave`

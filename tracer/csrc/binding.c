@@ -72,6 +72,20 @@ static int get_buffer(PyObject *obj, Py_buffer *view, char fmt, Py_ssize_t count
     return 0;
 }
 
+/* A mesh's vertices: float64, or float32 as a float32 mesh was given (Scene.add_mesh). */
+static int get_vertices(PyObject *obj, Py_buffer *view) {
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
+        PyErr_SetString(PyExc_ValueError, "vertices: expected a C-contiguous readable buffer");
+        return -1;
+    }
+    const char *f = view->format ? view->format : "B";
+    if (*f == '<' || *f == '=' || *f == '@') f++;
+    if ((f[0] == 'd' || f[0] == 'f') && f[1] == 0 && view->len % (3 * view->itemsize) == 0) return 0;
+    PyErr_Format(PyExc_ValueError, "vertices: expected float64 or float32 items, got '%s'", view->format);
+    PyBuffer_Release(view);
+    return -1;
+}
+
 #define MAX_BUFS 16
 typedef struct { Py_buffer v[MAX_BUFS]; int n; } buffers;
 static void *buf(buffers *b, PyObject *obj, char fmt, Py_ssize_t count, int writable, const char *name) {
@@ -175,8 +189,11 @@ static PyObject *py_scene_new(PyObject *self, PyObject *args) {
         d->kind = kind;
         d->smooth = smooth;
         if (verts != Py_None) {
-            if (get_buffer(verts, &views[nviews], 'd', -1, 0, "vertices") != 0) goto done;
-            d->verts = views[nviews].buf; d->nverts = views[nviews++].len / (3 * sizeof(double));
+            if (get_vertices(verts, &views[nviews]) != 0) goto done;
+            if (views[nviews].itemsize == sizeof(float)) d->verts32 = views[nviews].buf;
+            else d->verts = views[nviews].buf;
+            d->nverts = views[nviews].len / (3 * views[nviews].itemsize);
+            nviews++;
             if (get_buffer(faces, &views[nviews], 'i', -1, 0, "faces") != 0) goto done;
             d->faces = views[nviews].buf; d->nfaces = views[nviews++].len / (3 * sizeof(int32_t));
             for (int64_t k = 0; k < 3 * d->nfaces; k++) {

@@ -37,12 +37,13 @@ int tr_cpu_is_amd(void);
 
 #define TR_GEOM_PARAMS 32   /* analytic-shape parameters per geometry */
 
-/* One geometry as the binding hands it over (float64, owned by Python). */
+/* One geometry as the binding hands it over (owned by Python). */
 typedef struct {
     int kind;                 /* TR_GEOM_* */
     int smooth;               /* meshes: interpolate vnormals */
     int64_t nverts, nfaces;
-    const double *verts;      /* (nverts, 3) */
+    const double *verts;      /* (nverts, 3) float64, or NULL and: */
+    const float *verts32;     /* (nverts, 3) float32 (a mesh given in float32) */
     const int32_t *faces;     /* (nfaces, 3), indices checked by the caller */
     const double *vnormals;   /* (nverts, 3) or NULL */
     int nparams;

@@ -61,7 +61,8 @@ typedef struct {
     int kind, smooth;
     int32_t prim0, nprims;     /* its primitives are prim0 .. prim0 + nprims - 1 */
     int32_t nverts;
-    const double *verts;       /* meshes: (nverts, 3) */
+    const double *verts;       /* meshes: (nverts, 3) float64, or NULL and */
+    const float *verts32;      /* (nverts, 3) float32: the mesh as it was given */
     const int32_t *faces;      /* meshes: (nprims, 3) */
     const double *vnormals;    /* smooth meshes: (nverts, 3), or NULL */
     uint8_t *flat;             /* meshes: bit f set if triangle f is degenerate in `real`, or NULL */
@@ -98,6 +99,13 @@ static inline int32_t scene_geom_of(const tr_scene *s, int32_t i) {
 static inline void scene_triangle(const tr_geom *g, int32_t f, real v[9]) {
     const int32_t *F = g->faces + 3 * (int64_t)f;
     const int flat = g->flat && (g->flat[f >> 3] >> (f & 7) & 1);
+    if (g->verts32) {                  /* float32 vertices: exact in either precision */
+        for (int c = 0; c < 3; c++) {
+            const float *p = g->verts32 + 3 * (int64_t)F[flat ? 0 : c];
+            for (int k = 0; k < 3; k++) v[3 * c + k] = (real)p[k];
+        }
+        return;
+    }
     for (int c = 0; c < 3; c++) {
         const double *p = g->verts + 3 * (int64_t)F[flat ? 0 : c];
 #if TR_PRECISION == 32 && defined(__SSE2__)
@@ -110,6 +118,21 @@ static inline void scene_triangle(const tr_geom *g, int32_t f, real v[9]) {
         for (int k = 0; k < 3; k++) v[3 * c + k] = (real)p[k];
 #endif
     }
+}
+
+/* Starts the load of vertex i of mesh g (its 12 or 24 bytes may span two cache lines). */
+static inline void scene_prefetch_vertex(const tr_geom *g, int32_t i) {
+#if defined(__GNUC__)
+    const char *p = g->verts32 ? (const char *)(g->verts32 + 3 * (int64_t)i)
+                               : (const char *)(g->verts + 3 * (int64_t)i);
+    __builtin_prefetch(p);
+    __builtin_prefetch(p + (g->verts32 ? 3 * sizeof(float) : 3 * sizeof(double)) - 1);
+#endif
+}
+
+/* Bytes of mesh g's vertex array. */
+static inline double scene_vertex_bytes(const tr_geom *g) {
+    return (double)g->nverts * 3 * (g->verts32 ? sizeof(float) : sizeof(double));
 }
 
 /* The per-precision accelerator table. `info` must stay the first member. */

@@ -73,10 +73,7 @@ static void prefetch_hit_triangles(const tr_scene *s, const tr_hit *hits, int n)
         const tr_geom *g = &s->geoms[scene_geom_of(s, hits[j].prim)];
         if (g->kind != TR_GEOM_MESH) continue;
         const int32_t *f = g->faces + 3 * (int64_t)(hits[j].prim - g->prim0);
-        for (int c = 0; c < 3; c++) {          /* a vertex's 24 bytes may span two lines */
-            const double *v = g->verts + 3 * (int64_t)f[c];
-            __builtin_prefetch(v); __builtin_prefetch(v + 2);
-        }
+        for (int c = 0; c < 3; c++) scene_prefetch_vertex(g, f[c]);
     }
 #endif
 }

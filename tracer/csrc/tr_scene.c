@@ -134,6 +134,7 @@ tr_status TR_SUF(tr_scene_new)(const tr_scene_desc *desc, int nthreads, void **o
         if (gd->kind == TR_GEOM_MESH) {
             G->nverts = (int32_t)gd->nverts;
             G->verts = gd->verts;
+            G->verts32 = gd->verts32;
             G->faces = gd->faces;
             G->vnormals = gd->smooth ? gd->vnormals : NULL;
             if (!(G->flat = calloc(mesh_flat_bytes(G) + 1, 1))) goto nomem;   /* + 1: never 0 */
