@@ -170,12 +170,39 @@ static inline real max_abs3(const real v[3]) {
     const real a = fabs(v[0]), b = fabs(v[1]), c = fabs(v[2]);
     return a > b ? (a > c ? a : c) : (b > c ? b : c);
 }
+/* ldexp(x, e) and ilogb(x), inline where the operands allow: the libm calls, seven for every
+ * shaded triangle (triangle_aspect), were about 8 % of a render's instructions. x * 2^e is a
+ * multiplication by 2^e built from its bits when 2^e is a normal `real`: IEEE multiplication
+ * rounds correctly, as ldexp does, so the result is ldexp's (subnormal or not). The exponent
+ * of a normal x is read from its bits. Otherwise, the libm calls. */
+#if TR_PRECISION == 32
+typedef uint32_t real_bits;
+#define REAL_MANT_BITS 23
+#define REAL_EXP_BIAS 127
+#else
+typedef uint64_t real_bits;
+#define REAL_MANT_BITS 52
+#define REAL_EXP_BIAS 1023
+#endif
+static inline real pow2_scale(real x, int e) {
+    if (e <= -REAL_EXP_BIAS || e > REAL_EXP_BIAS) return ldexp(x, e);
+    const real_bits b = (real_bits)(e + REAL_EXP_BIAS) << REAL_MANT_BITS;
+    real p;
+    memcpy(&p, &b, sizeof p);
+    return x * p;
+}
+static inline int pow2_exponent(real x) {
+    real_bits b;
+    memcpy(&b, &x, sizeof b);
+    const int field = (int)(b >> REAL_MANT_BITS) & (2 * REAL_EXP_BIAS + 1);
+    return field > 0 && field <= 2 * REAL_EXP_BIAS ? field - REAL_EXP_BIAS : ilogb(x);
+}
 /* v * 2^-e, with 2^e within a factor 2 of max |v_k| (0 for a zero or non-finite vector). */
 static inline int scale_pow2(real v[3]) {
     const real m = max_abs3(v);
     if (!(m > 0 && m <= REAL_MAX)) return 0;
-    const int e = ilogb(m);
-    for (int k = 0; k < 3; k++) v[k] = ldexp(v[k], -e);
+    const int e = pow2_exponent(m);
+    for (int k = 0; k < 3; k++) v[k] = pow2_scale(v[k], -e);
     return e;
 }
 /* Scales v by a power of two only if its largest component lies outside [2^-60, 2^60], where
@@ -190,7 +217,7 @@ static inline real length3(const real v[3]) {
     real w[3] = { v[0], v[1], v[2] };
     const int e = tame3(w);
     const real len = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-    return e ? ldexp(len, e) : len;
+    return e ? pow2_scale(len, e) : len;
 }
 /* v / |v| for any finite v (a zero vector stays zero). */
 static inline void normalize3(real v[3]) {

@@ -88,15 +88,15 @@ static int triangle_intersect_scaled(const real *v, const tr_ray *r, tr_hit *h, 
     sub3(A, v, r->o); sub3(B, v + 3, r->o); sub3(C, v + 6, r->o);
     const real m = rmax(max_abs3(A), rmax(max_abs3(B), max_abs3(C)));
     if (!(m > 0 && m <= REAL_MAX)) return 0;
-    const int e = ilogb(m);
-    for (int k = 0; k < 3; k++) { A[k] = ldexp(A[k], -e); B[k] = ldexp(B[k], -e); C[k] = ldexp(C[k], -e); }
+    const int e = pow2_exponent(m);
+    for (int k = 0; k < 3; k++) { A[k] = pow2_scale(A[k], -e); B[k] = pow2_scale(B[k], -e); C[k] = pow2_scale(C[k], -e); }
     real U, V, W;
     if (!triangle_edges(A, B, C, r, &U, &V, &W)) return 0;
     const real det = U + V + W;
     if (det == 0) return 0;
     const real T = U * (r->Sz * A[kz]) + V * (r->Sz * B[kz]) + W * (r->Sz * C[kz]);
     const real inv = 1 / det;
-    const real t = ldexp(T * inv, e);
+    const real t = pow2_scale(T * inv, e);
     if (!hit_accept(h, r, t)) return 0;
     h->t = t; h->u = V * inv; h->v = W * inv; h->prim = prim;
     return 1;
@@ -156,8 +156,8 @@ static inline real triangle_aspect(const real e1[3], const real e2[3]) {
     real a[3] = { e1[0], e1[1], e1[2] }, b[3] = { e2[0], e2[1], e2[2] }, c[3], n[3];
     const real m = rmax(max_abs3(a), max_abs3(b));
     if (!(m > 0 && m <= REAL_MAX)) return 1;
-    const int e = ilogb(m);
-    for (int k = 0; k < 3; k++) { a[k] = ldexp(a[k], -e); b[k] = ldexp(b[k], -e); c[k] = b[k] - a[k]; }
+    const int e = pow2_exponent(m);
+    for (int k = 0; k < 3; k++) { a[k] = pow2_scale(a[k], -e); b[k] = pow2_scale(b[k], -e); c[k] = b[k] - a[k]; }
     cross3(n, a, b);
     const real L2 = rmax(dot3(a, a), rmax(dot3(b, b), dot3(c, c))), area2 = sqrt(dot3(n, n));
     if (!(area2 > 0)) return 1 / REAL_EPS;
