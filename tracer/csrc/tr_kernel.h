@@ -197,6 +197,16 @@ static inline int pow2_exponent(real x) {
     const int field = (int)(b >> REAL_MANT_BITS) & (2 * REAL_EXP_BIAS + 1);
     return field > 0 && field <= 2 * REAL_EXP_BIAS ? field - REAL_EXP_BIAS : ilogb(x);
 }
+/* nextafter(x, up ? REAL_MAX : -REAL_MAX), inline for a finite non-zero x below REAL_MAX in
+ * magnitude (the neighbouring bit pattern); the libm call otherwise. */
+static inline real real_step(real x, int up) {
+    if (!(x != 0 && fabs(x) < REAL_MAX)) return nextafter(x, up ? REAL_MAX : -REAL_MAX);
+    real_bits b;
+    memcpy(&b, &x, sizeof b);
+    b = (x > 0) == (up != 0) ? b + 1 : b - 1;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
 /* v * 2^-e, with 2^e within a factor 2 of max |v_k| (0 for a zero or non-finite vector). */
 static inline int scale_pow2(real v[3]) {
     const real m = max_abs3(v);
