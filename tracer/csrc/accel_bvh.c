@@ -126,13 +126,13 @@ static float bvh_box_lo(real x) {
     if (x < -FLT_MAX) return -INFINITY;
     if (x > FLT_MAX) return FLT_MAX;
     float f = (float)x;
-    return (real)f > x ? nextafterf(f, -INFINITY) : f;
+    return (real)f > x ? float_nextafter(f, -INFINITY) : f;
 }
 static float bvh_box_hi(real x) {
     if (x > FLT_MAX) return INFINITY;
     if (x < -FLT_MAX) return -FLT_MAX;
     float f = (float)x;
-    return (real)f < x ? nextafterf(f, INFINITY) : f;
+    return (real)f < x ? float_nextafter(f, INFINITY) : f;
 }
 /* Minimum and maximum as rmin and rmax (a NaN in b is taken), so that minps and maxps
  * compute them. */

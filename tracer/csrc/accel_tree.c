@@ -44,11 +44,11 @@ static int tree_inside(const double *ilo, const double *ihi, const double *olo, 
 
 static real tree_round_down(double x) {
     real r = (real)x;
-    return (double)r > x ? nextafter(r, -(real)INFINITY) : r;
+    return (double)r > x ? real_nextafter(r, -(real)INFINITY) : r;
 }
 static real tree_round_up(double x) {
     real r = (real)x;
-    return (double)r < x ? nextafter(r, (real)INFINITY) : r;
+    return (double)r < x ? real_nextafter(r, (real)INFINITY) : r;
 }
 
 static tr_status tree_bad(char *err, const char *fmt, int64_t i, int64_t a, int64_t b) {

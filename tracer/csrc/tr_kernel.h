@@ -197,14 +197,24 @@ static inline int pow2_exponent(real x) {
     const int field = (int)(b >> REAL_MANT_BITS) & (2 * REAL_EXP_BIAS + 1);
     return field > 0 && field <= 2 * REAL_EXP_BIAS ? field - REAL_EXP_BIAS : ilogb(x);
 }
-/* nextafter(x, up ? REAL_MAX : -REAL_MAX), inline for a finite non-zero x below REAL_MAX in
- * magnitude (the neighbouring bit pattern); the libm call otherwise. */
-static inline real real_step(real x, int up) {
-    if (!(x != 0 && fabs(x) < REAL_MAX)) return nextafter(x, up ? REAL_MAX : -REAL_MAX);
-    real_bits b;
-    memcpy(&b, &x, sizeof b);
-    b = (x > 0) == (up != 0) ? b + 1 : b - 1;
-    memcpy(&x, &b, sizeof x);
+/* nextafter(x, to), inline where x is finite, non-zero and below the largest finite number in
+ * magnitude and `to` is another number: then the result is x's neighbouring bit pattern on
+ * the side of `to`. Otherwise (zero, the largest number, inf, NaN) the libm call.
+ * real_nextafter for `real`, float_nextafter for floats (the BVH's boxes). */
+#define NEXT_BITS(x, to, bits_t) do {                                   \
+        bits_t b_;                                                      \
+        memcpy(&b_, &(x), sizeof b_);                                   \
+        b_ = ((x) > 0) == ((to) > (x)) ? b_ + 1 : b_ - 1;               \
+        memcpy(&(x), &b_, sizeof b_);                                   \
+    } while (0)
+static inline float float_nextafter(float x, float to) {
+    if (!(x != 0 && fabsf(x) < FLT_MAX && to != x && to == to)) return nextafterf(x, to);
+    NEXT_BITS(x, to, uint32_t);
+    return x;
+}
+static inline real real_nextafter(real x, real to) {
+    if (!(x != 0 && fabs(x) < REAL_MAX && to != x && to == to)) return nextafter(x, to);
+    NEXT_BITS(x, to, real_bits);
     return x;
 }
 /* v * 2^-e, with 2^e within a factor 2 of max |v_k| (0 for a zero or non-finite vector). */

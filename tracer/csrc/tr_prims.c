@@ -204,7 +204,8 @@ static void offset_origin(const tr_surface *sf, const real w[3], real o[3]) {
     for (int k = 0; k < 3; k++) {
         const real off = sign * delta * sf->ng[k];
         o[k] = sf->P[k] + off;
-        if (off != 0) o[k] = real_step(o[k], off > 0);
+        if (off > 0) o[k] = real_nextafter(o[k], REAL_MAX);
+        else if (off < 0) o[k] = real_nextafter(o[k], -REAL_MAX);
     }
 }
 

@@ -35,11 +35,11 @@ static int ray_init(tr_ray *r, const double o[3], const double d[3], double tnea
     const double tn = tnear * l, tcap = DBL_MAX * (1 - 4 * DBL_EPSILON) * l;
     const double tf = tfar * l < tcap ? tfar * l : tcap;
     r->tnear = (real)tn;
-    if ((double)r->tnear < tn) r->tnear = nextafter(r->tnear, (real)INFINITY);
+    if ((double)r->tnear < tn) r->tnear = real_nextafter(r->tnear, (real)INFINITY);
     if (tf >= REAL_MAX) r->tfar = REAL_MAX;         /* the usual tfar = inf, without a call */
     else {
         r->tfar = (real)tf;
-        if ((double)r->tfar > tf) r->tfar = nextafter(r->tfar, -(real)INFINITY);
+        if ((double)r->tfar > tf) r->tfar = real_nextafter(r->tfar, -(real)INFINITY);
     }
     if (!(r->tnear <= r->tfar)) return 0;
     ray_slab_setup(r);

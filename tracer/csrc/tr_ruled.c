@@ -244,8 +244,8 @@ static inline void ruled_bounds(const real *p, tr_box *b) {
         const real h = (fabs(row[0]) * half[0] + fabs(row[1]) * half[1] + fabs(row[2]) * half[2])
                        * (1 + GAMMA(8));
         const real pad = GAMMA(4) * (fabs(p[k]) + fabs(row[2] * mid[2]));
-        b->lo[k] = nextafter(c - h - pad, -REAL_MAX);
-        b->hi[k] = nextafter(c + h + pad, REAL_MAX);
+        b->lo[k] = real_nextafter(c - h - pad, -REAL_MAX);
+        b->hi[k] = real_nextafter(c + h + pad, REAL_MAX);
     }
 }
 

@@ -62,8 +62,8 @@ TR_HOT int sphere_intersect(const real *s, const tr_ray *r, tr_hit *h, int32_t p
 
 static inline void sphere_bounds(const real *s, tr_box *b) {
     for (int k = 0; k < 3; k++) {
-        b->lo[k] = nextafter(s[k] - s[3], -REAL_MAX);   /* round outwards */
-        b->hi[k] = nextafter(s[k] + s[3], REAL_MAX);
+        b->lo[k] = real_nextafter(s[k] - s[3], -REAL_MAX);   /* round outwards */
+        b->hi[k] = real_nextafter(s[k] + s[3], REAL_MAX);
     }
 }
 

@@ -329,8 +329,8 @@ static inline void superellipsoid_bounds(const real *s, tr_box *b) {
         const real *w = s + 12 + 3 * k;
         const real half = (fabs(w[0]) + fabs(w[1]) + fabs(w[2])) * (1 + GAMMA(16));
         const real pad = GAMMA(4) * fabs(s[k]);
-        b->lo[k] = nextafter(s[k] - half - pad, -REAL_MAX);   /* round outwards */
-        b->hi[k] = nextafter(s[k] + half + pad, REAL_MAX);
+        b->lo[k] = real_nextafter(s[k] - half - pad, -REAL_MAX);   /* round outwards */
+        b->hi[k] = real_nextafter(s[k] + half + pad, REAL_MAX);
     }
 }
 
