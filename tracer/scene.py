@@ -2,9 +2,10 @@
 
 A Scene keeps its geometry in float64 numpy arrays (meshes: one copy of what add_mesh was
 given, read-only; vertices given as a float32 array stay float32, so that a float32 scene of a
-large mesh holds no float64 copy of it). The first query in a precision makes a C scene of that precision, which
-reads the mesh arrays in place rather than copying them; the first query with an accelerator,
-its parameters and a precision builds that structure. Both are cached until the scene changes.
+large mesh holds no float64 copy of it). The first query in a precision makes a C scene of that
+precision, which reads the mesh arrays in place rather than copying them; the first query with
+an accelerator, its parameters and a precision builds that structure. Both are cached until the
+scene changes.
 """
 from __future__ import annotations
 

@@ -413,7 +413,6 @@ typedef struct {
     /* the top node being split, in chunks: */
     const tr_scene *s;
     int32_t begin, end;
-    int64_t nchunks;
     bvh_binning g;
     bvh_split sp;
     bvh_bins *chunk_bins, total;

@@ -171,7 +171,7 @@ static inline real max_abs3(const real v[3]) {
     return a > b ? (a > c ? a : c) : (b > c ? b : c);
 }
 /* ldexp(x, e) and ilogb(x), inline where the operands allow: the libm calls, seven for every
- * shaded triangle (triangle_aspect), were about 8 % of a render's instructions. x * 2^e is a
+ * shaded triangle (triangle_aspect), were 5 % of a render's instructions. x * 2^e is a
  * multiplication by 2^e built from its bits when 2^e is a normal `real`: IEEE multiplication
  * rounds correctly, as ldexp does, so the result is ldexp's (subnormal or not). The exponent
  * of a normal x is read from its bits. Otherwise, the libm calls. */
