@@ -83,7 +83,7 @@ def _array(value, name, cols=3, copy=True, float32=False):
     """A float64 (N, cols) array of `value` (real numbers only; see validate.real_array);
     with float32=True, a float32 numpy array stays float32."""
     if float32 and isinstance(value, np.ndarray) and value.dtype == np.float32:
-        a = np.array(value, order="C", copy=True) if copy else np.ascontiguousarray(value)
+        a = np.array(value, order="C", copy=True)       # (only add_mesh asks: it copies)
     else:
         a = real_array(value, name, copy=copy)
     if a.ndim != 2 or a.shape[1] != cols:
