@@ -152,6 +152,9 @@ SLOW_CALLS = {
     # about 2**80 rays.
     "render_1x1": "tr.render(s, cam, 1, 1, max_depth=80, min_weight=0.0)",
     "render_64x16_spp40000": "tr.render(s, cam, 64, 16, spp=40000, max_depth=80, min_weight=0.0)",
+    # A shallow render, whose small ray trees the caller renders itself (polling between chunks of
+    # pixels), of 25M pixels.
+    "render_5000x5000_depth4": "tr.render(s, cam, 5000, 5000, max_depth=4)",
     # 2e9 ray-triangle tests.
     "intersect": "s.intersect(O, D, accel='brute')",
     "occluded": "s.occluded(O, D, accel='brute')",

@@ -176,11 +176,15 @@ TR_DECLARE_API(f64)
  * Runs fn over [0, n) in chunks of `grain` items on `nthreads` threads. Chunks are handed out
  * dynamically, but every item's result depends only on the item, so the output never depends
  * on the thread count. `tid` (0..nthreads-1) indexes per-thread scratch (e.g. counters).
- * stack: 0, or the stack size in bytes the work needs; then it runs on threads created with
- * that stack (never on the caller's, whose size is not known). intr: NULL, or see above.
- * Returns TR_OK, TR_CANCELLED, or TR_ERR_NOMEM if no worker thread could be started. */
+ * stack: 0, and the caller works too, beside workers with stacks of 16 MiB; or the stack size
+ * in bytes the work needs, and it runs on threads created with that stack while the caller
+ * waits (and polls: a chunk of such work may never end). intr: NULL, or see above.
+ * Returns TR_OK, TR_CANCELLED, or TR_ERR_NOMEM if no worker thread could be started.
+ * tr_stack_left: the bytes of stack left to the calling thread (0 if not known). */
+#define TR_WORKER_STACK ((size_t)16 << 20)   /* the renderer asks for 1 MiB + 4 KiB a bounce: 5 MiB */
 typedef void (*tr_range_fn)(void *ctx, int64_t begin, int64_t end, int tid);
 tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
                           void *ctx, tr_interrupt *intr);
+size_t tr_stack_left(void);
 
 #endif

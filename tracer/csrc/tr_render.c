@@ -12,9 +12,11 @@
  * max_depth 50); min_weight = 0 traces the whole tree, as Mitsuba's Whitted integrator does.
  *
  * The recursion takes one stack frame of trace() per bounce: max_depth is at most TR_MAX_DEPTH
- * (tr_core.h), and the render runs on worker threads whose stack holds RENDER_STACK_BASE plus
+ * (tr_core.h), and the render runs on threads whose stack holds RENDER_STACK_BASE plus
  * RENDER_STACK_PER_BOUNCE per bounce (trace's frame is ~0.8 KB at -O3 and ~1.8 KB under ASan;
- * the base covers the accelerators' walks and the primitive tests at the deepest bounce).
+ * the base covers the accelerators' walks and the primitive tests at the deepest bounce): the
+ * caller's own and the workers' when they have it and a chunk of pixels cannot take long, else
+ * worker threads with that stack while the caller waits and polls.
  * Interruption: every ray first checks the caller's cancel flag (tr_interrupt), so that even a
  * single pixel whose ray tree is astronomically large stops at once; the image is then void.
  */
@@ -22,6 +24,7 @@
 #define TR_PI 3.14159265358979323846
 #define RENDER_STACK_BASE (1 << 20)
 #define RENDER_STACK_PER_BOUNCE 4096
+#define RENDER_CALLER_RAYS (1 << 20)
 
 typedef struct {
     const tr_scene *s;
@@ -285,7 +288,16 @@ tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_rende
     render_ctx c = { s, h->acc, h->state, rd, image, per, intr ? &intr->cancel : NULL };
     const int64_t npix = (int64_t)(rd->row1 - rd->row0) * rd->width;
     const size_t stack = RENDER_STACK_BASE + (size_t)(rd->max_depth + 1) * RENDER_STACK_PER_BOUNCE;
-    const tr_status rc = tr_parallel_for(npix, 16, nthreads, stack, render_range, &c, intr);
+    /* The caller renders too (stack 0: no hand-over to a worker, which made a one-thread render
+     * of 48x36 take 0.30-0.96 ms, median 0.64, for 0.26-0.59 ms, median 0.32, on the caller)
+     * when its own stack and the workers' hold the recursion and a chunk's ray tree is small
+     * enough that polling between chunks answers Ctrl-C soon: at most RENDER_CALLER_RAYS rays
+     * (16 pixels, spp samples each, a full binary tree of max_depth bounces, every node with a
+     * shadow ray per light). */
+    const double chunk_rays = 16.0 * rd->spp_side * rd->spp_side * (ldexp(1.0, rd->max_depth + 1) - 1)
+                              * (1.0 + rd->nlights);
+    const int caller = chunk_rays <= RENDER_CALLER_RAYS && stack <= TR_WORKER_STACK && stack <= tr_stack_left();
+    const tr_status rc = tr_parallel_for(npix, 16, nthreads, caller ? 0 : stack, render_range, &c, intr);
     if (rc != TR_OK) {
         free(per);
         if (rc == TR_ERR_NOMEM) snprintf(err, TR_ERRLEN, "render: could not start a thread");

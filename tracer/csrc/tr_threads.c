@@ -10,13 +10,13 @@
  * renderer also checks it at every ray).
  *
  * The workers are kept between calls (the pool below): started once, with stacks of
- * POOL_STACK, they wait for the next job, watching for it a short while before they sleep.
+ * TR_WORKER_STACK, they wait for the next job, watching for it a short while before they sleep.
  * Starting and joining a thread per call cost about 40 us, which a query of 5000 rays through
  * a BVH (0.2-1 ms) paid on every call (8 ns a ray; a polled single-thread query always had one
  * worker while the caller waited), and a render on every band of 16 rows. A call that finds
  * the pool busy (another thread's call, or one started from inside a job) or needs a larger
  * stack starts threads of its own. After fork(), the child starts with an empty pool. */
-#define _POSIX_C_SOURCE 200809L     /* clock_gettime under -std=c11 */
+#define _GNU_SOURCE                 /* clock_gettime under -std=c11; pthread_getattr_np */
 #include <errno.h>
 #include <pthread.h>
 #include <sched.h>
@@ -89,7 +89,6 @@ static void *worker(void *varg) {
 }
 
 /* ---- the kept workers ---------------------------------------------------------------------- */
-#define POOL_STACK ((size_t)16 << 20)   /* the renderer asks for 1 MiB + 4 KiB a bounce: 5 MiB */
 #define POOL_MAX 256                    /* more workers than this start their own threads */
 
 static struct {
@@ -167,7 +166,7 @@ static int pool_start(pool_job *job, int nworkers, int tid0) {
     if (pool.started < nworkers) {
         pthread_attr_t attr;
         pthread_attr_init(&attr);
-        pthread_attr_setstacksize(&attr, POOL_STACK);
+        pthread_attr_setstacksize(&attr, TR_WORKER_STACK);
         pthread_attr_setdetachstate(&attr, PTHREAD_CREATE_DETACHED);
         while (pool.started < nworkers) {
             pthread_t th;
@@ -217,6 +216,30 @@ static void wait_polling(pool_job *job, tr_interrupt *intr) {
     pthread_mutex_unlock(&job->lock);
 }
 
+/* The bytes of stack below this frame on the calling thread (0 where that is not known). The
+ * stack's low end is looked up once per thread: for the main thread glibc reads
+ * /proc/self/maps, 0.5 ms a call. */
+size_t tr_stack_left(void) {
+#if defined(__GLIBC__)
+    static _Thread_local uintptr_t lo;          /* 0: not looked up yet; 1: not known */
+    if (lo == 0) {
+        pthread_attr_t a;
+        void *addr;
+        size_t size;
+        lo = 1;
+        if (pthread_getattr_np(pthread_self(), &a) == 0) {
+            if (pthread_attr_getstack(&a, &addr, &size) == 0 && addr) lo = (uintptr_t)addr;
+            pthread_attr_destroy(&a);
+        }
+    }
+    volatile char here = 0;
+    const uintptr_t sp = (uintptr_t)&here;
+    return lo > 1 && sp > lo ? (size_t)(sp - lo) : 0;
+#else
+    return 0;
+#endif
+}
+
 tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, tr_range_fn fn,
                           void *ctx, tr_interrupt *intr) {
     if (n <= 0) return TR_OK;
@@ -240,14 +263,14 @@ tr_status tr_parallel_for(int64_t n, int64_t grain, int nthreads, size_t stack, 
     pthread_t *th = NULL;
     pool_arg *args = NULL;
     int started = 0;
-    const int pooled = stack <= POOL_STACK && pool_start(&job, nworkers, caller_works);
+    const int pooled = stack <= TR_WORKER_STACK && pool_start(&job, nworkers, caller_works);
     if (pooled) started = nworkers;
     else {                                      /* threads of its own, joined at the end */
         th = malloc(nworkers * sizeof *th);
         args = malloc(nworkers * sizeof *args);
         pthread_attr_t attr;
         pthread_attr_init(&attr);
-        if (stack > 0) pthread_attr_setstacksize(&attr, stack);
+        pthread_attr_setstacksize(&attr, stack > 0 ? stack : TR_WORKER_STACK);   /* as the pool's */
         if (th && args) {
             for (int t = 0; t < nworkers; t++) {
                 args[t] = (pool_arg){ &job, caller_works ? t + 1 : t };
