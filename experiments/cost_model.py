@@ -18,9 +18,10 @@ error under 10 % on them.
 The time a row is fitted on is the quietest of its interleaved rounds (render_min_s): on this
 shared machine another job's load slows a round (by up to 1.8x, measured, in CPU time too: the
 cores and caches are shared), never speeds it up; the median and the spread are in the table.
-The machine's speed also drifts between tasks, which interleaving within a task cannot undo
-(in one full run every accelerator of the first two tasks measured 8-21 % slower than the
-model, brute force included). Tried and dropped: fitting on times scaled by a reference render
+The machine's speed also drifts over a run, which interleaving within one scene's renders cannot
+undo: with one task per scene, in one full run every accelerator of the first two tasks measured
+8-21 % slower than the model, brute force included; so every round spans every scene (below).
+Tried and dropped: fitting on times scaled by a reference render
 that every task timed in its rounds (brute force, 30 spheres, 32x24, 0.3 ms): its own spread
 between tasks (0.82-1.24) was larger than the drift, and one run's worst held-out error went
 from 7.7 % unscaled to 14.7 %.
@@ -29,7 +30,9 @@ b_kind of brute force is the cost of one intersection test of that kind on this 
 Beside every time speedup over brute force stands its machine-independent twin, the speedup in
 primitive tests: on a machine where the tests dominate the time, it is the speedup.
 
-One task per scene (common.run_tasks): every accelerator at every size, interleaved.
+One task (common.run_tasks) times every scene's renders, every accelerator at every size, in
+one interleaved measurement: a cost model is of one machine, and every round spans every scene,
+so that the machine's drift in speed reaches every row alike.
 """
 from __future__ import annotations
 
@@ -40,7 +43,7 @@ import numpy as np
 import tracer as tr
 
 from .common import (MIN_SAMPLE_S, short_sample_caveat, TIMING_NOTE, TIMING_THREADS, BruteCheck, config, first_render, host,
-                     interleaved_medians, log_axes, paper_scene, primitive_count, pyplot, ray_columns,
+                     interleaved_medians, log_axes, progress, paper_scene, primitive_count, pyplot, ray_columns,
                      round_ratios, run_task_rows, save_figure, six_spheres, subset, whitted_rays, with_plane,
                      write_results)
 
@@ -112,9 +115,10 @@ FULL = dict(scenes=list(SCENES), sizes=[(48, 36), (96, 72), (160, 120)], max_dep
             min_time=1.1 * MIN_SAMPLE_S, check_rays=1000)     # 1.1: a quiet round's sample stays over 0.2 s
 
 
-def scene_task(cfg, name):
-    """Every accelerator at every size on one scene: counters, the check against brute force,
-    and interleaved timed renders. One row per (accelerator, size)."""
+def scene_renders(cfg, name):
+    """Every accelerator at every size on one scene: the render functions to time (key "scene:
+    accel WxH"), each one's first render's seconds, and its row's counters and the check of its
+    hits against brute force."""
     kind, make = SCENES[name]
     scene, camera = make()
     sizes = cfg["sizes"]
@@ -126,7 +130,7 @@ def scene_task(cfg, name):
         scene.build(accel, **p)
         agree = check.label(accel, **p)
         for w, h in sizes:
-            key = f"{accel} {w}x{h}"
+            key = f"{name}: {accel} {w}x{h}"
             fns[key] = (lambda stats=None, a=accel, w=w, h=h, p=p: tr.render(
                 scene, camera, w, h, max_depth=cfg["max_depth"], accel=a, stats=stats,
                 threads=TIMING_THREADS, progress=False, **p))
@@ -136,13 +140,27 @@ def scene_task(cfg, name):
             meta[key] = dict(scene=name, kind=kind, primitives=primitive_count(scene), accel=accel,
                              plane=p.get("plane", ""), size=f"{w}x{h}", rays=rc["rays"],
                              tests=int(stats["prims_tested"]), nodes=int(stats["nodes_visited"]),
-                             hit_disagreements=agree)
-    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=name, min_time=cfg["min_time"],
-                                first=first)
+                             cells=int(stats["cells_visited"]), hit_disagreements=agree)
+    return fns, first, meta
+
+
+def model_task(cfg):
+    """Every scene's renders, timed in one interleaved measurement: each round renders every
+    scene with every accelerator at every size, so that the machine's drift in speed over the
+    run reaches every row alike (one task per scene let it reach the scenes unequally: in one
+    full run every accelerator of the first two tasks measured 8-21 % slower than the model,
+    brute force included). A cost model is of one machine, so its renders are one task, whatever
+    the executor. One row per (scene, accelerator, size)."""
+    fns, first, meta = {}, {}, {}
+    for name in progress(cfg["scenes"], desc=f"{NAME}: scenes", unit="scene"):
+        f, c, m = scene_renders(cfg, name)
+        fns.update(f); first.update(c); meta.update(m)
+    times = interleaved_medians(fns, repeats=cfg["repeats"], warmup=0, desc=f"{NAME}: rounds",
+                                min_time=cfg["min_time"], first=first)
     rows = []
     for k in fns:
         s = np.asarray(times.samples[k])
-        brute = f"brute {k.split()[1]}"
+        brute = f"{meta[k]['scene']}: brute {meta[k]['size']}"
         rows.append(dict(meta[k], render_s=times[k], render_min_s=float(s.min()), render_max_s=float(s.max()),
                          sample_s=float(s.min()) * times.loops[k], rounds=len(s),
                          speedup=round_ratios(times, brute, k), host=host()))
@@ -331,7 +349,7 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
         raise ValueError(f"scenes: unknown scene(s) {', '.join(map(repr, unknown))}; valid: {', '.join(SCENES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = run_task_rows(ex, [(scene_task, (cfg, s)) for s in cfg["scenes"]], desc=NAME)
+    rows = run_task_rows(ex, [(model_task, (cfg,))], desc=NAME)
     models = fit(rows)
     sp = speedups(rows)
     plot(rows, out_dir / f"{NAME}.png")
@@ -382,7 +400,7 @@ whole; in the breakdown, read the two shares as one.
 """
     mcols = ["accel"] + COEFFICIENTS + ["fit_rows", "fit_error_mean", "held_out_rows", "held_out_error_mean",
                                         "held_out_error_max"]
-    rcols = ["scene", "kind", "primitives", "accel", "plane", "size", "rays", "tests", "nodes", "render_min_s",
+    rcols = ["scene", "kind", "primitives", "accel", "plane", "size", "rays", "tests", "nodes", "cells", "render_min_s",
              "render_s", "render_max_s", "sample_s", "predicted_s", "error", "held_out", "hit_disagreements"]
     scols = ["scene", "kind", "size", "accel", "plane", "tests_per_ray", "nodes_per_ray", "speedup_time",
              "speedup_time_lo", "speedup_time_hi", "speedup_tests"]
