@@ -5,10 +5,11 @@ the speedups would be on a machine where intersection tests dominate (as in 1989
 
 Per accelerator: time = d + a * rays + sum over primitive kinds of b_kind * tests_kind
 + c * nodes, with rays, primitive tests and nodes visited the render's own counters (tr.render
-stats) and d the fixed cost of one render (argument checks, the image's allocation, the worker
-threads woken for every band of 16 rows; the headline gives its fitted value: about 0.2 ms,
-half of a 48x36 render under a BVH of 30 spheres). Each scene holds primitives of one kind (triangles, spheres or superellipsoids),
-so its tests are all of that kind. The coefficients are fitted by non-negative least squares
+stats) and d the fixed cost of one render (argument checks, the image's allocation, a call
+into the core for every band of 16 rows; the headline gives its fitted value: 20-40 us in
+three quick runs, since the caller renders without a hand-over to a worker thread, which
+made it about 0.2 ms). Each scene holds primitives of one kind (triangles, spheres or
+superellipsoids), so its tests are all of that kind. The coefficients are fitted by non-negative least squares
 on relative errors, brute force's first: an accelerator's cost per ray is at least brute
 force's (the camera ray and the shading are the same code). Held out of the fit are whole
 scenes: of each kind, the scenes whose primitive count lies between two fitted ones (the 2nd,
@@ -363,8 +364,8 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
 Model, per accelerator: time = d + a * rays + b_triangle * triangle tests + b_sphere * sphere
 tests + b_superellipsoid * superellipsoid tests + c * nodes visited (brute force: no c), the
 counts being the render's own counters (rays of every kind, `prims_tested`, `nodes_visited`),
-d the fixed cost of one render (argument checks, the image's allocation, the worker threads
-woken for every band of 16 rows). `a` also carries the shading of a ray, `c` the traversal of
+d the fixed cost of one render (argument checks, the image's allocation, a call into the core
+for every band of 16 rows). `a` also carries the shading of a ray, `c` the traversal of
 a node. Each scene has primitives of one kind only. Fitted by non-negative least squares on
 the relative error, on the scenes not held out; brute force first, and an accelerator's `a` is
 at least brute force's (the camera ray and the shading are the same code; an accelerator adds
