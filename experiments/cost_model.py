@@ -7,7 +7,7 @@ Per accelerator: time = d + a * rays + sum over primitive kinds of b_kind * test
 + c * nodes, with rays, primitive tests and nodes visited the render's own counters (tr.render
 stats) and d the fixed cost of one render (argument checks, the image's allocation, a call
 into the core for every band of 16 rows; the headline gives its fitted value: 20-40 us in
-three quick runs, since the caller renders without a hand-over to a worker thread, which
+two quick runs, since the caller renders without a hand-over to a worker thread, which
 made it about 0.2 ms). Each scene holds primitives of one kind (triangles, spheres or
 superellipsoids), so its tests are all of that kind. The coefficients are fitted by non-negative least squares
 on relative errors, brute force's first: an accelerator's cost per ray is at least brute
