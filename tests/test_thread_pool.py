@@ -97,3 +97,37 @@ def test_renders_on_the_pool_agree_at_every_depth():
         b = tr.render(s, cam, 16, 12, max_depth=depth, threads=2, progress=False)
         assert a.max() > 0
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_render_from_a_thread_with_a_small_stack_runs_on_the_workers():
+    # A render's calling thread renders too when its stack holds the recursion (tr_stack_left);
+    # a Python thread of 256 KiB does not, so its render goes to the workers: the same image
+    # as on the main thread, whose stack holds it, at 1 and 2 threads, and at a depth (16)
+    # whose ray trees send even the main thread's render to the workers.
+    import threading
+    s = tr.Scene()
+    s.add_sphere((0, 0, 0), 1.0, material=tr.Mirror(0.9))
+    s.add_sphere((1.2, 0.8, 0.5), 0.5, material=tr.Diffuse(0.6))
+    s.add_sphere((-1.0, -0.6, 0.8), 0.4, material=tr.Glass(1.5))
+    s.add_point_light((2, 2, 2), 10.0)
+    cam = tr.Camera((0, 0, 3), (0, 0, 0), (0, 1, 0), 40)
+    want = {(d, t): tr.render(s, cam, 16, 12, max_depth=d, threads=t, progress=False)
+            for d in (5, 16) for t in (1, 2)}
+    got = {}
+
+    def work():
+        for key in want:
+            got[key] = tr.render(s, cam, 16, 12, max_depth=key[0], threads=key[1], progress=False)
+
+    old = threading.stack_size(256 * 1024)
+    try:
+        th = threading.Thread(target=work)
+        th.start()
+        th.join()
+    finally:
+        threading.stack_size(old)
+    assert set(got) == set(want)
+    for key, image in want.items():
+        assert image.max() > 0
+        np.testing.assert_array_equal(got[key], image, err_msg=str(key))
+    np.testing.assert_array_equal(want[(5, 1)], want[(5, 2)])
