@@ -4,8 +4,9 @@ the speedups would be on a machine where intersection tests dominate (as in 1989
     python -m experiments cost_model [--quick] [--workers N | --scheduler ADDR]
 
 Per accelerator: time = d + a * rays + sum over primitive kinds of b_kind * tests_kind
-+ c * nodes, with rays, primitive tests and nodes visited the render's own counters (tr.render
-stats) and d the fixed cost of one render (argument checks, the image's allocation, a call
++ (c + c2 * log2 N) * nodes, with rays, primitive tests and nodes visited the render's own
+counters (tr.render stats), N the scene's primitive count (a node costs c2 more with every
+doubling of the scene: see doublings) and d the fixed cost of one render (argument checks, the image's allocation, a call
 into the core for every band of 16 rows; the headline gives its fitted value: 20-40 us in
 two quick runs, since the caller renders without a hand-over to a worker thread, which
 made it about 0.2 ms). Each scene holds primitives of one kind (triangles, spheres or
@@ -169,13 +170,25 @@ def model_task(cfg):
 
 
 def features(r, accel: str) -> np.ndarray:
-    """1 (a render), rays, tests of each kind, nodes (brute force visits none: no c)."""
+    """1 (a render), rays, tests of each kind, nodes and nodes x log2(primitives) (brute force
+    visits none: no c, c2)."""
     x = [1.0, r["rays"]] + [r["tests"] if r["kind"] == k else 0 for k in KINDS]
-    return np.array(x + ([] if accel == "brute" else [r["nodes"]]), float)
+    return np.array(x + ([] if accel == "brute" else [r["nodes"], r["nodes"] * doublings(r)]), float)
 
 
-COEFFICIENTS = ["d_us_per_render", "a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS] + ["c_ns_per_node"]
-UNITS = [1e6, 1e9, 1e9, 1e9, 1e9, 1e9]          # seconds -> the unit of each coefficient's name
+def doublings(r) -> float:
+    """log2 of a row's primitive count: a node's cost grows by c2 with every doubling of the
+    scene (a larger structure, further from the core in the caches; in the octree, more levels
+    between neighbouring cells). With a cost per node alone, every held-out scene of the
+    octree lay between fitted ones of fewer and more primitives and was predicted too slow
+    (all nine held-out renders of one full run +0 to +21 %, mean 12.0 %); with c2, 7.7 % on
+    those rows and 7.9-9.9 % on four quick runs' (11.8-12.1 % and 10.0 % without)."""
+    return float(np.log2(max(r["primitives"], 2)))
+
+
+COEFFICIENTS = (["d_us_per_render", "a_ns_per_ray"] + [f"b_ns_per_{k}_test" for k in KINDS]
+                + ["c_ns_per_node", "c2_ns_per_node_per_doubling"])
+UNITS = [1e6, 1e9, 1e9, 1e9, 1e9, 1e9, 1e9]     # seconds -> the unit of each coefficient's name
 
 
 def held_out_scenes(rows) -> set:
@@ -252,7 +265,8 @@ def breakdown(rows, models):
         m = models[r["accel"]]
         parts = dict(fixed=m["d_us_per_render"] * 1e3, rays=m["a_ns_per_ray"] * r["rays"],
                      tests=m[f"b_ns_per_{r['kind']}_test"] * r["tests"],
-                     nodes=m.get("c_ns_per_node", 0.0) * r["nodes"])
+                     nodes=(m.get("c_ns_per_node", 0.0) + m.get("c2_ns_per_node_per_doubling", 0.0) * doublings(r))
+                     * r["nodes"])
         total = sum(parts.values()) or 1.0
         out.append(dict(scene=r["scene"], accel=r["accel"], size=r["size"], render_min_s=r["render_min_s"],
                         predicted_s=r["predicted_s"], **{f"{k}_share": v / total for k, v in parts.items()}))
@@ -357,16 +371,25 @@ def run(quick: bool, out_dir: Path, ex=None, **overrides) -> None:
     parts = breakdown(rows, models)
     plot_breakdown(parts, out_dir / f"{NAME}_breakdown.png")
     held = sorted(held_out_scenes(rows))
+    # c = 0 beside c2 > 0 shares its counter with c2: a node's whole cost is c2 * log2 N.
     zeros = [f"{a} {n}" for a, m in models.items() for n in COEFFICIENTS[1:]
              if n in m and m[n] == 0 and any(r["accel"] == a and features(r, a)[COEFFICIENTS.index(n)] > 0
-                                             for r in rows if not r["held_out"])]
+                                             for r in rows if not r["held_out"])
+             and not (n == "c_ns_per_node" and m["c2_ns_per_node_per_doubling"] > 0)]
+    by_doublings = [a for a, m in models.items() if m.get("c_ns_per_node") == 0
+                    and m.get("c2_ns_per_node_per_doubling", 0) > 0]
     text = f"""
 Model, per accelerator: time = d + a * rays + b_triangle * triangle tests + b_sphere * sphere
-tests + b_superellipsoid * superellipsoid tests + c * nodes visited (brute force: no c), the
-counts being the render's own counters (rays of every kind, `prims_tested`, `nodes_visited`),
-d the fixed cost of one render (argument checks, the image's allocation, a call into the core
-for every band of 16 rows). `a` also carries the shading of a ray, `c` the traversal of
-a node. Each scene has primitives of one kind only. Fitted by non-negative least squares on
+tests + b_superellipsoid * superellipsoid tests + (c + c2 * log2 N) * nodes visited (brute
+force: no c, c2), the counts being the render's own counters (rays of every kind,
+`prims_tested`, `nodes_visited`), N the scene's primitive count, d the fixed cost of one render
+(argument checks, the image's allocation, a call into the core for every band of 16 rows). `a`
+also carries the shading of a ray, `c` the traversal of a node, and `c2` what a node costs more
+with every doubling of the scene (a larger structure, further out in the caches; in the
+octree, more levels between neighbouring cells): with `c` alone, every held-out scene of the
+octree, each between a fitted scene of fewer primitives and one of more, was predicted too
+slow (mean 12.0 % in one full run, 10.0-12.1 % in four quick ones; 7.7 % and 7.9-9.9 % with
+`c2`). Each scene has primitives of one kind only. Fitted by non-negative least squares on
 the relative error, on the scenes not held out; brute force first, and an accelerator's `a` is
 at least brute force's (the camera ray and the shading are the same code; an accelerator adds
 its own set-up of a ray), and so is the cost of a test for the accelerators that test one
@@ -394,7 +417,8 @@ terms: the fixed cost, rays (ray set-up and shading), intersection tests and nod
 as shares of the predicted time. Coefficients the fit set to 0 although their counter is not:
 {', '.join(zeros) or 'none'}. Such a counter grows in step with another in the fitted scenes
 (tests with nodes visited), so the fit cannot tell their costs apart and gives the other the
-whole; in the breakdown, read the two shares as one.
+whole; in the breakdown, read the two shares as one. A node's whole cost is `c2 * log2 N`
+(`c` = 0) for: {', '.join(by_doublings) or 'none'}.
 
 ![model](cost_model.png)
 ![breakdown](cost_model_breakdown.png)
