@@ -288,8 +288,8 @@ tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_rende
     render_ctx c = { s, h->acc, h->state, rd, image, per, intr ? &intr->cancel : NULL };
     const int64_t npix = (int64_t)(rd->row1 - rd->row0) * rd->width;
     const size_t stack = RENDER_STACK_BASE + (size_t)(rd->max_depth + 1) * RENDER_STACK_PER_BOUNCE;
-    /* The caller renders too (stack 0: no hand-over to a worker, which made a one-thread render
-     * of 48x36 take 0.30-0.96 ms, median 0.64, for 0.26-0.59 ms, median 0.32, on the caller)
+    /* The caller renders too (stack 0: no hand-over to a worker, with which a one-thread render
+     * of 48x36 took 0.30-0.96 ms of CPU time, median 0.64; on the caller 0.25-0.64, median 0.27)
      * when its own stack and the workers' hold the recursion and a chunk's ray tree is small
      * enough that polling between chunks answers Ctrl-C soon: at most RENDER_CALLER_RAYS rays
      * (16 pixels, spp samples each, a full binary tree of max_depth bounces, every node with a

@@ -220,7 +220,7 @@ static void wait_polling(pool_job *job, tr_interrupt *intr) {
  * stack's low end is looked up once per thread: for the main thread glibc reads
  * /proc/self/maps, 0.5 ms a call. */
 size_t tr_stack_left(void) {
-#if defined(__GLIBC__)
+#if defined(__GLIBC__) && defined(__GNUC__)
     static _Thread_local uintptr_t lo;          /* 0: not looked up yet; 1: not known */
     if (lo == 0) {
         pthread_attr_t a;
@@ -232,8 +232,8 @@ size_t tr_stack_left(void) {
             pthread_attr_destroy(&a);
         }
     }
-    volatile char here = 0;
-    const uintptr_t sp = (uintptr_t)&here;
+    const uintptr_t sp = (uintptr_t)__builtin_frame_address(0);   /* the real stack, also
+                                                                     under ASan's fake frames */
     return lo > 1 && sp > lo ? (size_t)(sp - lo) : 0;
 #else
     return 0;
