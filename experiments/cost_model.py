@@ -263,10 +263,10 @@ def breakdown(rows, models):
         if r["size"] != big[r["scene"]]:
             continue
         m = models[r["accel"]]
-        parts = dict(fixed=m["d_us_per_render"] * 1e3, rays=m["a_ns_per_ray"] * r["rays"],
-                     tests=m[f"b_ns_per_{r['kind']}_test"] * r["tests"],
-                     nodes=(m.get("c_ns_per_node", 0.0) + m.get("c2_ns_per_node_per_doubling", 0.0) * doublings(r))
-                     * r["nodes"])
+        x = features(r, r["accel"])
+        term = x * np.array([m[n] / u for n, u in zip(COEFFICIENTS[:len(x)], UNITS)])   # seconds
+        tests = 2 + len(KINDS)
+        parts = dict(fixed=term[0], rays=term[1], tests=term[2:tests].sum(), nodes=term[tests:].sum())
         total = sum(parts.values()) or 1.0
         out.append(dict(scene=r["scene"], accel=r["accel"], size=r["size"], render_min_s=r["render_min_s"],
                         predicted_s=r["predicted_s"], **{f"{k}_share": v / total for k, v in parts.items()}))

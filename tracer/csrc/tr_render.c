@@ -25,6 +25,7 @@
 #define RENDER_STACK_BASE (1 << 20)
 #define RENDER_STACK_PER_BOUNCE 4096
 #define RENDER_CALLER_RAYS (1 << 20)
+#define RENDER_CHUNK 16          /* pixels a chunk of the thread pool */
 
 typedef struct {
     const tr_scene *s;
@@ -292,12 +293,12 @@ tr_status TR_SUF(tr_render)(const void *scene, const void *accel, const tr_rende
      * of 48x36 took 0.30-0.96 ms of CPU time, median 0.64; on the caller 0.25-0.64, median 0.27)
      * when its own stack and the workers' hold the recursion and a chunk's ray tree is small
      * enough that polling between chunks answers Ctrl-C soon: at most RENDER_CALLER_RAYS rays
-     * (16 pixels, spp samples each, a full binary tree of max_depth bounces, every node with a
-     * shadow ray per light). */
-    const double chunk_rays = 16.0 * rd->spp_side * rd->spp_side * (ldexp(1.0, rd->max_depth + 1) - 1)
-                              * (1.0 + rd->nlights);
+     * (RENDER_CHUNK pixels, spp samples each, a full binary tree of max_depth bounces, every
+     * node with a shadow ray per light). */
+    const double chunk_rays = (double)RENDER_CHUNK * rd->spp_side * rd->spp_side
+                              * (ldexp(1.0, rd->max_depth + 1) - 1) * (1.0 + rd->nlights);
     const int caller = chunk_rays <= RENDER_CALLER_RAYS && stack <= TR_WORKER_STACK && stack <= tr_stack_left();
-    const tr_status rc = tr_parallel_for(npix, 16, nthreads, caller ? 0 : stack, render_range, &c, intr);
+    const tr_status rc = tr_parallel_for(npix, RENDER_CHUNK, nthreads, caller ? 0 : stack, render_range, &c, intr);
     if (rc != TR_OK) {
         free(per);
         if (rc == TR_ERR_NOMEM) snprintf(err, TR_ERRLEN, "render: could not start a thread");
